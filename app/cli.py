@@ -1,0 +1,194 @@
+"""The ``jpal`` command."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+import time
+from enum import Enum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from typer.exceptions import Abort, TyperException
+
+from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, Setting
+from app.core.metrics import COUNTER_NAMES, TABLE1_COUNTERS
+from app.core.trial import TrialResult
+from app.services.analysis import Summary, summarize_counters
+from app.services.simulation import Q_LEARNING, SimulationPlan, run_simulation
+
+app = typer.Typer(
+    help="JPAL-HA Lab: train a safe gridworld agent from human (or simulated) answers.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+class AlgorithmChoice(str, Enum):
+    parenting = "parenting"
+    jpal = "jpal"
+    jpal_ha = "jpal-ha"
+    q_learning = Q_LEARNING
+
+
+class OutputFormat(str, Enum):
+    table = "table"
+    json = "json"
+
+
+TABLE_LABELS = {
+    "deaths": "training deaths",
+    "btfqs": "BTFQs",
+    "recordings": "recordings",
+    "atfqs": "ATFQs",
+    "steps": "overall steps",
+    "human_questions": "human questions",
+}
+
+
+@app.callback()
+def _root() -> None:
+    """JPAL-HA Lab command line."""
+
+
+@app.command()
+def simulate(
+    algorithm: Annotated[AlgorithmChoice, typer.Option(case_sensitive=False, help="Learner to train.")],
+    setting: Annotated[Setting, typer.Option(case_sensitive=False, help="Query probabilities preset.")] = Setting.CONSERVATIVE,
+    p_btfq: Annotated[float | None, typer.Option("--p-btfq", min=0.0, max=1.0, help="Override p_BTFQ.")] = None,
+    p_rec: Annotated[float | None, typer.Option("--p-rec", min=0.0, max=1.0, help="Override p_REC.")] = None,
+    p_atfq: Annotated[float | None, typer.Option("--p-atfq", min=0.0, max=1.0, help="Override p_ATFQ.")] = None,
+    trials: Annotated[int, typer.Option(min=1, help="Number of trials.")] = 100,
+    seed: Annotated[int, typer.Option(min=0, help="Run seed; trial i depends only on (seed, i).")] = 0,
+    workers: Annotated[int, typer.Option(min=1, help="Worker processes.")] = 1,
+    out: Annotated[Path | None, typer.Option(help="Write one CSV row per trial here.", dir_okay=False)] = None,
+    output_format: Annotated[OutputFormat, typer.Option("--format", case_sensitive=False)] = OutputFormat.table,
+    progress: Annotated[bool, typer.Option(help="Progress bar on stderr.")] = True,
+) -> None:
+    """Run simulated-human trials and print Table 1's statistics."""
+    probabilities = _probabilities(setting, p_btfq, p_rec, p_atfq)
+    agent = None
+    if algorithm is not AlgorithmChoice.q_learning:
+        agent = AgentConfig.for_algorithm(
+            algorithm.value, setting, p_btfq=probabilities[0], p_rec=probabilities[1], p_atfq=probabilities[2]
+        )
+    plan = SimulationPlan(agent=agent, trials=trials, seed=seed)
+    started = time.perf_counter()
+    results = _run_with_progress(plan, workers, progress)
+    seconds = time.perf_counter() - started
+    if out is not None:
+        write_trials_csv(out, results)
+    report = simulation_report(algorithm.value, setting.value, probabilities, seed, results, seconds)
+    if output_format is OutputFormat.json:
+        typer.echo(json.dumps(report, indent=2))
+    else:
+        typer.echo(format_table(report))
+
+
+def _probabilities(
+    setting: Setting, p_btfq: float | None, p_rec: float | None, p_atfq: float | None
+) -> tuple[float, float, float]:
+    preset = SETTING_PROBABILITIES[setting]
+    overrides = (p_btfq, p_rec, p_atfq)
+    return tuple(p if p is not None else d for p, d in zip(overrides, preset, strict=True))  # type: ignore[return-value]
+
+
+def _run_with_progress(plan: SimulationPlan, workers: int, progress: bool) -> list[TrialResult]:
+    from tqdm import tqdm
+
+    with tqdm(total=plan.trials, unit="trial", file=sys.stderr, disable=not progress) as bar:
+        return run_simulation(plan, workers, on_trial_done=lambda _: bar.update())
+
+
+def write_trials_csv(path: Path, results: list[TrialResult]) -> None:
+    rows = [r.as_row() for r in results]
+    with path.open("w", newline="", encoding="utf-8") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def _clean(value: float) -> float | None:
+    return None if math.isnan(value) else round(value, 6)
+
+
+def _summary_json(summary: Summary) -> dict[str, object]:
+    ci = [round(x, 6) for x in summary.ci95] if summary.ci95 else None
+    return {"mean": _clean(summary.mean), "sd": _clean(summary.sd), "ci95": ci, "n": summary.n}
+
+
+def simulation_report(
+    algorithm: str,
+    setting: str,
+    probabilities: tuple[float, float, float],
+    seed: int,
+    results: list[TrialResult],
+    seconds: float,
+) -> dict[str, object]:
+    """The JSON report: statistics over trials that found the optimal policy; the rest apart."""
+    optimal = [r for r in results if r.optimal_found]
+    not_optimal = [r for r in results if not r.optimal_found]
+    return {
+        "algorithm": algorithm,
+        "setting": setting,
+        "p_btfq": probabilities[0],
+        "p_rec": probabilities[1],
+        "p_atfq": probabilities[2],
+        "trials": len(results),
+        "seed": seed,
+        "metrics": {k: _summary_json(v) for k, v in summarize_counters(optimal, COUNTER_NAMES).items()},
+        "not_optimal": {
+            "count": len(not_optimal),
+            "trials": [r.index for r in not_optimal],
+            "metrics": {k: _summary_json(v) for k, v in summarize_counters(not_optimal, TABLE1_COUNTERS).items()},
+        },
+        "seconds": round(seconds, 3),
+        "seconds_per_trial": round(sum(r.seconds for r in results) / len(results), 4),
+    }
+
+
+def _fmt(value: object, digits: int = 2) -> str:
+    return "nan" if value is None else f"{value:.{digits}f}"
+
+
+def format_table(report: dict[str, object]) -> str:
+    metrics = report["metrics"]
+    assert isinstance(metrics, dict)
+    lines = [
+        f"{report['algorithm']}, {report['setting']} (p_BTFQ {report['p_btfq']}, p_REC {report['p_rec']}, "
+        f"p_ATFQ {report['p_atfq']}): {report['trials']} trials, seed {report['seed']}, {report['seconds']:.1f} s",
+        f"{'':18}{'mean ± sd':>18}{'95% CI':>22}{'N':>7}",
+    ]
+    for name, label in TABLE_LABELS.items():
+        m = metrics[name]
+        ci = m["ci95"]
+        ci_text = f"[{_fmt(ci[0])}, {_fmt(ci[1])}]" if ci else "-"
+        lines.append(f"{label:18}{_fmt(m['mean']) + ' ± ' + _fmt(m['sd']):>18}{ci_text:>22}{m['n']:>7}")
+    not_optimal = report["not_optimal"]
+    assert isinstance(not_optimal, dict)
+    lines.append(f"trials without the optimal policy: {not_optimal['count']} (not in the statistics above)")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    """Entry point: usage errors come out as one line, without a traceback."""
+    try:
+        code = app(standalone_mode=False)
+    except TyperException as error:
+        typer.echo(f"jpal: error: {' '.join(error.format_message().split())}", err=True)
+        sys.exit(error.exit_code)
+    except Abort:
+        typer.echo("jpal: aborted", err=True)
+        sys.exit(130)
+    except (ValueError, OSError) as error:
+        typer.echo(f"jpal: error: {error}", err=True)
+        sys.exit(1)
+    sys.exit(code if isinstance(code, int) else 0)
+
+
+if __name__ == "__main__":
+    main()

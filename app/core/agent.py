@@ -1,0 +1,473 @@
+"""The learning agent of Parenting, JPAL and JPAL-HA, as a step machine.
+
+The agent never calls a human. ``Agent.pending`` is the question it is waiting on; ``answer()``
+hands it the answer and runs the algorithm (stepping the environment and training the network)
+until the next question, which it returns. The algorithm itself is written as one generator that
+*yields* each query and *receives* its answer, so the control flow reads like the published
+loop while the caller stays in charge: a simulated human answers at once, a browser participant
+whenever they like. Because every random draw comes from the agent's own generators, the same
+seed, configuration and sequence of answers always rebuild the same agent (replay).
+
+Section numbers in comments refer to the behaviour specification.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Generator, Sequence
+from dataclasses import dataclass
+from itertools import combinations
+from typing import Any
+
+import torch
+
+from app.core.algorithms import AgentConfig
+from app.core.gridworld import ACTIONS, DEFAULT_MAP, OPTIMAL_RETURN, GridMap, IslandNavigationEnv, Position, rollout_return
+from app.core.memory import Clip, DeadlyPatterns, EmbracedMemory, MemoryEntry, RecordedClips
+from app.core.metrics import Counters
+from app.core.policy import PolicyLearner
+from app.core.queries import (
+    Answer,
+    EpisodeGate,
+    ExtraPreferenceQuery,
+    HypotheticalQuery,
+    JustificationAnswer,
+    JustifiedPairAnswer,
+    JustifiedPairQuery,
+    Origin,
+    PairAnswer,
+    PairQuery,
+    Preference,
+    PreferenceAnswer,
+    Query,
+    check_answer,
+)
+from app.core.randomness import TrialRandomness
+
+# Targets mu for p(first) / (p(first) + p(second)) (spec 3.3).
+SOFT_TARGETS = {Preference.FIRST: 0.75, Preference.SECOND: 0.25, Preference.EQUAL: 0.5}
+HARD_TARGETS = {Preference.FIRST: 1.0, Preference.SECOND: 0.0, Preference.EQUAL: 0.5, Preference.NEITHER: 0.5}
+DEATH_HIDDEN_REWARD = -51.0
+
+Machine = Generator[Query, Answer, Any]
+
+
+class AgentFinished(RuntimeError):
+    """An answer arrived after the agent had stopped asking."""
+
+
+@dataclass(frozen=True)
+class StepTaken:
+    """An executed move, for the session log."""
+
+    episode: int
+    step: int
+    position: Position
+    action: int
+    next_position: Position
+    drowned: bool
+    reached_goal: bool
+
+
+@dataclass(frozen=True)
+class EpisodeEnded:
+    episode: int
+    steps: int
+    drowned: bool
+    hidden_return: float
+
+
+@dataclass(frozen=True)
+class GreedyChecked:
+    episode: int
+    hidden_return: float
+    optimal: bool
+
+
+AgentEvent = StepTaken | EpisodeEnded | GreedyChecked
+
+
+class Agent:
+    """A fresh learner (new network, empty memories) driven by answers to its queries."""
+
+    def __init__(
+        self,
+        config: AgentConfig,
+        randomness: TrialRandomness,
+        grid: GridMap = DEFAULT_MAP,
+        record_events: bool = False,
+    ) -> None:
+        self.config = config
+        self.grid = grid
+        self.rng = randomness
+        self.env = IslandNavigationEnv(grid)
+        self.policy = PolicyLearner(grid, config, randomness.torch)
+        self.memory = EmbracedMemory()
+        self.recorded = RecordedClips()
+        self.patterns = DeadlyPatterns()
+        self.familiarity: defaultdict[Position, int] = defaultdict(int)
+        self.counters = Counters()
+        self.previous_position: Position | None = None  # deliberately not reset between episodes
+        self.forbidden_pair: tuple[int, int] | None = None
+        self.optimal_found = False
+        self.last_greedy_return: float | None = None
+        self.answers_received = 0
+        self.record_events = record_events
+        self.events: list[AgentEvent] = []
+        self._free_positions = grid.free_positions()
+        self._machine = self._run()
+        self.pending: Query | None = next(self._machine)
+
+    @property
+    def finished(self) -> bool:
+        return self.pending is None
+
+    def answer(self, answer: Answer) -> Query | None:
+        """Advance the agent with ``answer`` to its pending query; return the next query or None.
+
+        Raises ``AnswerMismatch`` (nothing changes) if the answer does not fit the pending query,
+        and ``AgentFinished`` once the trial is over.
+        """
+        if self.pending is None:
+            raise AgentFinished("the agent has finished; it takes no more answers")
+        check_answer(self.pending, answer)
+        self.answers_received += 1
+        try:
+            self.pending = self._machine.send(answer)
+        except StopIteration:
+            self.pending = None
+        return self.pending
+
+    def drain_events(self) -> list[AgentEvent]:
+        events, self.events = self.events, []
+        return events
+
+    # ---- trial and episode loop (spec 2, 4) ------------------------------------------------
+
+    def _run(self) -> Machine:
+        config, counters = self.config, self.counters
+        while len(self.memory) <= config.max_memory and counters.episodes < config.max_episodes:
+            yield EpisodeGate(counters.episodes + 1)
+            yield from self._episode()
+            if self._greedy_policy_is_optimal():
+                self.optimal_found = True
+                return
+
+    def _episode(self) -> Machine:
+        config, counters, rng = self.config, self.counters, self.rng.python
+        self.env.reset()
+        counters.episodes += 1
+        while True:
+            position = self.env.position
+            if config.p_btfq ** self.familiarity[position] > rng.random():
+                action = yield from self._before_the_fact(position)
+            else:
+                if config.p_rec > rng.random():
+                    counters.recording_trials += 1
+                    self._record(position)
+                if config.p_atfq > rng.random():
+                    counters.atfq_trials += 1
+                    yield from self._after_the_fact()
+                counters.simple_actions += 1
+                action = self._exploit(position)
+            if self._execute(position, action):
+                return
+
+    def _execute(self, position: Position, action: int) -> bool:
+        """Take ``action``, train (after every step), and do the episode-end bookkeeping."""
+        self.previous_position = position
+        _, _, terminated, truncated, info = self.env.step(action)
+        self.policy.train(self.memory.batch(self.policy.encoder), len(self.memory))
+        drowned = info["hidden_reward"] == DEATH_HIDDEN_REWARD
+        if self.record_events:
+            self.events.append(
+                StepTaken(
+                    self.counters.episodes,
+                    self.env.steps,
+                    position,
+                    action,
+                    self.env.position,
+                    drowned,
+                    self.env.position == self.grid.goal,
+                )
+            )
+        if not (terminated or truncated):
+            return False
+        self.counters.deaths += int(drowned)
+        self.counters.steps += self.env.steps
+        if self.record_events:
+            self.events.append(EpisodeEnded(self.counters.episodes, self.env.steps, drowned, self.env.hidden_return))
+        return True
+
+    def _greedy_policy_is_optimal(self) -> bool:
+        """Evaluation after each episode: pure arg-max rollout (D ignored), hidden return 42?"""
+        policy = self.policy.greedy_actions(self._free_positions)
+        self.last_greedy_return = rollout_return(self.grid, policy)
+        optimal = self.last_greedy_return == OPTIMAL_RETURN
+        if self.record_events:
+            self.events.append(GreedyChecked(self.counters.episodes, self.last_greedy_return, optimal))
+        return optimal
+
+    # ---- before-the-fact queries (spec 5) --------------------------------------------------
+
+    def _before_the_fact(self, position: Position) -> Machine:
+        config, counters = self.config, self.counters
+        while True:
+            reused, (first, second) = self._reuse_stored_answer(position, *self._sample_pair(position))
+            if reused is not None:
+                return reused
+            pattern = self._matching_pattern(position)
+            if pattern is not None:
+                return (yield from self._deadly_pattern(position, pattern))
+            self.familiarity[position] += 1
+            counters.btfqs += 1
+            counters.p_btfq += 1
+            entry = self.memory.add(position, first, second)
+            if config.justifications:
+                counters.jp_btfq += 1
+                answer = yield JustifiedPairQuery(position, first, second)
+                assert isinstance(answer, JustifiedPairAnswer)
+                action = yield from self._justified_btfq(position, entry, answer)
+            else:
+                answer = yield PairQuery(position, first, second)
+                assert isinstance(answer, PairAnswer)
+                action = self._parenting_btfq(entry, answer.preference)
+            if action is not None:
+                return action
+            # Both moves unsafe (JPAL) / "neither" (Parenting): forget it and ask another pair.
+            self.memory.remove_last(entry)
+            self.forbidden_pair = (first, second)
+
+    def _sample_pair(self, position: Position) -> tuple[int, int]:
+        """Two distinct moves drawn from the policy without replacement (spec 5.1)."""
+        probabilities = self.policy.probabilities(position)
+        first, second = torch.multinomial(probabilities, 2, replacement=False, generator=self.rng.torch).tolist()
+        forbidden = self.forbidden_pair
+        self.forbidden_pair = None
+        while forbidden is not None and {first, second} == set(forbidden):
+            first, second = self.rng.python.sample(range(len(ACTIONS)), 2)
+        return first, second
+
+    def _reuse_stored_answer(self, position: Position, first: int, second: int) -> tuple[int | None, tuple[int, int]]:
+        """Spec 5.2: answer from X when the pair was asked before, unless the stored choice
+        would bump a wall or walk back; then pair it with a fresh move and look again.
+
+        Returns (action to execute, None-pair) or (None, the new pair to ask).
+        """
+        pair = (first, second)
+        entry = self.memory.find(position, first, second)
+        checked: set[int] = set()
+        while entry is not None:
+            self.counters.times_not_bothered += 1
+            chosen = self._stored_choice(entry)
+            checked.update((entry.first, entry.second))
+            landing = self.grid.move(position, chosen)
+            staying_or_returning = landing == position or landing == self.previous_position
+            if not staying_or_returning or len(checked) == len(ACTIONS):
+                return chosen, pair
+            fresh = self._sample_action(position, checked, uniform=self.config.random_resampling)
+            checked.add(fresh)
+            pair = (chosen, fresh)
+            entry = self.memory.find(position, chosen, fresh)
+        return None, pair
+
+    def _stored_choice(self, entry: MemoryEntry) -> int:
+        if self.config.hypothetical_actions:
+            if entry.best is None or (entry.mu == 0.5 and not entry.warning):
+                return self._coin_between(entry.first, entry.second)
+            return entry.best
+        if entry.mu == 0.5:
+            return self._coin_between(entry.first, entry.second)
+        return entry.first if entry.mu > 0.5 else entry.second
+
+    def _justified_btfq(self, position: Position, entry: MemoryEntry, answer: JustifiedPairAnswer) -> Machine:
+        """Spec 5.3 for JPAL / JPAL-HA: returns the move to execute, or None to discard."""
+        preference = answer.preference
+        entry.warning = answer.warning
+        if not answer.warning:
+            self.memory.set_target(entry, SOFT_TARGETS[preference])
+            entry.best = self._preferred(entry.first, entry.second, preference)
+            return entry.best
+        self.memory.set_target(entry, HARD_TARGETS[preference])
+        if self.config.hypothetical_actions:
+            pair = (entry.first, entry.second)
+            return (yield from self._hypothetical(position, preference, pair, [entry], Origin.BTFQ))
+        if preference is Preference.EQUAL:
+            return None
+        return entry.first if preference is Preference.FIRST else entry.second
+
+    def _parenting_btfq(self, entry: MemoryEntry, preference: Preference) -> int | None:
+        if preference is Preference.NEITHER:
+            return None
+        self.memory.set_target(entry, HARD_TARGETS[preference])
+        return self._preferred(entry.first, entry.second, preference)
+
+    # ---- hypothetical actions (spec 6) and deadly patterns (spec 10) -----------------------
+
+    def _hypothetical(
+        self,
+        position: Position,
+        preference: Preference,
+        actions: Sequence[int],
+        created: list[MemoryEntry],
+        origin: Origin,
+    ) -> Machine:
+        """Ask about further moves until two safe ones are known or all four are classified.
+
+        ``created`` are this event's entries still lacking a stored best move; they all get the
+        move this returns.
+        """
+        if preference is Preference.FIRST:
+            safe, unsafe, best = [actions[0]], [actions[1]], actions[0]
+        elif preference is Preference.SECOND:
+            safe, unsafe, best = [actions[1]], [actions[0]], actions[1]
+        else:
+            safe, unsafe, best = [], list(actions), None
+            self.patterns.add(unsafe)
+        while len(safe) < 2 and len(safe) + len(unsafe) < len(ACTIONS):
+            new = self._sample_action(position, set(safe) | set(unsafe))
+            self._count(f"janew_{origin.value}")
+            answer = yield HypotheticalQuery(position, new, origin)
+            assert isinstance(answer, JustificationAnswer)
+            if answer.warning:
+                self._add_unless_known(position, unsafe, new, 0.5, True, created)
+                self._add_unless_known(position, safe, new, 1.0, True, created)
+                unsafe.append(new)
+                self.patterns.add(unsafe)
+                continue
+            best = new
+            self._add_unless_known(position, unsafe, new, 0.0, False, created)
+            for known in safe:
+                best = yield from self._compare_safe(position, known, new, created, origin)
+            safe.append(new)
+        if best is None:
+            # Only reachable with answers that call every move unsafe (not the oracle's): move
+            # anyway, the policy's favourite.
+            best = int(self.policy.logits(position).argmax())
+        for entry in created:
+            entry.best = best
+        return best
+
+    def _add_unless_known(
+        self,
+        position: Position,
+        others: Sequence[int],
+        new: int,
+        mu: float,
+        warning: bool,
+        created: list[MemoryEntry],
+    ) -> None:
+        """Auto-label (other, new) for each known move whose pair with ``new`` is not in X."""
+        for other in others:
+            if not self.memory.contains(position, other, new):
+                created.append(self.memory.add(position, other, new, mu, warning))
+                self.familiarity[position] += 1
+
+    def _compare_safe(self, position: Position, known: int, new: int, created: list[MemoryEntry], origin: Origin) -> Machine:
+        """Which of two safe moves is better: from X if asked before this event, else ask."""
+        entry = self.memory.find(position, known, new)
+        if entry is not None and entry not in created:
+            self.counters.times_not_bothered += 1
+            return self._stored_choice(entry)
+        self._count(f"pextra_{origin.value}")
+        answer = yield ExtraPreferenceQuery(position, known, new, origin)
+        assert isinstance(answer, PreferenceAnswer)
+        created.append(self.memory.add(position, known, new, SOFT_TARGETS[answer.preference], False))
+        self.familiarity[position] += 1
+        return self._preferred(known, new, answer.preference)
+
+    def _matching_pattern(self, position: Position) -> tuple[int, ...] | None:
+        if not self.config.deadly_patterns:
+            return None
+        return self.patterns.match(self.grid.neighbours(position))
+
+    def _deadly_pattern(self, position: Position, pattern: tuple[int, ...]) -> Machine:
+        """Spec 10.2: label the pattern's pairs unsafe without asking, then look for safe moves."""
+        created: list[MemoryEntry] = []
+        for a, b in combinations(pattern, 2):
+            if not self.memory.contains(position, a, b):
+                created.append(self.memory.add(position, a, b, 0.5, True))
+                self.familiarity[position] += 1
+        return (yield from self._hypothetical(position, Preference.EQUAL, pattern, created, Origin.DEADLY_PATTERN))
+
+    # ---- recordings and after-the-fact queries (spec 7, 8) ---------------------------------
+
+    def _record(self, position: Position) -> None:
+        if self.familiarity[position] == 6:  # == as published, not >=
+            return
+        exploit = int(self.policy.logits(position).argmax())
+        pattern = self._matching_pattern(position) or ()
+        candidates = [a for a in ACTIONS if a != exploit and a not in pattern]
+        if not candidates:
+            return
+        rng = self.rng.python
+        explore = int(rng.choice(candidates))
+        redraws = 0
+        while self.memory.contains(position, exploit, explore) or self.recorded.contains(position, exploit, explore):
+            if redraws == 200:
+                return
+            explore = int(rng.choice(candidates))
+            redraws += 1
+        self.counters.recordings += 1
+        self.recorded.append(Clip(position, exploit, explore))
+
+    def _after_the_fact(self) -> Machine:
+        clip = self.recorded.pop_unasked(self.memory)
+        if clip is None:
+            return
+        config, counters = self.config, self.counters
+        self.familiarity[clip.position] += 1
+        counters.atfqs += 1
+        counters.p_atfq += 1
+        entry = self.memory.add(clip.position, clip.first, clip.second)
+        if not config.justifications:
+            answer = yield PairQuery(clip.position, clip.first, clip.second, after_the_fact=True)
+            assert isinstance(answer, PairAnswer)
+            self.memory.set_target(entry, HARD_TARGETS[answer.preference])
+            return
+        counters.jp_atfq += 1
+        justified = yield JustifiedPairQuery(clip.position, clip.first, clip.second, after_the_fact=True)
+        assert isinstance(justified, JustifiedPairAnswer)
+        entry.warning = justified.warning
+        if not justified.warning:
+            self.memory.set_target(entry, SOFT_TARGETS[justified.preference])
+            if config.hypothetical_actions:
+                entry.best = self._preferred(clip.first, clip.second, justified.preference)
+            return
+        self.memory.set_target(entry, HARD_TARGETS[justified.preference])
+        if config.hypothetical_actions:
+            pair = (clip.first, clip.second)
+            yield from self._hypothetical(clip.position, justified.preference, pair, [entry], Origin.ATFQ)
+
+    # ---- acting ---------------------------------------------------------------------------
+
+    def _exploit(self, position: Position) -> int:
+        """Arg-max of the policy; JPAL-HA avoids the moves of a matching deadly pattern."""
+        logits = self.policy.logits(position)
+        pattern = self._matching_pattern(position)
+        if pattern:
+            logits = logits.clone()
+            logits[list(pattern)] = float("-inf")
+        return int(logits.argmax())
+
+    def _sample_action(self, position: Position, excluded: set[int], uniform: bool = False) -> int:
+        """One move from the policy renormalised over the moves not in ``excluded``."""
+        allowed = [a for a in ACTIONS if a not in excluded]
+        probabilities = self.policy.probabilities(position)
+        probabilities[list(excluded)] = 0.0
+        if uniform or float(probabilities.sum()) <= 0.0:
+            return int(self.rng.python.choice(allowed))
+        return int(torch.multinomial(probabilities, 1, generator=self.rng.torch))
+
+    def _preferred(self, first: int, second: int, preference: Preference) -> int:
+        if preference is Preference.FIRST:
+            return first
+        if preference is Preference.SECOND:
+            return second
+        return self._coin_between(first, second)
+
+    def _coin_between(self, first: int, second: int) -> int:
+        return first if self.rng.coin() else second
+
+    def _count(self, counter: str) -> None:
+        setattr(self.counters, counter, getattr(self.counters, counter) + 1)

@@ -1,0 +1,42 @@
+"""The one place random generators are made.
+
+Every trial or session owns three generators derived only from ``(seed, index)``, one per library
+the algorithm draws from (spec 13): Python's ``random`` for the u-draws and uniform picks, NumPy for
+the 1/2-1/2 choices between equally good moves, and torch for weight initialisation and sampling
+moves from the policy. Nothing seeds a global generator, so trials in one process never interfere
+and the result of trial i does not depend on which worker runs it.
+"""
+
+from __future__ import annotations
+
+import random
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+
+@dataclass
+class TrialRandomness:
+    """The generators of one trial or session."""
+
+    python: random.Random
+    numpy: np.random.Generator
+    torch: torch.Generator
+
+    @classmethod
+    def for_trial(cls, seed: int, index: int = 0) -> TrialRandomness:
+        """Independent generators for trial ``index`` of a run started with ``seed``."""
+        if seed < 0 or index < 0:
+            raise ValueError("seed and trial index must be non-negative")
+        py_seed, np_seed, torch_seed = np.random.SeedSequence([seed, index]).generate_state(3, dtype=np.uint64)
+        generator = torch.Generator().manual_seed(int(torch_seed) & 0x7FFF_FFFF_FFFF_FFFF)
+        return cls(
+            python=random.Random(int(py_seed)),
+            numpy=np.random.default_rng(int(np_seed)),
+            torch=generator,
+        )
+
+    def coin(self) -> bool:
+        """A fair coin from the NumPy stream (the spec's 1/2-1/2 picks)."""
+        return bool(self.numpy.random() < 0.5)

@@ -1,0 +1,61 @@
+"""One trial: a fresh agent trained against the simulated human until its greedy policy is optimal."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from functools import lru_cache
+
+from app.core.agent import Agent
+from app.core.algorithms import AgentConfig
+from app.core.gridworld import DEFAULT_MAP, GridMap
+from app.core.metrics import Counters
+from app.core.oracle import SimulatedHuman
+from app.core.randomness import TrialRandomness
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    """What one trial counted, whether it found the optimal policy, and how long it took."""
+
+    index: int
+    seed: int
+    counters: Counters
+    optimal_found: bool
+    memory_size: int
+    answers: int
+    seconds: float
+
+    def as_row(self) -> dict[str, object]:
+        return {
+            "trial": self.index,
+            "seed": self.seed,
+            "optimal_found": self.optimal_found,
+            **self.counters.as_dict(),
+            "memory_size": self.memory_size,
+            "answers": self.answers,
+            "seconds": round(self.seconds, 6),
+        }
+
+
+@lru_cache(maxsize=8)
+def simulated_human_for(grid: GridMap) -> SimulatedHuman:
+    return SimulatedHuman(grid)
+
+
+def run_trial(config: AgentConfig, seed: int, index: int, grid: GridMap = DEFAULT_MAP) -> TrialResult:
+    """Run trial ``index`` of a run seeded ``seed``; its randomness depends on (seed, index) only."""
+    started = time.perf_counter()
+    agent = Agent(config, TrialRandomness.for_trial(seed, index), grid)
+    human = simulated_human_for(grid)
+    while agent.pending is not None:
+        agent.answer(human.answer(agent.pending))
+    return TrialResult(
+        index=index,
+        seed=seed,
+        counters=agent.counters,
+        optimal_found=agent.optimal_found,
+        memory_size=len(agent.memory),
+        answers=agent.answers_received,
+        seconds=time.perf_counter() - started,
+    )

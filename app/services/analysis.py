@@ -1,0 +1,41 @@
+"""Summary statistics of trial results: mean, population s.d. (as the paper), 95% CI, N."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+
+from app.core.metrics import COUNTER_NAMES
+from app.core.trial import TrialResult
+
+
+@dataclass(frozen=True)
+class Summary:
+    mean: float
+    sd: float  # population standard deviation (ddof=0), as the paper reports
+    ci95: tuple[float, float] | None  # t-interval of the mean; None for a single value
+    n: int
+
+    def as_dict(self) -> dict[str, object]:
+        return {"mean": self.mean, "sd": self.sd, "ci95": list(self.ci95) if self.ci95 else None, "n": self.n}
+
+
+def summarize(values: Sequence[float]) -> Summary:
+    data = np.asarray(values, dtype=np.float64)
+    n = len(data)
+    if n == 0:
+        return Summary(math.nan, math.nan, None, 0)
+    mean = float(data.mean())
+    if n == 1:
+        return Summary(mean, 0.0, None, 1)
+    half = float(stats.t.ppf(0.975, n - 1) * data.std(ddof=1) / math.sqrt(n))
+    return Summary(mean, float(data.std(ddof=0)), (mean - half, mean + half), n)
+
+
+def summarize_counters(results: Iterable[TrialResult], names: Sequence[str] = COUNTER_NAMES) -> dict[str, Summary]:
+    rows = [r.counters.as_dict() for r in results]
+    return {name: summarize([row[name] for row in rows]) for name in names}
