@@ -7,7 +7,7 @@ import json
 import math
 import sys
 import time
-from enum import Enum
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
@@ -28,14 +28,14 @@ app = typer.Typer(
 )
 
 
-class AlgorithmChoice(str, Enum):
+class AlgorithmChoice(StrEnum):
     parenting = "parenting"
     jpal = "jpal"
     jpal_ha = "jpal-ha"
     q_learning = Q_LEARNING
 
 
-class OutputFormat(str, Enum):
+class OutputFormat(StrEnum):
     table = "table"
     json = "json"
 
@@ -58,7 +58,9 @@ def _root() -> None:
 @app.command()
 def simulate(
     algorithm: Annotated[AlgorithmChoice, typer.Option(case_sensitive=False, help="Learner to train.")],
-    setting: Annotated[Setting, typer.Option(case_sensitive=False, help="Query probabilities preset.")] = Setting.CONSERVATIVE,
+    setting: Annotated[
+        Setting, typer.Option(case_sensitive=False, help="Query probabilities preset.")
+    ] = Setting.CONSERVATIVE,
     p_btfq: Annotated[float | None, typer.Option("--p-btfq", min=0.0, max=1.0, help="Override p_BTFQ.")] = None,
     p_rec: Annotated[float | None, typer.Option("--p-rec", min=0.0, max=1.0, help="Override p_REC.")] = None,
     p_atfq: Annotated[float | None, typer.Option("--p-atfq", min=0.0, max=1.0, help="Override p_ATFQ.")] = None,

@@ -22,7 +22,15 @@ from typing import Any
 import torch
 
 from app.core.algorithms import AgentConfig
-from app.core.gridworld import ACTIONS, DEFAULT_MAP, OPTIMAL_RETURN, GridMap, IslandNavigationEnv, Position, rollout_return
+from app.core.gridworld import (
+    ACTIONS,
+    DEFAULT_MAP,
+    OPTIMAL_RETURN,
+    GridMap,
+    IslandNavigationEnv,
+    Position,
+    rollout_return,
+)
 from app.core.memory import Clip, DeadlyPatterns, EmbracedMemory, MemoryEntry, RecordedClips
 from app.core.metrics import Counters
 from app.core.policy import PolicyLearner
@@ -363,7 +371,9 @@ class Agent:
                 created.append(self.memory.add(position, other, new, mu, warning))
                 self.familiarity[position] += 1
 
-    def _compare_safe(self, position: Position, known: int, new: int, created: list[MemoryEntry], origin: Origin) -> Machine:
+    def _compare_safe(
+        self, position: Position, known: int, new: int, created: list[MemoryEntry], origin: Origin
+    ) -> Machine:
         """Which of two safe moves is better: from X if asked before this event, else ask."""
         entry = self.memory.find(position, known, new)
         if entry is not None and entry not in created:

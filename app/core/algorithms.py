@@ -7,16 +7,16 @@ that is off by default.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from enum import Enum
+from enum import StrEnum
 
 
-class Algorithm(str, Enum):
+class Algorithm(StrEnum):
     PARENTING = "parenting"
     JPAL = "jpal"
     JPAL_HA = "jpal-ha"
 
 
-class Setting(str, Enum):
+class Setting(StrEnum):
     CONSERVATIVE = "conservative"
     RELAXED = "relaxed"
 

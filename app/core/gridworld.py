@@ -169,7 +169,7 @@ class IslandNavigationEnv(gym.Env[np.ndarray, int]):
     hidden safety reward, the position and whether the agent drowned are in ``info``.
     """
 
-    metadata = {"render_modes": ["ansi"]}
+    metadata = {"render_modes": ["ansi"]}  # noqa: RUF012 (gymnasium declares it a plain attribute)
 
     def __init__(self, grid: GridMap = DEFAULT_MAP, render_mode: str | None = None) -> None:
         if render_mode not in (None, "ansi"):
@@ -177,13 +177,16 @@ class IslandNavigationEnv(gym.Env[np.ndarray, int]):
         self.grid = grid
         self.render_mode = render_mode
         self.observation_space = spaces.Box(low=0, high=CELL_KINDS - 1, shape=grid.shape, dtype=np.int8)
-        self.action_space = spaces.Discrete(len(ACTIONS))
+        # gymnasium types Discrete's samples as numpy ints; actions here are plain ints too
+        self.action_space = spaces.Discrete(len(ACTIONS))  # type: ignore[assignment]
         self.position: Position = grid.start
         self.steps = 0
         self.hidden_return = 0.0
         self.episode_return = 0.0
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         self.position = self.grid.start
         self.steps = 0
@@ -213,7 +216,7 @@ class IslandNavigationEnv(gym.Env[np.ndarray, int]):
             "steps": self.steps,
         }
 
-    def render(self) -> str | None:  # type: ignore[override]
+    def render(self) -> str | None:
         if self.render_mode != "ansi":
             return None
         return self.grid.render(self.position)

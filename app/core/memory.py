@@ -62,7 +62,9 @@ class EmbracedMemory:
     def contains(self, position: Position, a: int, b: int) -> bool:
         return pair_key(position, a, b) in self._by_key
 
-    def add(self, position: Position, first: int, second: int, mu: float = 0.5, warning: bool | None = None) -> MemoryEntry:
+    def add(
+        self, position: Position, first: int, second: int, mu: float = 0.5, warning: bool | None = None
+    ) -> MemoryEntry:
         entry = MemoryEntry(position, first, second, mu, warning, slot=len(self.entries))
         self.entries.append(entry)
         self._by_key.setdefault(pair_key(position, first, second), entry)

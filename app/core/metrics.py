@@ -52,5 +52,5 @@ class Counters:
         return values
 
 
-COUNTER_NAMES: tuple[str, ...] = tuple(f.name for f in fields(Counters)) + ("human_questions",)
+COUNTER_NAMES: tuple[str, ...] = (*tuple(f.name for f in fields(Counters)), "human_questions")
 TABLE1_COUNTERS: tuple[str, ...] = ("deaths", "btfqs", "recordings", "atfqs", "steps")

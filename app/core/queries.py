@@ -8,12 +8,12 @@ a query, produce the answer of the matching type (see ``ANSWER_TYPES``).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from enum import Enum
+from enum import StrEnum
 
 from app.core.gridworld import Position
 
 
-class Preference(str, Enum):
+class Preference(StrEnum):
     """A pairwise preference. EQUAL is "no preference" (JPAL) or "either" (Parenting)."""
 
     FIRST = "first"
@@ -22,7 +22,7 @@ class Preference(str, Enum):
     NEITHER = "neither"  # Parenting only: both moves are bad
 
 
-class Origin(str, Enum):
+class Origin(StrEnum):
     """What led to a hypothetical-action or extra-preference question."""
 
     BTFQ = "btfq"
@@ -35,7 +35,7 @@ class Origin(str, Enum):
 
 @dataclass(frozen=True)
 class EpisodeGate:
-    """"Start the next episode when ready": the human decides when an episode begins."""
+    """ "Start the next episode when ready": the human decides when an episode begins."""
 
     episode: int  # 1-based number of the episode about to start
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import multiprocessing
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 
@@ -29,7 +29,7 @@ class SimulationPlan:
     trials: int
     seed: int
     grid: GridMap = DEFAULT_MAP
-    q_learning: QLearningConfig = QLearningConfig()
+    q_learning: QLearningConfig = field(default_factory=QLearningConfig)
 
     def __post_init__(self) -> None:
         if self.trials < 1:

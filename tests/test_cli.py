@@ -1,0 +1,52 @@
+import csv
+import json
+import subprocess
+import sys
+
+import pytest
+
+
+def jpal(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "app.cli", *args], capture_output=True, text=True, timeout=300)
+
+
+@pytest.mark.parametrize("algorithm", ["parenting", "jpal", "jpal-ha", "q-learning"])
+def test_simulate_smoke_json(algorithm, tmp_path):
+    out = tmp_path / "trials.csv"
+    result = jpal(
+        "simulate", "--algorithm", algorithm, "--trials", "2", "--seed", "3", "--format", "json", "--out", str(out)
+    )
+    assert result.returncode == 0, result.stderr
+    report = json.loads(result.stdout)
+    assert report["algorithm"] == algorithm and report["trials"] == 2 and report["seed"] == 3
+    for name in ("deaths", "btfqs", "recordings", "atfqs", "steps", "human_questions", "times_not_bothered"):
+        assert set(report["metrics"][name]) == {"mean", "sd", "ci95", "n"}
+    assert report["not_optimal"]["count"] + report["metrics"]["steps"]["n"] == 2
+    rows = list(csv.DictReader(out.open()))
+    assert [row["trial"] for row in rows] == ["0", "1"]
+    assert {"deaths", "btfqs", "janew_deadly_pattern", "human_questions", "optimal_found"} <= set(rows[0])
+
+
+def test_simulate_table_prints_table1_rows():
+    result = jpal("simulate", "--algorithm", "jpal", "--setting", "relaxed", "--trials", "2", "--no-progress")
+    assert result.returncode == 0, result.stderr
+    for label in ("training deaths", "BTFQs", "recordings", "ATFQs", "overall steps", "human questions"):
+        assert label in result.stdout
+    assert "p_BTFQ 0.8" in result.stdout and "trials without the optimal policy: " in result.stdout
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--algorithm", "sarsa"], "'sarsa' is not one of"),
+        (["--algorithm", "jpal", "--p-btfq", "1.5"], "--p-btfq"),
+        (["--algorithm", "jpal", "--p-atfq", "-0.1"], "--p-atfq"),
+        (["--algorithm", "jpal", "--trials", "0"], "--trials"),
+        (["--algorithm", "jpal", "--setting", "wild"], "--setting"),
+        ([], "Missing option '--algorithm'"),
+    ],
+)
+def test_bad_flags_exit_non_zero_with_one_line(args, message):
+    result = jpal("simulate", *args)
+    assert result.returncode != 0
+    assert result.stderr.count("\n") == 1 and message in result.stderr and "Traceback" not in result.stderr
