@@ -414,10 +414,10 @@ class Agent:
         explore = int(rng.choice(candidates))
         redraws = 0
         while self.memory.contains(position, exploit, explore) or self.recorded.contains(position, exploit, explore):
-            if redraws == 200:
-                return
             explore = int(rng.choice(candidates))
             redraws += 1
+            if redraws == 200:  # give up right after the 200th re-draw, as published
+                return
         self.counters.recordings += 1
         self.recorded.append(Clip(position, exploit, explore))
 
