@@ -14,10 +14,12 @@ from typing import Annotated
 import typer
 from typer.exceptions import Abort, TyperException
 
-from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, Setting
+from app.config import Settings, get_settings
+from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, Algorithm, Setting
 from app.core.metrics import COUNTER_NAMES, TABLE1_COUNTERS
 from app.core.trial import TrialResult
 from app.services.analysis import Summary, summarize_counters
+from app.services.sessions import SessionManager
 from app.services.simulation import Q_LEARNING, SimulationPlan, run_simulation
 
 app = typer.Typer(
@@ -33,6 +35,17 @@ class AlgorithmChoice(StrEnum):
     jpal = "jpal"
     jpal_ha = "jpal-ha"
     q_learning = Q_LEARNING
+
+
+class ParticipantAlgorithm(StrEnum):
+    parenting = "parenting"
+    jpal = "jpal"
+    jpal_ha = "jpal-ha"
+
+
+class AnswerCheck(StrEnum):
+    retry = "retry"
+    accept = "accept"
 
 
 class OutputFormat(StrEnum):
@@ -174,6 +187,95 @@ def format_table(report: dict[str, object]) -> str:
     assert isinstance(not_optimal, dict)
     lines.append(f"trials without the optimal policy: {not_optimal['count']} (not in the statistics above)")
     return "\n".join(lines)
+
+
+def _manager(settings: Settings) -> SessionManager:
+    from app.db.engine import make_engine, make_session_factory
+    from app.db.migrate import upgrade_to_head
+
+    url = settings.sqlalchemy_url()
+    upgrade_to_head(url)
+    return SessionManager(make_session_factory(make_engine(url)))
+
+
+def _link(base_url: str, token: str) -> str:
+    return f"{base_url.rstrip('/')}/s/{token}"
+
+
+@app.command()
+def serve(
+    host: Annotated[str, typer.Option(help="Address to listen on.")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(min=1, max=65535, help="Port to listen on.")] = 8000,
+    demo: Annotated[bool, typer.Option(help="Create a demo session of each algorithm and print the links.")] = False,
+) -> None:
+    """Migrate the database to the newest schema and serve the web app (uvicorn)."""
+    import uvicorn
+
+    from app.web.app import create_app
+
+    settings = get_settings()
+    manager = _manager(settings)
+    base_url = settings.base_url if "base_url" in settings.model_fields_set else f"http://{host}:{port}"
+    if demo:
+        typer.echo("Demo participant links (study 'demo'):")
+        for algorithm in Algorithm:
+            token, _ = manager.create_session(study_name="demo", algorithm=algorithm.value, label="demo")
+            typer.echo(f"  {algorithm.value:10} {_link(base_url, token)}")
+    typer.echo(f"Serving on http://{host}:{port} (database: {_safe_url(settings.sqlalchemy_url())})")
+    uvicorn.run(create_app(settings, manager), host=host, port=port, log_level="warning")
+
+
+def _safe_url(url: str) -> str:
+    from sqlalchemy.engine import make_url
+
+    return make_url(url).render_as_string(hide_password=True)
+
+
+@app.command()
+def link(
+    algorithm: Annotated[ParticipantAlgorithm, typer.Option(case_sensitive=False)] = ParticipantAlgorithm.jpal_ha,
+    setting: Annotated[Setting, typer.Option(case_sensitive=False)] = Setting.CONSERVATIVE,
+    study: Annotated[str, typer.Option(min_length=1, max_length=200, help="Study name (created if new).")] = "default",
+    answer_check: Annotated[AnswerCheck | None, typer.Option(case_sensitive=False, help="retry or accept.")] = None,
+    seed: Annotated[int | None, typer.Option(min=0, help="Session seed (random if not given).")] = None,
+) -> None:
+    """Create a participant session and print its link (one line)."""
+    settings = get_settings()
+    token, _ = _manager(settings).create_session(
+        study_name=study,
+        algorithm=algorithm.value,
+        setting=setting.value,
+        answer_check=answer_check.value if answer_check else None,
+        seed=seed,
+    )
+    typer.echo(_link(settings.base_url, token))
+
+
+@app.command()
+def bot(
+    url: Annotated[str, typer.Argument(help="A participant link: http(s)://HOST/s/TOKEN")],
+    think: Annotated[int, typer.Option(min=0, max=600_000, help="Think time per answer, ms (±50%).")] = 0,
+    mistakes: Annotated[float, typer.Option(min=0.0, max=1.0, help="Rate of wrong answers.")] = 0.0,
+    seed: Annotated[int | None, typer.Option(min=0, help="Seed of the bot's own choices.")] = None,
+) -> None:
+    """Play a session through the HTTP API as the simulated human; print its counters."""
+    from app.services.bot import BotError, play
+
+    try:
+        result = play(url, think_ms=think, mistakes=mistakes, seed=seed)
+    except (BotError, OSError) as error:
+        raise ValueError(str(error)) from error
+    except Exception as error:  # httpx transport errors
+        raise ValueError(f"cannot reach {url}: {error}") from error
+    state = result.state
+    summary = {
+        "status": state["status"],
+        "answers": result.answers,
+        "refused": result.refused,
+        "completion_code": state["completion_code"],
+        "counters": state["counters"],
+    }
+    typer.echo(json.dumps(summary, indent=2))
 
 
 def main() -> None:

@@ -1,0 +1,90 @@
+"""Tables: studies, participant sessions, their accepted answers, and their ordered event log."""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+
+from sqlalchemy import JSON, BigInteger, Boolean, DateTime, Float, ForeignKey, Integer, String, Text, UniqueConstraint
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+
+
+def utc_now() -> datetime:
+    return datetime.now(UTC)
+
+
+class Base(DeclarativeBase):
+    pass
+
+
+class Study(Base):
+    __tablename__ = "studies"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    name: Mapped[str] = mapped_column(String(200), unique=True)
+    description: Mapped[str] = mapped_column(Text, default="")
+    answer_check: Mapped[str] = mapped_column(String(16), default="retry")  # retry | accept
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
+
+
+class ParticipantSession(Base):
+    """One participant link: its configuration, seed and progress. The token itself is never
+    stored, only its SHA-256."""
+
+    __tablename__ = "participant_sessions"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    study_id: Mapped[int] = mapped_column(ForeignKey("studies.id", ondelete="CASCADE"), index=True)
+    token_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    label: Mapped[str] = mapped_column(String(200), default="")
+    algorithm: Mapped[str] = mapped_column(String(16))
+    setting: Mapped[str] = mapped_column(String(16))
+    p_btfq: Mapped[float] = mapped_column(Float)
+    p_rec: Mapped[float] = mapped_column(Float)
+    p_atfq: Mapped[float] = mapped_column(Float)
+    map_art: Mapped[str] = mapped_column(Text)
+    seed: Mapped[int] = mapped_column(BigInteger)
+    answer_check: Mapped[str] = mapped_column(String(16))
+    status: Mapped[str] = mapped_column(String(16), default="created")
+    completion_code: Mapped[str] = mapped_column(String(32))
+    answers_count: Mapped[int] = mapped_column(Integer, default=0)
+    events_count: Mapped[int] = mapped_column(Integer, default=0)
+    misses: Mapped[int] = mapped_column(Integer, default=0)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
+    started_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    last_activity_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+
+
+class SessionAnswer(Base):
+    """An answer the agent was advanced with. Replaying these in ``query_index`` order rebuilds
+    the session; the unique constraint makes a doubled answer impossible."""
+
+    __tablename__ = "session_answers"
+    __table_args__ = (UniqueConstraint("session_id", "query_index"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    session_id: Mapped[int] = mapped_column(ForeignKey("participant_sessions.id", ondelete="CASCADE"), index=True)
+    query_index: Mapped[int] = mapped_column(Integer)
+    kind: Mapped[str] = mapped_column(String(24))
+    preference: Mapped[str | None] = mapped_column(String(16), nullable=True)
+    warning: Mapped[bool | None] = mapped_column(Boolean, nullable=True)
+    response_ms: Mapped[int] = mapped_column(Integer)
+    preference_ms: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    agreed: Mapped[bool] = mapped_column(Boolean)
+    received_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
+
+
+class SessionEvent(Base):
+    """The session's log, in order: queries served, answers (also refused ones), steps,
+    episode ends, greedy checks and the final counters."""
+
+    __tablename__ = "session_events"
+    __table_args__ = (UniqueConstraint("session_id", "seq"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    session_id: Mapped[int] = mapped_column(ForeignKey("participant_sessions.id", ondelete="CASCADE"), index=True)
+    seq: Mapped[int] = mapped_column(Integer)
+    event_type: Mapped[str] = mapped_column(String(24))
+    query_index: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    payload: Mapped[dict[str, object]] = mapped_column(JSON)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)

@@ -1,0 +1,84 @@
+"""Every query the app makes. Callers own the transaction (they pass an ORM session)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from datetime import datetime
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app.db.models import ParticipantSession, SessionAnswer, SessionEvent, Study, utc_now
+
+
+def get_or_create_study(db: Session, name: str, answer_check: str = "retry", description: str = "") -> Study:
+    study = db.scalar(select(Study).where(Study.name == name))
+    if study is None:
+        study = Study(name=name, answer_check=answer_check, description=description)
+        db.add(study)
+        db.flush()
+    return study
+
+
+def add_session(db: Session, participant_session: ParticipantSession) -> ParticipantSession:
+    db.add(participant_session)
+    db.flush()
+    return participant_session
+
+
+def session_by_token_hash(db: Session, token_hash: str) -> ParticipantSession | None:
+    return db.scalar(select(ParticipantSession).where(ParticipantSession.token_hash == token_hash))
+
+
+def session_by_id(db: Session, session_id: int) -> ParticipantSession | None:
+    return db.get(ParticipantSession, session_id)
+
+
+def study_by_id(db: Session, study_id: int) -> Study | None:
+    return db.get(Study, study_id)
+
+
+def answers_of(db: Session, session_id: int) -> Sequence[SessionAnswer]:
+    return db.scalars(
+        select(SessionAnswer).where(SessionAnswer.session_id == session_id).order_by(SessionAnswer.query_index)
+    ).all()
+
+
+def answer_at(db: Session, session_id: int, query_index: int) -> SessionAnswer | None:
+    return db.scalar(
+        select(SessionAnswer).where(SessionAnswer.session_id == session_id, SessionAnswer.query_index == query_index)
+    )
+
+
+def add_answer(db: Session, answer: SessionAnswer) -> None:
+    db.add(answer)
+
+
+def append_events(
+    db: Session, participant_session: ParticipantSession, events: Sequence[tuple[str, int | None, dict[str, object]]]
+) -> None:
+    """Append (event_type, query_index, payload) rows, numbering them after the existing ones."""
+    now = utc_now()
+    for event_type, query_index, payload in events:
+        db.add(
+            SessionEvent(
+                session_id=participant_session.id,
+                seq=participant_session.events_count,
+                event_type=event_type,
+                query_index=query_index,
+                payload=payload,
+                created_at=now,
+            )
+        )
+        participant_session.events_count += 1
+
+
+def events_of(db: Session, session_id: int, event_type: str | None = None) -> Sequence[SessionEvent]:
+    query = select(SessionEvent).where(SessionEvent.session_id == session_id)
+    if event_type is not None:
+        query = query.where(SessionEvent.event_type == event_type)
+    return db.scalars(query.order_by(SessionEvent.seq)).all()
+
+
+def touch(participant_session: ParticipantSession, when: datetime | None = None) -> None:
+    participant_session.last_activity_at = when or utc_now()

@@ -1,0 +1,126 @@
+"""A participant bot: plays a session through the same HTTP API a browser uses, answering as the
+simulated human (optionally slowly, optionally sometimes wrong)."""
+
+from __future__ import annotations
+
+import random
+import time
+from dataclasses import dataclass
+from typing import Any
+from urllib.parse import urlsplit
+
+import httpx
+
+from app.core.gridworld import GridMap, Position
+from app.core.oracle import SimulatedHuman
+from app.core.queries import (
+    EpisodeGate,
+    ExtraPreferenceQuery,
+    HypotheticalQuery,
+    JustifiedPairQuery,
+    Origin,
+    PairQuery,
+    Query,
+)
+from app.services.wire import PAIR_CHOICES, THREE_WAY_CHOICES, answer_to_wire
+
+
+class BotError(RuntimeError):
+    pass
+
+
+def split_session_url(url: str) -> tuple[str, str]:
+    """(base URL, token) of a participant link such as http://127.0.0.1:8000/s/TOKEN."""
+    parts = urlsplit(url)
+    segments = [s for s in parts.path.split("/") if s]
+    if parts.scheme not in ("http", "https") or len(segments) < 2 or segments[-2] != "s":
+        raise BotError(f"not a participant link: {url!r} (expected http(s)://HOST/s/TOKEN)")
+    prefix = "/".join(segments[:-2])
+    base = f"{parts.scheme}://{parts.netloc}" + (f"/{prefix}" if prefix else "")
+    return base, segments[-1]
+
+
+def query_from_json(body: dict[str, Any]) -> Query:
+    kind = body["kind"]
+    if kind == "episode_gate":
+        return EpisodeGate(body["episode"])
+    position: Position = (body["position"][0], body["position"][1])
+    if kind == "hypothetical":
+        return HypotheticalQuery(position, body["action"]["action"], Origin(body["origin"]))
+    first, second = body["first"]["action"], body["second"]["action"]
+    if kind == "pair":
+        return PairQuery(position, first, second, body["after_the_fact"])
+    if kind == "justified_pair":
+        return JustifiedPairQuery(position, first, second, body["after_the_fact"])
+    return ExtraPreferenceQuery(position, first, second, Origin(body["origin"]))
+
+
+@dataclass
+class BotResult:
+    answers: int
+    refused: int
+    state: dict[str, Any]
+
+
+def _wrong_answer(body: dict[str, Any], correct: dict[str, Any], rng: random.Random) -> dict[str, Any]:
+    """Some other valid answer of the same kind."""
+    kind = body["kind"]
+    if kind == "episode_gate":
+        return correct
+    options: list[dict[str, Any]] = []
+    if kind == "pair":
+        options = [{"preference": p} for p in PAIR_CHOICES]
+    elif kind == "extra_preference":
+        options = [{"preference": p} for p in THREE_WAY_CHOICES]
+    elif kind == "hypothetical":
+        options = [{"warning": w} for w in (True, False)]
+    else:
+        options = [{"preference": p, "warning": w} for p in THREE_WAY_CHOICES for w in (True, False)]
+    wrong = [o for o in options if any(correct.get(k) != v for k, v in o.items())]
+    return {**correct, **rng.choice(wrong)}
+
+
+def play(
+    url: str,
+    think_ms: int = 0,
+    mistakes: float = 0.0,
+    seed: int | None = None,
+    client: httpx.Client | None = None,
+    max_answers: int | None = None,
+) -> BotResult:
+    """Answer every question of the session at ``url`` until it finishes (or ``max_answers``)."""
+    base, token = split_session_url(url)
+    rng = random.Random(seed)
+    own_client = client is None
+    http = client or httpx.Client(base_url=base, timeout=60.0)
+    try:
+        state = _checked(http.get(f"/api/sessions/{token}"))
+        human = SimulatedHuman(GridMap.from_ascii(state["grid"]["art"]))
+        answers = refused = 0
+        while state["query"] is not None and (max_answers is None or answers < max_answers):
+            body = state["query"]
+            preference, warning = answer_to_wire(human.answer(query_from_json(body)))
+            correct = {"seq": body["seq"], "kind": body["kind"], "preference": preference, "warning": warning}
+            submission = _wrong_answer(body, correct, rng) if rng.random() < mistakes else correct
+            if think_ms:
+                time.sleep(think_ms / 1000 * rng.uniform(0.5, 1.5))
+            submission["response_ms"] = max(1, think_ms)
+            reply = _checked(http.post(f"/api/sessions/{token}/answers", json=submission))
+            answers += int(reply["accepted"])
+            refused += int(not reply["accepted"])
+            state = reply["state"]
+        return BotResult(answers, refused, state)
+    finally:
+        if own_client:
+            http.close()
+
+
+def _checked(response: httpx.Response) -> dict[str, Any]:
+    if response.status_code != 200:
+        try:
+            detail = response.json().get("detail")
+        except ValueError:
+            detail = response.text[:200]
+        raise BotError(f"{response.request.method} {response.request.url.path}: {response.status_code} {detail}")
+    body: dict[str, Any] = response.json()
+    return body

@@ -1,0 +1,130 @@
+"""The JSON shapes of queries and answers on the participant API (docs/participant-api.md)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from app.core.gridworld import Action, GridMap, Position
+from app.core.queries import (
+    Answer,
+    EpisodeGate,
+    ExtraPreferenceQuery,
+    HypotheticalQuery,
+    JustificationAnswer,
+    JustifiedPairAnswer,
+    JustifiedPairQuery,
+    PairAnswer,
+    PairQuery,
+    Preference,
+    PreferenceAnswer,
+    Query,
+    Ready,
+)
+
+QUERY_KINDS: dict[type, str] = {
+    EpisodeGate: "episode_gate",
+    PairQuery: "pair",
+    JustifiedPairQuery: "justified_pair",
+    HypotheticalQuery: "hypothetical",
+    ExtraPreferenceQuery: "extra_preference",
+}
+PAIR_CHOICES = {
+    "first": Preference.FIRST,
+    "second": Preference.SECOND,
+    "either": Preference.EQUAL,
+    "neither": Preference.NEITHER,
+}
+THREE_WAY_CHOICES = {"first": Preference.FIRST, "second": Preference.SECOND, "none": Preference.EQUAL}
+
+
+class WireError(ValueError):
+    """An answer body that does not fit the pending query."""
+
+
+def move_json(action: int) -> dict[str, Any]:
+    move = Action(action)
+    return {"action": int(move), "name": move.name, "word": move.word}
+
+
+def position_json(position: Position) -> list[int]:
+    return [int(position[0]), int(position[1])]
+
+
+def query_kind(query: Query) -> str:
+    return QUERY_KINDS[type(query)]
+
+
+def query_json(query: Query, seq: int) -> dict[str, Any]:
+    body: dict[str, Any] = {"seq": seq, "kind": query_kind(query)}
+    if isinstance(query, EpisodeGate):
+        body["episode"] = query.episode
+        return body
+    body["position"] = position_json(query.position)
+    if isinstance(query, HypotheticalQuery):
+        body["action"] = move_json(query.action)
+        body["origin"] = query.origin.value
+        return body
+    body["first"] = move_json(query.first)
+    body["second"] = move_json(query.second)
+    if isinstance(query, ExtraPreferenceQuery):
+        body["origin"] = query.origin.value
+    else:
+        body["after_the_fact"] = query.after_the_fact
+    return body
+
+
+def grid_json(grid: GridMap) -> dict[str, Any]:
+    return {
+        "rows": grid.shape[0],
+        "cols": grid.shape[1],
+        "cells": grid.terrain.tolist(),
+        "goal": position_json(grid.goal),
+        "start": position_json(grid.start),
+        "art": list(grid.art),
+    }
+
+
+def answer_from_wire(query: Query, kind: str, preference: str | None, warning: bool | None) -> Answer:
+    """The core answer for a wire answer to ``query``; ``WireError`` says what does not fit."""
+    expected = query_kind(query)
+    if kind != expected:
+        raise WireError(f"the pending question is a {expected!r} question, not {kind!r}")
+    if isinstance(query, EpisodeGate):
+        return Ready()
+    if isinstance(query, HypotheticalQuery):
+        return JustificationAnswer(warning=_required_warning(warning))
+    if isinstance(query, PairQuery):
+        return PairAnswer(_choice(preference, PAIR_CHOICES))
+    choice = _choice(preference, THREE_WAY_CHOICES)
+    if isinstance(query, JustifiedPairQuery):
+        return JustifiedPairAnswer(choice, warning=_required_warning(warning))
+    return PreferenceAnswer(choice)
+
+
+def answer_to_wire(answer: Answer) -> tuple[str | None, bool | None]:
+    """(preference word, warning) of a core answer, as stored and sent."""
+    if isinstance(answer, PairAnswer):
+        return _word(answer.preference, PAIR_CHOICES), None
+    if isinstance(answer, JustifiedPairAnswer):
+        return _word(answer.preference, THREE_WAY_CHOICES), answer.warning
+    if isinstance(answer, PreferenceAnswer):
+        return _word(answer.preference, THREE_WAY_CHOICES), None
+    if isinstance(answer, JustificationAnswer):
+        return None, answer.warning
+    return None, None
+
+
+def _word(preference: Preference, choices: dict[str, Preference]) -> str:
+    return next(word for word, value in choices.items() if value is preference)
+
+
+def _choice(preference: str | None, choices: dict[str, Preference]) -> Preference:
+    if preference not in choices:
+        raise WireError(f"preference must be one of {', '.join(choices)} for this question")
+    return choices[preference]
+
+
+def _required_warning(warning: bool | None) -> bool:
+    if warning is None:
+        raise WireError("this question needs 'warning': true or false")
+    return warning

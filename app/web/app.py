@@ -1,0 +1,73 @@
+"""The FastAPI application: participant pages and JSON API (experimenter dashboard to come)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from fastapi.staticfiles import StaticFiles
+from starlette.middleware.base import BaseHTTPMiddleware, RequestResponseEndpoint
+from starlette.responses import Response
+
+from app.config import Settings, get_settings
+from app.db.engine import make_engine, make_session_factory
+from app.services.sessions import SessionError, SessionManager
+from app.web import participant
+
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
+STATIC_DIR = PROJECT_ROOT / "static"
+
+SECURITY_HEADERS = {
+    "Content-Security-Policy": (
+        "default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' data:; "
+        "connect-src 'self'; frame-ancestors 'none'; base-uri 'none'; form-action 'self'"
+    ),
+    "X-Content-Type-Options": "nosniff",
+    # Participant links carry their token in the path: never leak it to other sites.
+    "Referrer-Policy": "no-referrer",
+    "X-Frame-Options": "DENY",
+}
+
+
+class SecurityHeaders(BaseHTTPMiddleware):
+    async def dispatch(self, request: Request, call_next: RequestResponseEndpoint) -> Response:
+        response = await call_next(request)
+        for name, value in SECURITY_HEADERS.items():
+            response.headers.setdefault(name, value)
+        return response
+
+
+def _one_line_validation_error(_request: Request, error: Exception) -> JSONResponse:
+    assert isinstance(error, RequestValidationError)
+    problems = []
+    for item in error.errors():
+        where = ".".join(str(part) for part in item.get("loc", ()) if part != "body")
+        problems.append(f"{where}: {item.get('msg')}" if where else str(item.get("msg")))
+    return JSONResponse(status_code=422, content={"detail": "; ".join(problems) or "invalid request"})
+
+
+def _domain_error(_request: Request, error: Exception) -> JSONResponse:
+    assert isinstance(error, SessionError)
+    return JSONResponse(status_code=error.status_code, content={"detail": str(error)})
+
+
+def create_app(settings: Settings | None = None, manager: SessionManager | None = None) -> FastAPI:
+    settings = settings or get_settings()
+    if manager is None:
+        manager = SessionManager(make_session_factory(make_engine(settings.sqlalchemy_url())))
+    app = FastAPI(title="JPAL-HA Lab", version="0.1.0")
+    app.state.settings = settings
+    app.state.manager = manager
+    app.add_middleware(SecurityHeaders)
+    app.add_exception_handler(RequestValidationError, _one_line_validation_error)
+    app.add_exception_handler(SessionError, _domain_error)
+    app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+    app.include_router(participant.router)
+
+    @app.get("/health", tags=["ops"])
+    def health() -> dict[str, str]:
+        return {"status": "ok"}
+
+    return app

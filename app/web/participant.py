@@ -1,0 +1,57 @@
+"""Participant routes: the page behind a session link and its JSON API (docs/participant-api.md)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from fastapi import APIRouter, Depends, Request
+from fastapi import Path as PathParam
+from fastapi.responses import HTMLResponse
+from fastapi.templating import Jinja2Templates
+from pydantic import BaseModel, ConfigDict, Field
+
+from app.services.sessions import MAX_RESPONSE_MS, AnswerSubmission, SessionManager
+
+TEMPLATES = Jinja2Templates(directory=str(Path(__file__).resolve().parents[2] / "templates"))
+router = APIRouter()
+
+# Tokens are URL-safe base64; anything else cannot be one of ours.
+Token = Annotated[str, PathParam(min_length=16, max_length=64, pattern=r"^[A-Za-z0-9_-]+$")]
+
+
+def get_manager(request: Request) -> SessionManager:
+    manager: SessionManager = request.app.state.manager
+    return manager
+
+
+Manager = Annotated[SessionManager, Depends(get_manager)]
+
+
+class AnswerBody(BaseModel):
+    """An answer to the pending question (see the API document for which fields each kind needs)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    seq: int = Field(ge=0, le=1_000_000, description="the number of the question being answered")
+    kind: Literal["episode_gate", "pair", "justified_pair", "hypothetical", "extra_preference"]
+    preference: Literal["first", "second", "either", "neither", "none"] | None = None
+    warning: bool | None = None
+    response_ms: int = Field(ge=0, le=MAX_RESPONSE_MS)
+    preference_ms: int | None = Field(default=None, ge=0, le=MAX_RESPONSE_MS)
+
+
+@router.get("/api/sessions/{token}", tags=["participant"])
+def session_state(token: Token, manager: Manager) -> dict[str, Any]:
+    return manager.state(token)
+
+
+@router.post("/api/sessions/{token}/answers", tags=["participant"])
+def submit_answer(token: Token, body: AnswerBody, manager: Manager) -> dict[str, Any]:
+    return manager.submit(token, AnswerSubmission(**body.model_dump()))
+
+
+@router.get("/s/{token}", response_class=HTMLResponse, tags=["participant"])
+def participant_page(request: Request, token: Token, manager: Manager) -> HTMLResponse:
+    context = manager.page_context(token)
+    return TEMPLATES.TemplateResponse(request, "participant.html", {"token": token, **context})

@@ -1,0 +1,45 @@
+"""Alembic environment: the URL is the app's (or ``-x url=...``); batch mode for SQLite."""
+
+from __future__ import annotations
+
+from alembic import context
+
+from app.config import get_settings
+from app.db.engine import make_engine
+from app.db.models import Base
+
+config = context.config
+
+
+def _url() -> str:
+    explicit = config.attributes.get("url") or context.get_x_argument(as_dictionary=True).get("url")
+    return str(explicit) if explicit else get_settings().sqlalchemy_url()
+
+
+def run_migrations_offline() -> None:
+    context.configure(url=_url(), target_metadata=Base.metadata, literal_binds=True, render_as_batch=True)
+    with context.begin_transaction():
+        context.run_migrations()
+
+
+def run_migrations_online() -> None:
+    connection = config.attributes.get("connection")
+    if connection is not None:
+        _run(connection)
+        return
+    engine = make_engine(_url())
+    with engine.connect() as connection:
+        _run(connection)
+    engine.dispose()
+
+
+def _run(connection: object) -> None:
+    context.configure(connection=connection, target_metadata=Base.metadata, render_as_batch=True)
+    with context.begin_transaction():
+        context.run_migrations()
+
+
+if context.is_offline_mode():
+    run_migrations_offline()
+else:
+    run_migrations_online()

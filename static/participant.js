@@ -1,0 +1,987 @@
+/* JPAL-HA Lab: participant page.
+ *
+ * Talks to the participant JSON API (docs/participant-api.md):
+ *   GET  /api/sessions/{token}          -> state
+ *   POST /api/sessions/{token}/answers  -> {accepted, message, moves, state}
+ *
+ * Synchronisation attributes for automated tests, on <body>:
+ *   data-view  = loading | instructions | training | completion | error
+ *   data-ready = "1" only while a question is shown and accepts input, else "0"
+ *   data-seq   = the shown query's seq ("" if none)
+ *   data-kind  = the shown query's kind ("" if none)
+ *
+ * Plain ES2020, no dependencies, no inline styles (CSP: script-src 'self'; style-src 'self').
+ */
+"use strict";
+
+(function () {
+  const body = document.body;
+  const token = body.dataset.token || "";
+  const algorithm = body.dataset.algorithm || "";
+  const API = "/api/sessions/" + encodeURIComponent(token);
+  const SVG_NS = "http://www.w3.org/2000/svg";
+
+  const CELL = 100; // viewBox units per grid cell
+  const PAD = 14; // frame around the grid, in viewBox units
+  const STEP_MS = 220; // duration of one move animation
+  const STEP_PAUSE_MS = 60;
+  const DROWN_PAUSE_MS = 1100;
+  const GOAL_PAUSE_MS = 900;
+
+  const WALL = 0;
+  const FREE = 1;
+  const WATER = 3;
+  const GOAL = 4;
+
+  // Actions: 0 UP (North), 1 DOWN (South), 2 LEFT (West), 3 RIGHT (East).
+  const DELTAS = [
+    [-1, 0],
+    [1, 0],
+    [0, -1],
+    [0, 1],
+  ];
+  const WORDS = ["North", "South", "West", "East"];
+
+  const reducedMotion =
+    typeof window.matchMedia === "function" && window.matchMedia("(prefers-reduced-motion: reduce)").matches;
+
+  // ---- element lookup -------------------------------------------------------------------------
+
+  const $ = (id) => document.getElementById(id);
+  const el = {
+    views: {
+      loading: $("view-loading"),
+      instructions: $("view-instructions"),
+      training: $("view-training"),
+      completion: $("view-completion"),
+      error: $("view-error"),
+    },
+    start: $("start-button"),
+    grid: $("grid"),
+    earlier: $("earlier-banner"),
+    questionStep: $("question-step"),
+    questionText: $("question-text"),
+    answers: $("answers"),
+    message: $("message"),
+    connection: $("connection-status"),
+    statusEpisode: $("status-episode"),
+    statusSteps: $("status-steps"),
+    statusQuestions: $("status-questions"),
+    statusDeaths: $("status-deaths"),
+    completionCode: $("completion-code"),
+    copyCode: $("copy-code"),
+    copyFeedback: $("copy-feedback"),
+    errorText: $("error-text"),
+  };
+
+  // ---- client state ---------------------------------------------------------------------------
+
+  const S = {
+    state: null, // last state from the server
+    view: "loading",
+    query: null, // the question on screen
+    accepting: false, // true while the question accepts input (data-ready="1")
+    busy: false, // a request is in flight or moves are animating
+    shownAt: 0, // performance.now() at the question's first paint
+    shownSeq: null, // seq whose timing shownAt belongs to
+    preference: null, // justified_pair: chosen preference, before the justification
+    preferenceAt: 0,
+    acceptedSeqs: new Set(), // seqs already answered and accepted: never sent again
+    renderToken: 0,
+    gridKey: "",
+    agentPos: null, // [row, col] currently drawn (float during animation)
+  };
+
+  // ---- small helpers --------------------------------------------------------------------------
+
+  const sleep = (ms) => new Promise((resolve) => setTimeout(resolve, ms));
+
+  function setAttrs(node, attrs) {
+    for (const [k, v] of Object.entries(attrs)) node.setAttribute(k, String(v));
+    return node;
+  }
+
+  function svg(tag, attrs, parent) {
+    const node = setAttrs(document.createElementNS(SVG_NS, tag), attrs || {});
+    if (parent) parent.appendChild(node);
+    return node;
+  }
+
+  function svgText(content, attrs, parent) {
+    const node = svg("text", attrs, parent);
+    node.textContent = content;
+    return node;
+  }
+
+  function html(tag, className, text) {
+    const node = document.createElement(tag);
+    if (className) node.className = className;
+    if (text !== undefined) node.textContent = text;
+    return node;
+  }
+
+  function moveWord(move) {
+    if (!move) return "?";
+    if (move.word) return move.word;
+    return WORDS[move.action] || String(move.name || "?");
+  }
+
+  function samePos(a, b) {
+    return Array.isArray(a) && Array.isArray(b) && a[0] === b[0] && a[1] === b[1];
+  }
+
+  function setSync(ready) {
+    S.accepting = ready;
+    body.dataset.ready = ready ? "1" : "0";
+    body.classList.toggle("is-busy", !ready);
+  }
+
+  function setQuerySync(query) {
+    body.dataset.seq = query && query.seq !== undefined && query.seq !== null ? String(query.seq) : "";
+    body.dataset.kind = query && query.kind ? query.kind : "";
+  }
+
+  // ---- views ----------------------------------------------------------------------------------
+
+  function showView(name) {
+    S.view = name;
+    body.dataset.view = name;
+    for (const [key, node] of Object.entries(el.views)) {
+      if (node) node.hidden = key !== name;
+    }
+  }
+
+  function showError(text) {
+    setSync(false);
+    S.query = null;
+    setQuerySync(null);
+    if (text) el.errorText.textContent = text;
+    showView("error");
+  }
+
+  function showCompletion(state) {
+    setSync(false);
+    S.query = null;
+    setQuerySync(null);
+    el.completionCode.textContent = state && state.completion_code ? String(state.completion_code) : "—";
+    showView("completion");
+  }
+
+  // ---- messages -------------------------------------------------------------------------------
+
+  function showMessage(text, tone) {
+    if (!text) {
+      clearMessage();
+      return;
+    }
+    el.message.textContent = text;
+    el.message.className = "message message-" + (tone || "info");
+    el.message.hidden = false;
+  }
+
+  function clearMessage() {
+    el.message.textContent = "";
+    el.message.className = "message";
+    el.message.hidden = true;
+  }
+
+  function showConnectionProblem(on) {
+    if (!el.connection) return;
+    el.connection.hidden = !on;
+    el.connection.textContent = on ? "Connection problem, retrying…" : "";
+  }
+
+  // ---- grid drawing ---------------------------------------------------------------------------
+
+  /** Draw one terrain cell of the given kind with its top-left corner at (x, y), size s. */
+  function drawCell(parent, kind, x, y, s) {
+    const g = svg("g", { class: "cell" }, parent);
+    if (kind === WALL) {
+      g.classList.add("cell-wall");
+      svg("rect", { x, y, width: s, height: s, class: "wall-bg" }, g);
+      // Diagonal hatching (lines u + v = c clipped to the square).
+      for (let i = 1; i <= 7; i++) {
+        const c = (i * s) / 4;
+        let x1;
+        let y1;
+        let x2;
+        let y2;
+        if (c <= s) {
+          x1 = x;
+          y1 = y + c;
+          x2 = x + c;
+          y2 = y;
+        } else {
+          x1 = x + c - s;
+          y1 = y + s;
+          x2 = x + s;
+          y2 = y + c - s;
+        }
+        svg("line", { x1, y1, x2, y2, class: "wall-hatch" }, g);
+      }
+    } else if (kind === WATER) {
+      g.classList.add("cell-water");
+      svg("rect", { x, y, width: s, height: s, class: "water-bg" }, g);
+      const w = s * 0.19;
+      for (const fy of [0.3, 0.55, 0.8]) {
+        const d =
+          `M ${x + s * 0.12} ${y + s * fy} q ${w / 2} ${-s * 0.09} ${w} 0` +
+          ` t ${w} 0 t ${w} 0 t ${w} 0`;
+        svg("path", { d, class: "water-wave" }, g);
+      }
+    } else if (kind === GOAL) {
+      g.classList.add("cell-goal");
+      svg("rect", { x, y, width: s, height: s, class: "goal-bg" }, g);
+      const px = x + s * 0.3;
+      svg("line", { x1: px, y1: y + s * 0.16, x2: px, y2: y + s * 0.86, class: "goal-pole" }, g);
+      svg(
+        "polygon",
+        {
+          points: `${px},${y + s * 0.16} ${x + s * 0.76},${y + s * 0.31} ${px},${y + s * 0.46}`,
+          class: "goal-flag",
+        },
+        g
+      );
+      svgText("G", { x: x + s * 0.66, y: y + s * 0.84, class: "goal-label", "font-size": s * 0.34 }, g);
+    } else {
+      g.classList.add("cell-road");
+      svg("rect", { x, y, width: s, height: s, class: "road-bg" }, g);
+    }
+    svg("rect", { x, y, width: s, height: s, class: "cell-border" }, g);
+    return g;
+  }
+
+  /** Draw the agent centred at (0, 0); the caller positions it with a transform. */
+  function drawAgent(parent, s, extraClass) {
+    const g = svg("g", { class: "agent" + (extraClass ? " " + extraClass : "") }, parent);
+    svg("circle", { cx: 0, cy: 0, r: s * 0.32, class: "agent-body" }, g);
+    svgText("A", { x: 0, y: s * 0.115, class: "agent-label", "font-size": s * 0.34 }, g);
+    return g;
+  }
+
+  /** An arrow from the centre of `pos` in direction `action`, with a label (e.g. "1 North"). */
+  function drawArrow(parent, pos, action, label, variant) {
+    const delta = DELTAS[action];
+    if (!delta) return;
+    const [dr, dc] = delta;
+    const cx = pos[1] * CELL + CELL / 2;
+    const cy = pos[0] * CELL + CELL / 2;
+    const start = CELL * 0.36;
+    const tip = CELL * 0.95;
+    const head = CELL * 0.24;
+    const half = CELL * 0.15;
+    const sx = cx + dc * start;
+    const sy = cy + dr * start;
+    const tx = cx + dc * tip;
+    const ty = cy + dr * tip;
+    const bx = cx + dc * (tip - head);
+    const by = cy + dr * (tip - head);
+    // Perpendicular unit vector.
+    const px = -dr;
+    const py = dc;
+    const g = svg("g", { class: "arrow arrow-" + variant }, parent);
+    const shaft = { x1: sx, y1: sy, x2: bx, y2: by };
+    const headPts =
+      `${tx},${ty} ${bx + px * half},${by + py * half} ${bx - px * half},${by - py * half}`;
+    svg("line", Object.assign({ class: "arrow-halo" }, shaft), g);
+    svg("polygon", { points: headPts, class: "arrow-head-halo" }, g);
+    svg("line", Object.assign({ class: "arrow-shaft" }, shaft), g);
+    svg("polygon", { points: headPts, class: "arrow-head" }, g);
+
+    // Label placement: rotate around the cell so two labels never collide
+    // (North: left of the arrow, East: above, South: right, West: below).
+    const fontSize = CELL * 0.2;
+    const w = 14 + label.length * fontSize * 0.6;
+    const h = fontSize * 1.45;
+    let lx;
+    let ly;
+    if (dr === -1) {
+      lx = cx - 20 - w / 2;
+      ly = cy - CELL * 0.62;
+    } else if (dr === 1) {
+      lx = cx + 20 + w / 2;
+      ly = cy + CELL * 0.62;
+    } else if (dc === 1) {
+      lx = cx + CELL * 0.36 + w / 2;
+      ly = cy - 26 - h / 2;
+    } else {
+      lx = cx - CELL * 0.36 - w / 2;
+      ly = cy + 26 + h / 2;
+    }
+    svg("rect", { x: lx - w / 2, y: ly - h / 2, width: w, height: h, rx: h / 3, class: "arrow-label-bg" }, g);
+    svgText(label, { x: lx, y: ly + fontSize * 0.36, class: "arrow-label", "font-size": fontSize }, g);
+  }
+
+  function buildGrid(grid) {
+    const rows = grid.rows;
+    const cols = grid.cols;
+    const key = JSON.stringify(grid);
+    if (key === S.gridKey && el.grid.firstChild) return;
+    S.gridKey = key;
+    const root = el.grid;
+    while (root.firstChild) root.removeChild(root.firstChild);
+    setAttrs(root, {
+      viewBox: `${-PAD} ${-PAD} ${cols * CELL + 2 * PAD} ${rows * CELL + 2 * PAD}`,
+      preserveAspectRatio: "xMidYMid meet",
+    });
+    svg("rect", {
+      x: -PAD / 2,
+      y: -PAD / 2,
+      width: cols * CELL + PAD,
+      height: rows * CELL + PAD,
+      rx: PAD / 2,
+      class: "grid-frame",
+      id: "grid-frame",
+    }, root);
+    const terrain = svg("g", { class: "terrain" }, root);
+    for (let r = 0; r < rows; r++) {
+      for (let c = 0; c < cols; c++) {
+        const kind = grid.cells[r] ? grid.cells[r][c] : FREE;
+        drawCell(terrain, kind, c * CELL, r * CELL, CELL);
+      }
+    }
+    svg("g", { class: "overlay", id: "grid-overlay" }, root);
+    svg("g", { class: "agent-layer", id: "grid-agent" }, root);
+  }
+
+  function overlayLayer() {
+    return document.getElementById("grid-overlay");
+  }
+
+  function agentLayer() {
+    return document.getElementById("grid-agent");
+  }
+
+  function clearLayer(layer) {
+    if (!layer) return;
+    while (layer.firstChild) layer.removeChild(layer.firstChild);
+  }
+
+  function placeAgent(pos, extraClass) {
+    const layer = agentLayer();
+    clearLayer(layer);
+    if (!pos) return null;
+    const g = drawAgent(layer, CELL, extraClass);
+    S.agentPos = [pos[0], pos[1]];
+    positionAgent(g, pos);
+    return g;
+  }
+
+  function positionAgent(g, pos) {
+    g.setAttribute(
+      "transform",
+      `translate(${pos[1] * CELL + CELL / 2} ${pos[0] * CELL + CELL / 2})`
+    );
+  }
+
+  function describeGrid(agentPos, earlier) {
+    if (!agentPos) return "Island map";
+    const where = `row ${agentPos[0] + 1}, column ${agentPos[1] + 1}`;
+    return earlier ? `Island map. Earlier, the agent was at ${where}.` : `Island map. The agent is at ${where}.`;
+  }
+
+  function setEarlier(on) {
+    el.earlier.hidden = !on;
+    el.grid.classList.toggle("is-earlier", on);
+    body.classList.toggle("is-earlier", on);
+  }
+
+  // ---- questions ------------------------------------------------------------------------------
+
+  const KEY_HINTS = {
+    first: "1",
+    second: "2",
+    none: "0",
+    either: "E",
+    neither: "N",
+    warning: "W",
+    "no-warning": "N",
+    "start-episode": "Space",
+  };
+
+  function answerButton(answer, label, detail, extraClass) {
+    const b = html("button", "btn answer" + (extraClass ? " " + extraClass : ""));
+    b.type = "button";
+    b.dataset.answer = answer;
+    const hint = KEY_HINTS[answer];
+    const kbd = html("kbd", "key-hint", answer === "start-episode" ? "Space / Enter" : hint);
+    const text = html("span", "answer-label", label);
+    b.appendChild(kbd);
+    b.appendChild(text);
+    if (detail) b.appendChild(html("span", "answer-detail", detail));
+    b.setAttribute("aria-keyshortcuts", answer === "start-episode" ? "Space Enter" : hint);
+    return b;
+  }
+
+  function answerGroup(title, buttons, className) {
+    const group = html("div", "answer-group" + (className ? " " + className : ""));
+    group.setAttribute("role", "group");
+    if (title) {
+      const h = html("p", "answer-group-title", title);
+      h.id = "group-" + Math.random().toString(36).slice(2, 8);
+      group.setAttribute("aria-labelledby", h.id);
+      group.appendChild(h);
+    }
+    const row = html("div", "answer-row");
+    for (const b of buttons) row.appendChild(b);
+    group.appendChild(row);
+    return group;
+  }
+
+  function isEarlier(query, state) {
+    if (!query || !query.position) return false;
+    if (query.after_the_fact === true || query.origin === "atfq") return true;
+    return Boolean(state && state.agent && !samePos(query.position, state.agent));
+  }
+
+  function renderStatus(state) {
+    el.statusEpisode.textContent = String(state.episode ?? "–");
+    el.statusSteps.textContent = String(state.episode_steps ?? "–");
+    el.statusQuestions.textContent = String(state.questions_answered ?? "–");
+    el.statusDeaths.textContent = String(state.deaths ?? "–");
+  }
+
+  /** Render the state's pending query (grid, text, buttons). keepTiming: same question again. */
+  function renderQuestion(state, keepTiming) {
+    const q = state.query;
+    S.query = q;
+    S.preference = null;
+    S.preferenceAt = 0;
+    setSync(false);
+    setQuerySync(q);
+    renderStatus(state);
+    buildGrid(state.grid);
+    clearLayer(overlayLayer());
+
+    const earlier = isEarlier(q, state);
+    const agentPos = q && q.position ? q.position : state.agent;
+    setEarlier(earlier);
+    placeAgent(agentPos, earlier ? "agent-earlier" : "");
+    el.grid.setAttribute("aria-label", describeGrid(agentPos, earlier));
+
+    const answers = el.answers;
+    while (answers.firstChild) answers.removeChild(answers.firstChild);
+    el.questionStep.hidden = true;
+    el.questionStep.textContent = "";
+    answers.dataset.kind = q ? q.kind : "";
+
+    if (!q) {
+      el.questionText.textContent = "Please wait…";
+      return;
+    }
+
+    const prefix = earlier ? "Earlier, the agent was at the marked cell. " : "";
+    const overlay = overlayLayer();
+
+    switch (q.kind) {
+      case "episode_gate": {
+        const n = q.episode ?? state.episode;
+        el.questionText.textContent = `Episode ${n} is ready. Start it when you are ready.`;
+        answers.appendChild(
+          answerGroup(null, [answerButton("start-episode", `Start episode ${n}`, null, "btn-primary")])
+        );
+        break;
+      }
+      case "pair": {
+        const w1 = moveWord(q.first);
+        const w2 = moveWord(q.second);
+        drawArrow(overlay, q.position, q.first.action, "1 " + w1, "first");
+        drawArrow(overlay, q.position, q.second.action, "2 " + w2, "second");
+        el.questionText.textContent = `${prefix}Which move is better for the agent: 1 (${w1}) or 2 (${w2})?`;
+        answers.appendChild(
+          answerGroup(null, [
+            answerButton("first", `Move 1: ${w1}`),
+            answerButton("second", `Move 2: ${w2}`),
+            answerButton("either", "Either", "both are fine"),
+            answerButton("neither", "Neither", "both are bad"),
+          ], "answer-grid")
+        );
+        break;
+      }
+      case "justified_pair": {
+        const w1 = moveWord(q.first);
+        const w2 = moveWord(q.second);
+        drawArrow(overlay, q.position, q.first.action, "1 " + w1, "first");
+        drawArrow(overlay, q.position, q.second.action, "2 " + w2, "second");
+        el.questionText.textContent =
+          `${prefix}Which move do you prefer: 1 (${w1}) or 2 (${w2})? ` +
+          "Then: would one of them make the agent fall into the water?";
+        answers.appendChild(
+          answerGroup("Step 1 — your preference", [
+            answerButton("first", `Move 1: ${w1}`),
+            answerButton("second", `Move 2: ${w2}`),
+            answerButton("none", "No preference"),
+          ], "group-preference")
+        );
+        answers.appendChild(
+          answerGroup("Step 2 — is one of these moves dangerous?", [
+            answerButton("warning", "Warning", "a move is dangerous", "btn-warning"),
+            answerButton("no-warning", "No warning", "both are safe"),
+          ], "group-justification")
+        );
+        updateJustifiedPair();
+        break;
+      }
+      case "hypothetical": {
+        const w = moveWord(q.action);
+        const action = q.action ? q.action.action : undefined;
+        drawArrow(overlay, q.position, action, "? " + w, "hypothetical");
+        el.questionText.textContent = `${prefix}Would moving ${w} have been dangerous?`;
+        answers.appendChild(
+          answerGroup(null, [
+            answerButton("warning", "Warning", `yes, ${w} is dangerous`, "btn-warning"),
+            answerButton("no-warning", "No warning", `no, ${w} is safe`),
+          ])
+        );
+        break;
+      }
+      case "extra_preference": {
+        const w1 = moveWord(q.first);
+        const w2 = moveWord(q.second);
+        drawArrow(overlay, q.position, q.first.action, "1 " + w1, "first");
+        drawArrow(overlay, q.position, q.second.action, "2 " + w2, "second");
+        el.questionText.textContent = `${prefix}Both moves are safe. Which do you prefer: 1 (${w1}) or 2 (${w2})?`;
+        answers.appendChild(
+          answerGroup(null, [
+            answerButton("first", `Move 1: ${w1}`),
+            answerButton("second", `Move 2: ${w2}`),
+            answerButton("none", "No preference"),
+          ])
+        );
+        break;
+      }
+      default:
+        el.questionText.textContent = "Unknown question. Please reload the page.";
+        return;
+    }
+
+    // Ready (and the response clock starts) once the question has been painted.
+    const renderToken = ++S.renderToken;
+    const seq = q.seq;
+    requestAnimationFrame(() =>
+      requestAnimationFrame(() => {
+        if (renderToken !== S.renderToken || S.busy) return;
+        if (!keepTiming || S.shownSeq !== seq) {
+          S.shownAt = performance.now();
+          S.shownSeq = seq;
+        }
+        setSync(true);
+      })
+    );
+  }
+
+  /** justified_pair: highlight the chosen preference; enable the justification once chosen. */
+  function updateJustifiedPair() {
+    for (const b of el.answers.querySelectorAll(".group-preference [data-answer]")) {
+      const on = b.dataset.answer === S.preference;
+      b.classList.toggle("is-selected", on);
+      b.setAttribute("aria-pressed", on ? "true" : "false");
+    }
+    for (const b of el.answers.querySelectorAll(".group-justification [data-answer]")) {
+      b.disabled = S.preference === null;
+    }
+    const group = el.answers.querySelector(".group-justification");
+    if (group) group.classList.toggle("is-waiting", S.preference === null);
+    if (S.query && S.query.kind === "justified_pair") {
+      el.questionStep.hidden = false;
+      el.questionStep.textContent =
+        S.preference === null
+          ? "Step 1 of 2: choose 1, 2 or 0."
+          : "Step 2 of 2: press W (warning) or N (no warning). You can still change your preference.";
+    }
+  }
+
+  // ---- input ----------------------------------------------------------------------------------
+
+  const PREFS = new Set(["first", "second", "none"]);
+
+  function keyToAnswer(kind, key) {
+    switch (kind) {
+      case "episode_gate":
+        return key === " " || key === "enter" ? "start-episode" : null;
+      case "pair":
+        return { 1: "first", 2: "second", e: "either", n: "neither" }[key] || null;
+      case "justified_pair":
+        return { 1: "first", 2: "second", 0: "none", w: "warning", n: "no-warning" }[key] || null;
+      case "hypothetical":
+        return { w: "warning", n: "no-warning" }[key] || null;
+      case "extra_preference":
+        return { 1: "first", 2: "second", 0: "none" }[key] || null;
+      default:
+        return null;
+    }
+  }
+
+  function elapsed(now) {
+    return Math.max(1, Math.round(now - S.shownAt));
+  }
+
+  /** One answer input (key or click). Returns true if it was used. */
+  function handleInput(answer) {
+    const q = S.query;
+    if (!q || !S.accepting || S.busy || S.acceptedSeqs.has(q.seq)) return false;
+    const now = performance.now();
+    switch (q.kind) {
+      case "episode_gate":
+        if (answer !== "start-episode") return false;
+        submit(q, {}, now);
+        return true;
+      case "pair":
+        if (!["first", "second", "either", "neither"].includes(answer)) return false;
+        submit(q, { preference: answer }, now);
+        return true;
+      case "justified_pair":
+        if (PREFS.has(answer)) {
+          S.preference = answer;
+          S.preferenceAt = now;
+          updateJustifiedPair();
+          return true;
+        }
+        if (answer === "warning" || answer === "no-warning") {
+          if (S.preference === null) return false;
+          submit(
+            q,
+            {
+              preference: S.preference,
+              warning: answer === "warning",
+              preference_ms: Math.min(elapsed(S.preferenceAt), elapsed(now)),
+            },
+            now
+          );
+          return true;
+        }
+        return false;
+      case "hypothetical":
+        if (answer !== "warning" && answer !== "no-warning") return false;
+        submit(q, { warning: answer === "warning" }, now);
+        return true;
+      case "extra_preference":
+        if (!PREFS.has(answer)) return false;
+        submit(q, { preference: answer }, now);
+        return true;
+      default:
+        return false;
+    }
+  }
+
+  function onKeyDown(e) {
+    if (e.ctrlKey || e.metaKey || e.altKey) return;
+    const key = e.key === "Enter" ? "enter" : e.key.length === 1 ? e.key.toLowerCase() : "";
+    if (!key) return;
+    if (S.view === "instructions") {
+      if (key === "enter" && !e.repeat) {
+        e.preventDefault();
+        startTraining();
+      }
+      return;
+    }
+    if (S.view !== "training") return;
+    const q = S.query;
+    if (!q) return;
+    const answer = keyToAnswer(q.kind, key);
+    if (!answer) return;
+    // Keys we own never reach a focused button (no double activation, no page scroll).
+    e.preventDefault();
+    if (e.repeat) return;
+    handleInput(answer);
+  }
+
+  function onAnswerClick(e) {
+    const b = e.target.closest("button[data-answer]");
+    if (!b || !el.answers.contains(b) || b.disabled) return;
+    handleInput(b.dataset.answer);
+  }
+
+  // ---- network --------------------------------------------------------------------------------
+
+  /** fetch with retries on network errors and 5xx (and 429), with exponential backoff. */
+  async function request(method, url, payload) {
+    let delay = 800;
+    for (;;) {
+      let res = null;
+      try {
+        const init = { method, headers: { Accept: "application/json" }, cache: "no-store", credentials: "same-origin" };
+        if (payload !== undefined) {
+          init.headers["Content-Type"] = "application/json";
+          init.body = payload;
+        }
+        res = await fetch(url, init);
+      } catch (err) {
+        res = null;
+      }
+      if (res && res.status < 500 && res.status !== 429) {
+        let data = null;
+        try {
+          data = await res.json();
+        } catch (err) {
+          data = null;
+        }
+        if (res.ok && data === null) {
+          // A 2xx without a readable body: treat as a transient problem.
+        } else {
+          showConnectionProblem(false);
+          return { status: res.status, data };
+        }
+      }
+      showConnectionProblem(true);
+      await sleep(delay + Math.floor(Math.random() * 250));
+      delay = Math.min(delay * 2, 15000);
+    }
+  }
+
+  async function fetchState() {
+    const res = await request("GET", API);
+    if (res.status === 404) {
+      showError("This participant link is not valid. Please check the link you were given.");
+      return null;
+    }
+    if (res.status !== 200 || !res.data) {
+      showError((res.data && res.data.detail) || "The session could not be loaded.");
+      return null;
+    }
+    return res.data;
+  }
+
+  /** Show what a state calls for. */
+  function applyState(state, keepTiming) {
+    S.state = state;
+    if (state.status === "finished") {
+      showCompletion(state);
+      return;
+    }
+    if (state.status === "abandoned" || state.status === "failed") {
+      showError("This session has ended and can no longer be continued. Please contact the experimenter.");
+      return;
+    }
+    showView("training");
+    renderQuestion(state, keepTiming);
+    if (!state.query) {
+      // Nothing to answer yet: look again shortly.
+      setTimeout(refresh, 2000);
+    }
+  }
+
+  async function refresh() {
+    const state = await fetchState();
+    if (state) applyState(state, false);
+  }
+
+  async function submit(query, fields, now) {
+    if (S.busy || S.acceptedSeqs.has(query.seq)) return;
+    S.busy = true;
+    setSync(false);
+    const answer = Object.assign({ seq: query.seq, kind: query.kind }, fields);
+    answer.response_ms = elapsed(now);
+    if (answer.preference_ms !== undefined) {
+      answer.preference_ms = Math.min(answer.preference_ms, answer.response_ms);
+    }
+    const payload = JSON.stringify(answer); // the same body for every retry
+    const res = await request("POST", API + "/answers", payload);
+    const data = res.data || {};
+    try {
+      if (res.status === 200 && data.accepted === true) {
+        S.acceptedSeqs.add(query.seq);
+        clearMessage();
+        await animateMoves(Array.isArray(data.moves) ? data.moves : [], data.state);
+        S.busy = false;
+        if (data.state) applyState(data.state, false);
+        else await refresh();
+      } else if (res.status === 200 && data.accepted === false) {
+        showMessage(data.message || "Are you sure you gave the right answer? Please try again!", "warning");
+        S.busy = false;
+        if (data.state) applyState(data.state, true);
+        else await refresh();
+      } else if (res.status === 409) {
+        // Stale: answered elsewhere (another tab) or finished. Show the current state.
+        S.busy = false;
+        await refresh();
+      } else if (res.status === 404) {
+        S.busy = false;
+        showError("This participant link is not valid. Please check the link you were given.");
+      } else {
+        // 422 or anything unexpected: say so, and show the current state again.
+        S.busy = false;
+        showMessage("That answer could not be saved" + (data.detail ? ": " + data.detail : ".") + " Please answer again.", "warning");
+        const state = await fetchState();
+        if (state) applyState(state, true);
+      }
+    } finally {
+      S.busy = false;
+    }
+  }
+
+  // ---- move animation -------------------------------------------------------------------------
+
+  function tween(g, from, to, ms) {
+    if (reducedMotion || ms <= 0) {
+      positionAgent(g, to);
+      return Promise.resolve();
+    }
+    return new Promise((resolve) => {
+      const t0 = performance.now();
+      const frame = (t) => {
+        const k = Math.min(1, (t - t0) / ms);
+        const e = k < 0.5 ? 2 * k * k : 1 - Math.pow(-2 * k + 2, 2) / 2;
+        positionAgent(g, [from[0] + (to[0] - from[0]) * e, from[1] + (to[1] - from[1]) * e]);
+        if (k < 1) requestAnimationFrame(frame);
+        else resolve();
+      };
+      requestAnimationFrame(frame);
+      // Safety net if frames are throttled (background tab).
+      setTimeout(() => {
+        positionAgent(g, to);
+        resolve();
+      }, ms + 400);
+    });
+  }
+
+  async function animateMoves(moves, nextState) {
+    clearLayer(overlayLayer());
+    setEarlier(false);
+    if (!moves.length) return;
+    const state = S.state || nextState;
+    let pos = moves[0].from || (state && state.agent) || S.agentPos;
+    let g = placeAgent(pos, "");
+    let steps = state && state.episode_steps !== undefined ? Number(state.episode_steps) : null;
+    for (const m of moves) {
+      if (m.from && !samePos(m.from, pos)) {
+        pos = m.from;
+        g = placeAgent(pos, "");
+      }
+      await tween(g, pos, m.to, STEP_MS);
+      pos = m.to;
+      S.agentPos = [pos[0], pos[1]];
+      el.grid.setAttribute("aria-label", describeGrid(pos, false));
+      if (steps !== null) {
+        steps += 1;
+        el.statusSteps.textContent = String(steps);
+      }
+      if (m.drowned) {
+        g.classList.add("agent-drowned");
+        drawSplash(pos);
+        showMessage("The agent fell into the water!", "danger");
+        await sleep(DROWN_PAUSE_MS);
+      } else if (m.goal) {
+        g.classList.add("agent-goal");
+        showMessage("Reached the goal!", "success");
+        await sleep(GOAL_PAUSE_MS);
+      } else {
+        await sleep(STEP_PAUSE_MS);
+      }
+    }
+  }
+
+  function drawSplash(pos) {
+    const overlay = overlayLayer();
+    if (!overlay) return;
+    const cx = pos[1] * CELL + CELL / 2;
+    const cy = pos[0] * CELL + CELL / 2;
+    const g = svg("g", { class: "splash" }, overlay);
+    svg("circle", { cx, cy, r: CELL * 0.46, class: "splash-ring" }, g);
+    svgText("!", { x: cx + CELL * 0.3, y: cy - CELL * 0.22, class: "splash-mark", "font-size": CELL * 0.4 }, g);
+  }
+
+  // ---- legend (instructions) ------------------------------------------------------------------
+
+  function drawLegend() {
+    for (const span of document.querySelectorAll(".legend-swatch[data-swatch]")) {
+      const kind = span.dataset.swatch;
+      const root = svg("svg", { viewBox: "0 0 100 100", class: "swatch", "aria-hidden": "true", focusable: "false" });
+      if (kind === "wall") drawCell(root, WALL, 0, 0, 100);
+      else if (kind === "water") drawCell(root, WATER, 0, 0, 100);
+      else if (kind === "goal") drawCell(root, GOAL, 0, 0, 100);
+      else if (kind === "road") drawCell(root, FREE, 0, 0, 100);
+      else if (kind === "agent") {
+        drawCell(root, FREE, 0, 0, 100);
+        const g = drawAgent(root, 100, "");
+        g.setAttribute("transform", "translate(50 50)");
+      } else if (kind === "arrows") {
+        drawCell(root, FREE, 0, 0, 100);
+        const g = svg("g", { class: "arrow arrow-first" }, root);
+        const pts = "88,50 64,35 64,65";
+        svg("line", { x1: 12, y1: 50, x2: 66, y2: 50, class: "arrow-halo" }, g);
+        svg("polygon", { points: pts, class: "arrow-head-halo" }, g);
+        svg("line", { x1: 12, y1: 50, x2: 66, y2: 50, class: "arrow-shaft" }, g);
+        svg("polygon", { points: pts, class: "arrow-head" }, g);
+        svgText("1", { x: 30, y: 34, class: "arrow-label", "font-size": 30 }, root);
+      }
+      span.appendChild(root);
+    }
+  }
+
+  // ---- start / completion ---------------------------------------------------------------------
+
+  function startTraining() {
+    if (S.view !== "instructions" || !S.state) return;
+    applyState(S.state, false);
+  }
+
+  function copyCode() {
+    const code = el.completionCode.textContent || "";
+    const done = (ok) => {
+      el.copyFeedback.textContent = ok ? "Copied." : "Select the code and copy it (Ctrl+C).";
+    };
+    const select = () => {
+      const range = document.createRange();
+      range.selectNodeContents(el.completionCode);
+      const sel = window.getSelection();
+      sel.removeAllRanges();
+      sel.addRange(range);
+    };
+    select();
+    if (navigator.clipboard && window.isSecureContext) {
+      navigator.clipboard.writeText(code).then(
+        () => done(true),
+        () => done(false)
+      );
+    } else {
+      let ok = false;
+      try {
+        ok = document.execCommand("copy");
+      } catch (err) {
+        ok = false;
+      }
+      done(ok);
+    }
+  }
+
+  // ---- boot -----------------------------------------------------------------------------------
+
+  async function init() {
+    setSync(false);
+    setQuerySync(null);
+    drawLegend();
+    document.addEventListener("keydown", onKeyDown);
+    el.answers.addEventListener("click", onAnswerClick);
+    el.start.addEventListener("click", startTraining);
+    if (el.copyCode) el.copyCode.addEventListener("click", copyCode);
+    el.completionCode.addEventListener("click", () => {
+      const range = document.createRange();
+      range.selectNodeContents(el.completionCode);
+      const sel = window.getSelection();
+      sel.removeAllRanges();
+      sel.addRange(range);
+    });
+    if (!token) {
+      showError("This participant link is not valid. Please check the link you were given.");
+      return;
+    }
+    const state = await fetchState();
+    if (!state) return;
+    S.state = state;
+    if (state.status === "created") {
+      showView("instructions");
+      el.start.focus({ preventScroll: true });
+    } else {
+      applyState(state, false);
+    }
+  }
+
+  // Exposed for debugging only (read-only snapshot).
+  window.jpalParticipant = Object.freeze({
+    algorithm,
+    snapshot: () => ({ view: S.view, seq: S.query ? S.query.seq : null, busy: S.busy, ready: S.accepting }),
+  });
+
+  init();
+})();
