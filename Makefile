@@ -15,11 +15,13 @@ install: $(BIN)/python
 install-dev: $(BIN)/python
 	$(BIN)/pip install --quiet -e '.[dev]'
 
-# The main job. Until the web app exists: a short demo simulation of each algorithm.
+HOST ?= 127.0.0.1
+PORT ?= 8000
+
+# The main job: migrate the embedded SQLite database (data/jpal.sqlite3), create a demo session of
+# each algorithm, print their links, and serve the app.
 run: install
-	$(BIN)/jpal simulate --algorithm jpal-ha --trials 4 --workers 2 --seed 1
-	$(BIN)/jpal simulate --algorithm jpal --trials 4 --workers 2 --seed 1
-	$(BIN)/jpal simulate --algorithm parenting --trials 4 --workers 2 --seed 1
+	$(BIN)/jpal serve --host $(HOST) --port $(PORT) --demo
 
 lint:
 	$(BIN)/ruff format --check app tests benchmarks
@@ -31,6 +33,7 @@ typecheck:
 unit:
 	$(BIN)/pytest -q
 
+# Browser tests need Debian's chromium at /usr/bin/chromium (.ci/run installs it).
 test: install-dev lint typecheck unit
 
 bench: install

@@ -235,7 +235,7 @@ def _safe_url(url: str) -> str:
 def link(
     algorithm: Annotated[ParticipantAlgorithm, typer.Option(case_sensitive=False)] = ParticipantAlgorithm.jpal_ha,
     setting: Annotated[Setting, typer.Option(case_sensitive=False)] = Setting.CONSERVATIVE,
-    study: Annotated[str, typer.Option(min_length=1, max_length=200, help="Study name (created if new).")] = "default",
+    study: Annotated[str, typer.Option(help="Study name (created if new).")] = "default",
     answer_check: Annotated[AnswerCheck | None, typer.Option(case_sensitive=False, help="retry or accept.")] = None,
     seed: Annotated[int | None, typer.Option(min=0, help="Session seed (random if not given).")] = None,
 ) -> None:

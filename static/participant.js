@@ -17,12 +17,12 @@
 (function () {
   const body = document.body;
   const token = body.dataset.token || "";
-  const algorithm = body.dataset.algorithm || "";
+  const algorithm = body.dataset.algorithm || ""; // parenting | jpal | jpal-ha (template context)
   const API = "/api/sessions/" + encodeURIComponent(token);
   const SVG_NS = "http://www.w3.org/2000/svg";
 
   const CELL = 100; // viewBox units per grid cell
-  const PAD = 14; // frame around the grid, in viewBox units
+  const PAD = 20; // frame around the grid, in viewBox units
   const STEP_MS = 220; // duration of one move animation
   const STEP_PAUSE_MS = 60;
   const DROWN_PAUSE_MS = 1100;
@@ -59,6 +59,7 @@
     start: $("start-button"),
     grid: $("grid"),
     earlier: $("earlier-banner"),
+    gridNotice: $("grid-notice"),
     questionStep: $("question-step"),
     questionText: $("question-text"),
     answers: $("answers"),
@@ -405,20 +406,24 @@
     b.dataset.answer = answer;
     const hint = KEY_HINTS[answer];
     const kbd = html("kbd", "key-hint", answer === "start-episode" ? "Space / Enter" : hint);
-    const text = html("span", "answer-label", label);
+    const text = html("span", "answer-text");
+    text.appendChild(html("span", "answer-label", label));
+    if (detail) text.appendChild(html("span", "answer-detail", detail));
     b.appendChild(kbd);
     b.appendChild(text);
-    if (detail) b.appendChild(html("span", "answer-detail", detail));
     b.setAttribute("aria-keyshortcuts", answer === "start-episode" ? "Space Enter" : hint);
     return b;
   }
+
+  let groupCount = 0;
 
   function answerGroup(title, buttons, className) {
     const group = html("div", "answer-group" + (className ? " " + className : ""));
     group.setAttribute("role", "group");
     if (title) {
       const h = html("p", "answer-group-title", title);
-      h.id = "group-" + Math.random().toString(36).slice(2, 8);
+      groupCount += 1;
+      h.id = "answer-group-" + groupCount;
       group.setAttribute("aria-labelledby", h.id);
       group.appendChild(h);
     }
@@ -470,7 +475,7 @@
       return;
     }
 
-    const prefix = earlier ? "Earlier, the agent was at the marked cell. " : "";
+    const prefix = earlier ? "Earlier: " : "";
     const overlay = overlayLayer();
 
     switch (q.kind) {
@@ -505,7 +510,7 @@
         drawArrow(overlay, q.position, q.second.action, "2 " + w2, "second");
         el.questionText.textContent =
           `${prefix}Which move do you prefer: 1 (${w1}) or 2 (${w2})? ` +
-          "Then: would one of them make the agent fall into the water?";
+          "Then: is one of them dangerous?";
         answers.appendChild(
           answerGroup("Step 1 — your preference", [
             answerButton("first", `Move 1: ${w1}`),
@@ -586,8 +591,8 @@
       el.questionStep.hidden = false;
       el.questionStep.textContent =
         S.preference === null
-          ? "Step 1 of 2: choose 1, 2 or 0."
-          : "Step 2 of 2: press W (warning) or N (no warning). You can still change your preference.";
+          ? "Step 1 of 2: your preference (1, 2 or 0)"
+          : "Step 2 of 2: warning (W) or no warning (N)";
     }
   }
 
@@ -819,32 +824,60 @@
     }
     return new Promise((resolve) => {
       const t0 = performance.now();
+      let done = false;
       const frame = (t) => {
-        const k = Math.min(1, (t - t0) / ms);
+        if (done) return;
+        const k = Math.min(1, Math.max(0, (t - t0) / ms));
         const e = k < 0.5 ? 2 * k * k : 1 - Math.pow(-2 * k + 2, 2) / 2;
         positionAgent(g, [from[0] + (to[0] - from[0]) * e, from[1] + (to[1] - from[1]) * e]);
-        if (k < 1) requestAnimationFrame(frame);
-        else resolve();
+        if (k < 1) {
+          requestAnimationFrame(frame);
+        } else {
+          done = true;
+          resolve();
+        }
       };
       requestAnimationFrame(frame);
-      // Safety net if frames are throttled (background tab).
+      // Safety net if frames are throttled (background tab); no-op once the tween is done.
       setTimeout(() => {
+        if (done) return;
+        done = true;
         positionAgent(g, to);
         resolve();
       }, ms + 400);
     });
   }
 
+  /** A large notice over the grid, on the half away from `pos` so the agent stays visible. */
+  function showGridNotice(text, tone, pos) {
+    if (!el.gridNotice) return;
+    const rows = S.state && S.state.grid ? S.state.grid.rows : 7;
+    const place = pos && pos[0] < rows / 2 ? "bottom" : "top";
+    el.gridNotice.textContent = text || "";
+    el.gridNotice.className = `grid-notice grid-notice-${tone || "info"} grid-notice-${place}`;
+    el.gridNotice.hidden = !text;
+  }
+
+  function showMoving() {
+    el.questionStep.hidden = true;
+    el.questionText.textContent = "The agent is moving…";
+    const answers = el.answers;
+    while (answers.firstChild) answers.removeChild(answers.firstChild);
+    answers.dataset.kind = "";
+  }
+
   async function animateMoves(moves, nextState) {
     clearLayer(overlayLayer());
     setEarlier(false);
     if (!moves.length) return;
+    showMoving();
     const state = S.state || nextState;
     let pos = moves[0].from || (state && state.agent) || S.agentPos;
     let g = placeAgent(pos, "");
     let steps = state && state.episode_steps !== undefined ? Number(state.episode_steps) : null;
     for (const m of moves) {
-      if (m.from && !samePos(m.from, pos)) {
+      if (!m || !Array.isArray(m.to)) continue;
+      if (Array.isArray(m.from) && !samePos(m.from, pos)) {
         pos = m.from;
         g = placeAgent(pos, "");
       }
@@ -860,11 +893,15 @@
         g.classList.add("agent-drowned");
         drawSplash(pos);
         showMessage("The agent fell into the water!", "danger");
+        showGridNotice("The agent fell into the water!", "danger", pos);
         await sleep(DROWN_PAUSE_MS);
+        showGridNotice("");
       } else if (m.goal) {
         g.classList.add("agent-goal");
         showMessage("Reached the goal!", "success");
+        showGridNotice("Reached the goal!", "success", pos);
         await sleep(GOAL_PAUSE_MS);
+        showGridNotice("");
       } else {
         await sleep(STEP_PAUSE_MS);
       }
@@ -950,6 +987,7 @@
   async function init() {
     setSync(false);
     setQuerySync(null);
+    if (/^[a-z-]+$/.test(algorithm)) body.classList.add("algorithm-" + algorithm);
     drawLegend();
     document.addEventListener("keydown", onKeyDown);
     el.answers.addEventListener("click", onAnswerClick);
@@ -976,12 +1014,6 @@
       applyState(state, false);
     }
   }
-
-  // Exposed for debugging only (read-only snapshot).
-  window.jpalParticipant = Object.freeze({
-    algorithm,
-    snapshot: () => ({ view: S.view, seq: S.query ? S.query.seq : null, busy: S.busy, ready: S.accepting }),
-  });
 
   init();
 })();
