@@ -519,7 +519,7 @@
           ], "group-preference")
         );
         answers.appendChild(
-          answerGroup("Step 2 — is one of these moves dangerous?", [
+          answerGroup("Step 2 — is one of them dangerous?", [
             answerButton("warning", "Warning", "a move is dangerous", "btn-warning"),
             answerButton("no-warning", "No warning", "both are safe"),
           ], "group-justification")

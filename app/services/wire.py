@@ -13,6 +13,7 @@ from app.core.queries import (
     JustificationAnswer,
     JustifiedPairAnswer,
     JustifiedPairQuery,
+    Origin,
     PairAnswer,
     PairQuery,
     Preference,
@@ -63,11 +64,13 @@ def query_json(query: Query, seq: int) -> dict[str, Any]:
     if isinstance(query, HypotheticalQuery):
         body["action"] = move_json(query.action)
         body["origin"] = query.origin.value
+        body["after_the_fact"] = query.origin is Origin.ATFQ
         return body
     body["first"] = move_json(query.first)
     body["second"] = move_json(query.second)
     if isinstance(query, ExtraPreferenceQuery):
         body["origin"] = query.origin.value
+        body["after_the_fact"] = query.origin is Origin.ATFQ
     else:
         body["after_the_fact"] = query.after_the_fact
     return body

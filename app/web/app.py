@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 from fastapi import FastAPI, Request
@@ -31,11 +32,16 @@ SECURITY_HEADERS = {
 }
 
 
-class SecurityHeaders(BaseHTTPMiddleware):
+class ResponseHeaders(BaseHTTPMiddleware):
+    """Security headers on every response, and the server's own time as ``Server-Timing``
+    (what benchmarks/answer_latency.py reads)."""
+
     async def dispatch(self, request: Request, call_next: RequestResponseEndpoint) -> Response:
+        started = time.perf_counter()
         response = await call_next(request)
         for name, value in SECURITY_HEADERS.items():
             response.headers.setdefault(name, value)
+        response.headers["Server-Timing"] = f"app;dur={(time.perf_counter() - started) * 1000:.2f}"
         return response
 
 
@@ -60,7 +66,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app = FastAPI(title="JPAL-HA Lab", version="0.1.0")
     app.state.settings = settings
     app.state.manager = manager
-    app.add_middleware(SecurityHeaders)
+    app.add_middleware(ResponseHeaders)
     app.add_exception_handler(RequestValidationError, _one_line_validation_error)
     app.add_exception_handler(SessionError, _domain_error)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")

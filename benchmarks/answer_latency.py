@@ -1,0 +1,126 @@
+"""Server time from answer received to next query ready, for JPAL-HA sessions on `jpal serve`.
+
+    .venv/bin/python benchmarks/answer_latency.py [--sessions 4] [--concurrency 1,4]
+
+Starts a real `jpal serve` (SQLite file in a temporary directory) and plays whole JPAL-HA
+sessions with the participant bot, `--concurrency` of them at a time. For every accepted answer
+it records the server's own time for the request (the Server-Timing header: the answer is
+validated, the agent trained, everything committed, and the next query built) and the round
+trip seen by the client. Prints p50 / p95 / p99 / max per concurrency level.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+import httpx
+import numpy as np
+
+from app.services.bot import play
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class TimingClient(httpx.Client):
+    """An httpx client that records (server ms, round-trip ms) of every answer POST."""
+
+    def __init__(self, *args: object, samples: list[tuple[float, float]], **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        self.samples = samples
+
+    def post(self, url: str, **kwargs: object) -> httpx.Response:  # type: ignore[override]
+        started = time.perf_counter()
+        response = super().post(url, **kwargs)  # type: ignore[arg-type]
+        round_trip = (time.perf_counter() - started) * 1000
+        server = float(response.headers["server-timing"].split("dur=")[1])
+        self.samples.append((server, round_trip))
+        return response
+
+
+def run_level(base_url: str, env: dict[str, str], sessions: int, concurrency: int) -> list[tuple[float, float]]:
+    links = [
+        subprocess.run(
+            [sys.executable, "-m", "app.cli", "link", "--algorithm", "jpal-ha", "--study", "latency"],
+            env=env,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+        for _ in range(sessions)
+    ]
+    samples: list[tuple[float, float]] = []
+    lock = threading.Lock()
+
+    def worker(chunk: list[str]) -> None:
+        local: list[tuple[float, float]] = []
+        with TimingClient(base_url=base_url, timeout=60, samples=local) as client:
+            for link in chunk:
+                play(link, client=client)
+        with lock:
+            samples.extend(local)
+
+    chunks = [links[i::concurrency] for i in range(concurrency)]
+    threads = [threading.Thread(target=worker, args=(chunk,)) for chunk in chunks if chunk]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    return samples
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sessions", type=int, default=4, help="sessions per concurrency level")
+    parser.add_argument("--concurrency", default="1,4", help="comma-separated numbers of simultaneous bots")
+    args = parser.parse_args()
+    levels = [int(x) for x in args.concurrency.split(",")]
+    with tempfile.TemporaryDirectory() as data_dir:
+        port = free_port()
+        env = {**os.environ, "JPAL_DATA_DIR": data_dir, "JPAL_BASE_URL": f"http://127.0.0.1:{port}"}
+        env.pop("JPAL_DATABASE_URL", None)
+        server = subprocess.Popen(
+            [sys.executable, "-m", "app.cli", "serve", "--port", str(port)],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        base_url = f"http://127.0.0.1:{port}"
+        try:
+            for _ in range(300):
+                try:
+                    if httpx.get(f"{base_url}/health").status_code == 200:
+                        break
+                except httpx.HTTPError:
+                    time.sleep(0.1)
+            header = ["bots", "answers", "server p50", "p95", "p99", "max", "round-trip p50", "p95"]
+            widths = [4, 8, 11, 8, 8, 8, 15, 8]
+            print(" ".join(f"{h:>{w}}" for h, w in zip(header, widths, strict=True)), " (ms)")
+            for concurrency in levels:
+                samples = np.array(run_level(base_url, env, args.sessions, concurrency))
+                server_ms, round_trip = samples[:, 0], samples[:, 1]
+                values = [
+                    *np.percentile(server_ms, [50, 95, 99]),
+                    server_ms.max(),
+                    *np.percentile(round_trip, [50, 95]),
+                ]
+                cells = [f"{concurrency:>4}", f"{len(samples):>8}"]
+                cells += [f"{v:>{w}.1f}" for v, w in zip(values, widths[2:], strict=True)]
+                print(" ".join(cells), flush=True)
+        finally:
+            server.terminate()
+            server.wait(timeout=10)
+
+
+if __name__ == "__main__":
+    main()
