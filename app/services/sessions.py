@@ -191,7 +191,7 @@ class SessionManager:
             )
             agent = new_agent(participant_session)
             assert agent.pending is not None
-            repository.append_events(db, participant_session, [_served(agent.pending, 0)])
+            repository.append_events(db, participant_session, [_served(agent.pending, 0, agent.grid)])
             session_id = participant_session.id
         return token, session_id
 
@@ -287,7 +287,7 @@ class SessionManager:
                     log.append(("finished", index, _final_counters(agent)))
                 else:
                     stored.status = "running"
-                    log.append(_served(agent.pending, index + 1))
+                    log.append(_served(agent.pending, index + 1, agent.grid))
                 repository.append_events(db, stored, log)
                 db.flush()
                 participant_session = stored
@@ -375,8 +375,10 @@ def _submitted_key(submission: AnswerSubmission, kind: str) -> tuple[str, str | 
     return (submission.kind, preference, warning)
 
 
-def _served(query: Query, index: int) -> tuple[str, int | None, dict[str, object]]:
+def _served(query: Query, index: int, grid: GridMap) -> tuple[str, int | None, dict[str, object]]:
     payload = query_json(query, index)
+    if not isinstance(query, EpisodeGate):
+        payload["board"] = grid.render(query.position).split("\n")  # the state as the human saw it
     payload["served_at"] = utc_now().isoformat()
     return ("query_served", index, payload)
 
