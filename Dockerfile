@@ -1,14 +1,20 @@
-# Slim image of JPAL-HA Lab. Until the web app exists it runs the simulation CLI:
-#   docker build -t jpal-ha-lab . && docker run --rm jpal-ha-lab simulate --algorithm jpal-ha --trials 10
+# Slim image of JPAL-HA Lab: `jpal serve` on port 8000, its SQLite database in the volume /data.
+#   docker build -t jpal-ha-lab . && docker run -p 8000:8000 -v jpal-data:/data jpal-ha-lab
 # PyPI's torch wheel for Linux is the large CUDA build; to get the CPU-only build, pass the index
 # that serves it: docker build --build-arg PIP_EXTRA_INDEX_URL=<cpu wheel index> .
 FROM python:3.11-slim
 ARG PIP_EXTRA_INDEX_URL=""
-ENV PIP_EXTRA_INDEX_URL=${PIP_EXTRA_INDEX_URL} PIP_NO_CACHE_DIR=1
+ENV PIP_EXTRA_INDEX_URL=${PIP_EXTRA_INDEX_URL} PIP_NO_CACHE_DIR=1 JPAL_DATA_DIR=/data
 WORKDIR /srv/jpal
-COPY pyproject.toml README.md ./
+COPY pyproject.toml README.md alembic.ini ./
 COPY app ./app
-RUN pip install . && useradd --create-home jpal
+COPY migrations ./migrations
+COPY templates ./templates
+COPY static ./static
+# editable: the app finds migrations/, templates/ and static/ next to its package
+RUN pip install -e . && useradd --create-home jpal && mkdir -p /data && chown jpal /data
 USER jpal
+VOLUME /data
+EXPOSE 8000
 ENTRYPOINT ["jpal"]
-CMD ["--help"]
+CMD ["serve", "--host", "0.0.0.0", "--port", "8000"]
