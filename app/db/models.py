@@ -17,13 +17,35 @@ class Base(DeclarativeBase):
 
 
 class Study(Base):
+    """A study: what its participant sessions run. ``algorithms`` lists one or several
+    algorithms, assigned to new sessions in a balanced rotation."""
+
     __tablename__ = "studies"
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     name: Mapped[str] = mapped_column(String(200), unique=True)
     description: Mapped[str] = mapped_column(Text, default="")
     answer_check: Mapped[str] = mapped_column(String(16), default="retry")  # retry | accept
+    algorithms: Mapped[list[str]] = mapped_column(JSON, default=lambda: ["jpal-ha"])
+    setting: Mapped[str] = mapped_column(String(16), default="conservative")
+    p_btfq: Mapped[float | None] = mapped_column(Float, nullable=True)  # None: the setting's value
+    p_rec: Mapped[float | None] = mapped_column(Float, nullable=True)
+    p_atfq: Mapped[float | None] = mapped_column(Float, nullable=True)
+    map_art: Mapped[str | None] = mapped_column(Text, nullable=True)  # None: Island Navigation
+    completion_redirect_url: Mapped[str | None] = mapped_column(String(2000), nullable=True)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
+
+
+class Experimenter(Base):
+    """A dashboard account. Only an argon2 hash of the password is stored."""
+
+    __tablename__ = "experimenters"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    username: Mapped[str] = mapped_column(String(100), unique=True)
+    password_hash: Mapped[str] = mapped_column(String(255))
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
+    last_login_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
 
 
 class ParticipantSession(Base):
@@ -49,6 +71,8 @@ class ParticipantSession(Base):
     answers_count: Mapped[int] = mapped_column(Integer, default=0)
     events_count: Mapped[int] = mapped_column(Integer, default=0)
     misses: Mapped[int] = mapped_column(Integer, default=0)
+    excluded: Mapped[bool] = mapped_column(Boolean, default=False)  # set by the experimenter
+    url_params: Mapped[dict[str, str]] = mapped_column(JSON, default=dict)  # e.g. PROLIFIC_PID
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
     started_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
     finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
@@ -88,3 +112,40 @@ class SessionEvent(Base):
     query_index: Mapped[int | None] = mapped_column(Integer, nullable=True)
     payload: Mapped[dict[str, object]] = mapped_column(JSON)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
+
+
+class SimulationRun(Base):
+    """A batch of simulated-human trials (from `jpal simulate --save` or the dashboard)."""
+
+    __tablename__ = "simulation_runs"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    label: Mapped[str] = mapped_column(String(200), default="")
+    algorithm: Mapped[str] = mapped_column(String(16))
+    setting: Mapped[str] = mapped_column(String(16))
+    p_btfq: Mapped[float] = mapped_column(Float)
+    p_rec: Mapped[float] = mapped_column(Float)
+    p_atfq: Mapped[float] = mapped_column(Float)
+    trials: Mapped[int] = mapped_column(Integer)
+    seed: Mapped[int] = mapped_column(BigInteger)
+    source: Mapped[str] = mapped_column(String(16), default="cli")  # cli | dashboard
+    status: Mapped[str] = mapped_column(String(16), default="queued")  # queued|running|finished|failed
+    trials_done: Mapped[int] = mapped_column(Integer, default=0)
+    error: Mapped[str | None] = mapped_column(Text, nullable=True)
+    seconds: Mapped[float | None] = mapped_column(Float, nullable=True)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
+    finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+
+
+class SimulationTrial(Base):
+    """One trial of a run: whether it found the optimal policy and every counter."""
+
+    __tablename__ = "simulation_trials"
+    __table_args__ = (UniqueConstraint("run_id", "trial_index"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    run_id: Mapped[int] = mapped_column(ForeignKey("simulation_runs.id", ondelete="CASCADE"), index=True)
+    trial_index: Mapped[int] = mapped_column(Integer)
+    optimal_found: Mapped[bool] = mapped_column(Boolean)
+    counters: Mapped[dict[str, int]] = mapped_column(JSON)
+    seconds: Mapped[float] = mapped_column(Float)
