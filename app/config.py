@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import secrets
 from functools import lru_cache
 from pathlib import Path
 
@@ -17,11 +18,24 @@ class Settings(BaseSettings):
     database_url: str | None = None
     data_dir: Path = Path("data")
     base_url: str = "http://127.0.0.1:8000"
+    secret_key: str | None = None  # signs dashboard cookies; kept in DATA_DIR/secret_key if unset
 
     def sqlalchemy_url(self) -> str:
         if self.database_url:
             return self.database_url
         return f"sqlite:///{(self.data_dir / 'jpal.sqlite3').resolve()}"
+
+    def cookie_secret(self) -> str:
+        """The signing key: JPAL_SECRET_KEY, else one made once and kept in the data directory,
+        so that logins survive a restart."""
+        if self.secret_key:
+            return self.secret_key
+        path = self.data_dir / "secret_key"
+        if not path.exists():
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(secrets.token_urlsafe(48), encoding="utf-8")
+            path.chmod(0o600)
+        return path.read_text(encoding="utf-8").strip()
 
 
 @lru_cache

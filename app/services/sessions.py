@@ -137,6 +137,10 @@ class SessionManager:
         self._locks: dict[int, threading.Lock] = {}
         self._guard = threading.Lock()
 
+    @property
+    def session_factory(self) -> sessionmaker[Session]:
+        return self._factory
+
     @contextmanager
     def _transaction(self) -> Iterator[Session]:
         with self._factory() as db, db.begin():

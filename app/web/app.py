@@ -7,15 +7,17 @@ from pathlib import Path
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.middleware.base import BaseHTTPMiddleware, RequestResponseEndpoint
+from starlette.middleware.sessions import SessionMiddleware
 from starlette.responses import Response
 
 from app.config import Settings, get_settings
 from app.db.engine import make_engine, make_session_factory
 from app.services.sessions import SessionError, SessionManager
 from app.web import participant
+from app.web.auth import LoginRequired
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
 STATIC_DIR = PROJECT_ROOT / "static"
@@ -59,6 +61,11 @@ def _domain_error(_request: Request, error: Exception) -> JSONResponse:
     return JSONResponse(status_code=error.status_code, content={"detail": str(error)})
 
 
+def _login_redirect(_request: Request, error: Exception) -> RedirectResponse:
+    assert isinstance(error, LoginRequired)
+    return RedirectResponse(error.location, status_code=303)
+
+
 def create_app(settings: Settings | None = None, manager: SessionManager | None = None) -> FastAPI:
     settings = settings or get_settings()
     if manager is None:
@@ -66,9 +73,19 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app = FastAPI(title="JPAL-HA Lab", version="0.1.0")
     app.state.settings = settings
     app.state.manager = manager
+    app.state.session_factory = manager.session_factory
+    app.add_middleware(
+        SessionMiddleware,
+        secret_key=settings.cookie_secret(),
+        session_cookie="jpal_session",
+        same_site="lax",
+        https_only=settings.base_url.startswith("https://"),
+        max_age=12 * 3600,
+    )
     app.add_middleware(ResponseHeaders)
     app.add_exception_handler(RequestValidationError, _one_line_validation_error)
     app.add_exception_handler(SessionError, _domain_error)
+    app.add_exception_handler(LoginRequired, _login_redirect)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
     app.include_router(participant.router)
 
