@@ -2,10 +2,12 @@ import pytest
 import torch
 from sqlalchemy import func, select
 
+from app.core.oracle import SimulatedHuman
 from app.db.engine import make_engine, make_session_factory
 from app.db.models import ParticipantSession, SessionAnswer, SessionEvent
-from app.services.bot import play
+from app.services.bot import play, query_from_json
 from app.services.sessions import RETRY_MESSAGE, SessionManager, hash_token
+from app.services.wire import answer_to_wire
 
 
 def gate_answer(seq: int = 0) -> dict:
@@ -76,10 +78,6 @@ def test_a_repeated_identical_answer_gets_the_same_response_without_training_aga
     pending = client.get(f"/api/sessions/{token}").json()["query"]
     body = {"seq": pending["seq"], "kind": "justified_pair", "preference": "none", "warning": False, "response_ms": 40}
     # make it the simulated human's answer so that retry mode accepts it
-    from app.core.oracle import SimulatedHuman
-    from app.services.bot import query_from_json
-    from app.services.wire import answer_to_wire
-
     body["preference"], body["warning"] = answer_to_wire(SimulatedHuman().answer(query_from_json(pending)))
     first = client.post(f"/api/sessions/{token}/answers", json=body)
     session_id = next(iter(manager._live))
@@ -94,8 +92,6 @@ def test_a_repeated_identical_answer_gets_the_same_response_without_training_aga
 def test_retry_mode_refuses_a_wrong_answer_and_counts_a_miss(client, token, manager):
     client.post(f"/api/sessions/{token}/answers", json=gate_answer(0))
     pending = client.get(f"/api/sessions/{token}").json()["query"]
-    from app.core.oracle import SimulatedHuman
-    from app.services.bot import query_from_json
 
     right = SimulatedHuman().answer(query_from_json(pending))
     wrong = {"seq": 1, "kind": "justified_pair", "preference": "first", "warning": not right.warning, "response_ms": 12}
@@ -111,8 +107,6 @@ def test_accept_mode_uses_a_wrong_answer_and_logs_the_disagreement(client, manag
     token = manager.create_session(algorithm="jpal", seed=7, answer_check="accept")[0]
     client.post(f"/api/sessions/{token}/answers", json=gate_answer(0))
     pending = client.get(f"/api/sessions/{token}").json()["query"]
-    from app.core.oracle import SimulatedHuman
-    from app.services.bot import query_from_json
 
     right = SimulatedHuman().answer(query_from_json(pending))
     wrong = {"seq": 1, "kind": "justified_pair", "preference": "first", "warning": not right.warning, "response_ms": 12}
