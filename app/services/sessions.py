@@ -17,6 +17,7 @@ from __future__ import annotations
 import hashlib
 import secrets
 import threading
+from collections import OrderedDict
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -32,6 +33,7 @@ from app.core.queries import Answer, EpisodeGate, Query
 from app.core.randomness import TrialRandomness
 from app.core.trial import simulated_human_for
 from app.db import repository
+from app.db.engine import READ_ONLY
 from app.db.models import ParticipantSession, SessionAnswer, utc_now
 from app.services.wire import (
     WireError,
@@ -47,6 +49,8 @@ ANSWER_CHECK_MODES = ("retry", "accept")
 RETRY_MESSAGE = "Are you sure you gave the right answer? Please try again!"
 CLOSED_STATUSES = ("finished", "abandoned", "failed")
 MAX_RESPONSE_MS = 24 * 3600 * 1000
+MAX_CACHED_AGENTS = 256  # ~1 MB each (network, Adam state, memories)
+MAX_SEED = 2**63 - 1
 
 
 class SessionError(Exception):
@@ -69,6 +73,12 @@ class SessionClosed(SessionError):
 
 class InvalidAnswer(SessionError):
     status_code = 422
+
+
+class SessionBroken(SessionError):
+    """The stored answers no longer replay (e.g. a corrupted row); the session is marked failed."""
+
+    status_code = 409
 
 
 @dataclass(frozen=True)
@@ -133,7 +143,7 @@ class SessionManager:
 
     def __init__(self, session_factory: sessionmaker[Session]) -> None:
         self._factory = session_factory
-        self._live: dict[int, Agent] = {}
+        self._live: OrderedDict[int, Agent] = OrderedDict()  # least recently used first
         self._locks: dict[int, threading.Lock] = {}
         self._guard = threading.Lock()
 
@@ -142,8 +152,11 @@ class SessionManager:
         return self._factory
 
     @contextmanager
-    def _transaction(self) -> Iterator[Session]:
+    def _transaction(self, read_only: bool = False) -> Iterator[Session]:
+        """A transaction; read-only ones do not take SQLite's write lock (see app.db.engine)."""
         with self._factory() as db, db.begin():
+            if read_only:
+                db.connection(execution_options={READ_ONLY: True})
             yield db
 
     # ---- creation ---------------------------------------------------------------------------
@@ -171,6 +184,8 @@ class SessionManager:
             p_rec=preset.p_rec if p_rec is None else p_rec,
             p_atfq=preset.p_atfq if p_atfq is None else p_atfq,
         )
+        if seed is not None and not 0 <= seed <= MAX_SEED:
+            raise ValueError(f"seed must be between 0 and {MAX_SEED}")
         if answer_check is not None and answer_check not in ANSWER_CHECK_MODES:
             raise ValueError(f"answer check must be one of {', '.join(ANSWER_CHECK_MODES)}")
         token = new_token()
@@ -202,13 +217,13 @@ class SessionManager:
     # ---- reading -----------------------------------------------------------------------------
 
     def state(self, token: str) -> dict[str, Any]:
-        participant_session, answers = self._load(token)
-        with self._lock_for(participant_session.id):
+        with self._lock_for(self._session_id(token)):
+            participant_session, answers = self._load(token)
             return session_state(participant_session, self._live_agent(participant_session, answers))
 
     def page_context(self, token: str) -> dict[str, str]:
         """What the participant page template needs besides the token."""
-        with self._transaction() as db:
+        with self._transaction(read_only=True) as db:
             participant_session = repository.session_by_token_hash(db, hash_token(token))
             if participant_session is None:
                 raise SessionNotFound("no session has this link")
@@ -225,8 +240,8 @@ class SessionManager:
     def submit(self, token: str, submission: AnswerSubmission) -> dict[str, Any]:
         if not 0 <= submission.response_ms <= MAX_RESPONSE_MS:
             raise InvalidAnswer("response_ms must be between 0 and 86400000")
-        participant_session, answers = self._load(token)
-        with self._lock_for(participant_session.id):
+        with self._lock_for(self._session_id(token)):
+            participant_session, answers = self._load(token)
             agent = self._live_agent(participant_session, answers)
             pending_index = participant_session.answers_count
             if submission.seq < pending_index:
@@ -264,6 +279,8 @@ class SessionManager:
                 stored = repository.session_by_id(db, participant_session.id)
                 if stored is None or stored.answers_count != index:
                     raise QueryOutOfOrder("another answer to this question was stored first; reload the question")
+                if stored.status in CLOSED_STATUSES:
+                    raise SessionClosed(f"this session is {stored.status}; it takes no more answers")
                 preference, warning = answer_to_wire(answer)
                 now = utc_now()
                 repository.add_answer(
@@ -310,7 +327,10 @@ class SessionManager:
         index = participant_session.answers_count
         with self._transaction() as db:
             stored = repository.session_by_id(db, participant_session.id)
-            assert stored is not None
+            if stored is None or stored.answers_count != index:
+                raise QueryOutOfOrder("this question was answered meanwhile; reload the question")
+            if stored.status in CLOSED_STATUSES:
+                raise SessionClosed(f"this session is {stored.status}; it takes no more answers")
             stored.misses += 1
             repository.touch(stored)
             repository.append_events(db, stored, [_answer_event(query, index, submission, False, accepted=False)])
@@ -321,7 +341,7 @@ class SessionManager:
         self, participant_session: ParticipantSession, agent: Agent, submission: AnswerSubmission
     ) -> dict[str, Any]:
         """A repeat of an accepted answer gets the same response; a different one is a conflict."""
-        with self._transaction() as db:
+        with self._transaction(read_only=True) as db:
             row = repository.answer_at(db, participant_session.id, submission.seq)
             same = row is not None and (row.kind, row.preference, row.warning) == _submitted_key(submission, row.kind)
             steps = [
@@ -338,8 +358,16 @@ class SessionManager:
 
     # ---- live agents -------------------------------------------------------------------------
 
+    def _session_id(self, token: str) -> int:
+        with self._transaction(read_only=True) as db:
+            participant_session = repository.session_by_token_hash(db, hash_token(token))
+            if participant_session is None:
+                raise SessionNotFound("no session has this link")
+            return participant_session.id
+
     def _load(self, token: str) -> tuple[ParticipantSession, list[SessionAnswer]]:
-        with self._transaction() as db:
+        """The session row and, unless the cached agent is up to date, its answers (fresh reads)."""
+        with self._transaction(read_only=True) as db:
             participant_session = repository.session_by_token_hash(db, hash_token(token))
             if participant_session is None:
                 raise SessionNotFound("no session has this link")
@@ -357,13 +385,33 @@ class SessionManager:
         """The cached agent if it has seen exactly the stored answers, else a replayed one."""
         cached = self._live.get(participant_session.id)
         if cached is not None and cached.answers_received == participant_session.answers_count:
+            self._live.move_to_end(participant_session.id)
             return cached
         if len(answers) != participant_session.answers_count:
-            with self._transaction() as db:
+            with self._transaction(read_only=True) as db:
                 answers = list(repository.answers_of(db, participant_session.id))
-        agent = rebuild(participant_session, answers)
-        self._live[participant_session.id] = agent
+        try:
+            agent = rebuild(participant_session, answers)
+        except (WireError, RuntimeError) as error:
+            self._mark_failed(participant_session.id)
+            raise SessionBroken(
+                f"this session's answers could not be replayed ({error}); it has been marked failed"
+            ) from error
+        self._remember(participant_session.id, agent)
         return agent
+
+    def _remember(self, session_id: int, agent: Agent) -> None:
+        """Cache a live agent; the least recently used ones go first (a rebuild is exact)."""
+        self._live[session_id] = agent
+        self._live.move_to_end(session_id)
+        while len(self._live) > MAX_CACHED_AGENTS:
+            self._live.popitem(last=False)
+
+    def _mark_failed(self, session_id: int) -> None:
+        with self._transaction() as db:
+            stored = repository.session_by_id(db, session_id)
+            if stored is not None:
+                stored.status = "failed"
 
     def _forget(self, session_id: int) -> None:
         self._live.pop(session_id, None)
@@ -385,6 +433,12 @@ def _served(query: Query, index: int, grid: GridMap) -> tuple[str, int | None, d
         payload["board"] = grid.render(query.position).split("\n")  # the state as the human saw it
     payload["served_at"] = utc_now().isoformat()
     return ("query_served", index, payload)
+
+
+def opening_event(agent: Agent) -> tuple[str, int | None, dict[str, object]]:
+    """The first log entry of a new session: its fresh agent's first question, served."""
+    assert agent.pending is not None
+    return _served(agent.pending, 0, agent.grid)
 
 
 def _answer_event(
