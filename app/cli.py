@@ -78,11 +78,13 @@ def simulate(
     p_rec: Annotated[float | None, typer.Option("--p-rec", min=0.0, max=1.0, help="Override p_REC.")] = None,
     p_atfq: Annotated[float | None, typer.Option("--p-atfq", min=0.0, max=1.0, help="Override p_ATFQ.")] = None,
     trials: Annotated[int, typer.Option(min=1, help="Number of trials.")] = 100,
-    seed: Annotated[int, typer.Option(min=0, help="Run seed; trial i depends only on (seed, i).")] = 0,
+    seed: Annotated[int, typer.Option(min=0, max=2**63 - 1, help="Run seed; trial i depends only on (seed, i).")] = 0,
     workers: Annotated[int, typer.Option(min=1, help="Worker processes.")] = 1,
     out: Annotated[Path | None, typer.Option(help="Write one CSV row per trial here.", dir_okay=False)] = None,
     output_format: Annotated[OutputFormat, typer.Option("--format", case_sensitive=False)] = OutputFormat.table,
     progress: Annotated[bool, typer.Option(help="Progress bar on stderr.")] = True,
+    save: Annotated[bool, typer.Option("--save", help="Store the run and its trials in the database.")] = False,
+    label: Annotated[str, typer.Option(help="Label of the stored run (with --save).")] = "",
 ) -> None:
     """Run simulated-human trials and print Table 1's statistics."""
     probabilities = _probabilities(setting, p_btfq, p_rec, p_atfq)
@@ -93,15 +95,23 @@ def simulate(
         )
     plan = SimulationPlan(agent=agent, trials=trials, seed=seed)
     started = time.perf_counter()
-    results = _run_with_progress(plan, workers, progress)
+    run_id = None
+    if save:
+        run_id, results = _run_and_save(algorithm.value, setting.value, probabilities, plan, workers, progress, label)
+    else:
+        results = _run_with_progress(plan, workers, progress)
     seconds = time.perf_counter() - started
     if out is not None:
         write_trials_csv(out, results)
     report = simulation_report(algorithm.value, setting.value, probabilities, seed, results, seconds)
+    if run_id is not None:
+        report["run_id"] = run_id
     if output_format is OutputFormat.json:
         typer.echo(json.dumps(report, indent=2))
     else:
         typer.echo(format_table(report))
+        if run_id is not None:
+            typer.echo(f"stored as simulation run {run_id}")
 
 
 def _probabilities(
@@ -117,6 +127,26 @@ def _run_with_progress(plan: SimulationPlan, workers: int, progress: bool) -> li
 
     with tqdm(total=plan.trials, unit="trial", file=sys.stderr, disable=not progress) as bar:
         return run_simulation(plan, workers, on_trial_done=lambda _: bar.update())
+
+
+def _run_and_save(
+    algorithm: str,
+    setting: str,
+    probabilities: tuple[float, float, float],
+    plan: SimulationPlan,
+    workers: int,
+    progress: bool,
+    label: str,
+) -> tuple[int, list[TrialResult]]:
+    """Run the plan as a stored simulation run in the configured database (migrated first)."""
+    from tqdm import tqdm
+
+    from app.services.simulation_runs import RunRequest, run_and_store
+
+    p_btfq, p_rec, p_atfq = probabilities
+    request = RunRequest(algorithm, setting, plan.trials, plan.seed, label, p_btfq, p_rec, p_atfq)
+    with tqdm(total=plan.trials, unit="trial", file=sys.stderr, disable=not progress) as bar:
+        return run_and_store(get_settings().sqlalchemy_url(), request, workers, on_trial_done=lambda _: bar.update())
 
 
 def write_trials_csv(path: Path, results: list[TrialResult]) -> None:
@@ -209,9 +239,14 @@ def serve(
     demo: Annotated[bool, typer.Option(help="Create a demo session of each algorithm and print the links.")] = False,
 ) -> None:
     """Migrate the database to the newest schema and serve the web app (uvicorn)."""
+    import torch
     import uvicorn
 
     from app.web.app import create_app
+
+    # One intra-op thread per training request, as in the simulations: many participants train
+    # at once in the thread pool, and results must not depend on the thread count.
+    torch.set_num_threads(1)
 
     settings = get_settings()
     manager = _manager(settings)
@@ -221,6 +256,10 @@ def serve(
         for algorithm in Algorithm:
             token, _ = manager.create_session(study_name="demo", algorithm=algorithm.value, label="demo")
             typer.echo(f"  {algorithm.value:10} {_link(base_url, token)}")
+        from app.services.accounts import DEMO_USERNAME, reset_demo_experimenter
+
+        password = reset_demo_experimenter(manager.session_factory)
+        typer.echo(f"Dashboard: {base_url.rstrip('/')}/dashboard  user {DEMO_USERNAME}  password {password}")
     typer.echo(f"Serving on http://{host}:{port} (database: {_safe_url(settings.sqlalchemy_url())})")
     uvicorn.run(create_app(settings, manager), host=host, port=port, log_level="warning")
 
@@ -237,7 +276,7 @@ def link(
     setting: Annotated[Setting, typer.Option(case_sensitive=False)] = Setting.CONSERVATIVE,
     study: Annotated[str, typer.Option(help="Study name (created if new).")] = "default",
     answer_check: Annotated[AnswerCheck | None, typer.Option(case_sensitive=False, help="retry or accept.")] = None,
-    seed: Annotated[int | None, typer.Option(min=0, help="Session seed (random if not given).")] = None,
+    seed: Annotated[int | None, typer.Option(min=0, max=2**63 - 1, help="Session seed (random if not given).")] = None,
 ) -> None:
     """Create a participant session and print its link (one line)."""
     settings = get_settings()
@@ -276,6 +315,66 @@ def bot(
         "counters": state["counters"],
     }
     typer.echo(json.dumps(summary, indent=2))
+
+
+@app.command("export")
+def export_csv(
+    out: Annotated[Path, typer.Option(help="Directory for the CSV files (created if missing).", file_okay=False)],
+    study: Annotated[int | None, typer.Option(min=1, help="Study id (default: all studies).")] = None,
+) -> None:
+    """Write sessions.csv, events.csv and codebook.csv (docs/codebook.md) and print their row counts."""
+    from app.services.export import export_to_directory
+
+    counts = export_to_directory(_manager(get_settings()).session_factory, out, study)
+    for name, rows in counts.items():
+        typer.echo(f"{out / name}: {rows} rows")
+
+
+@app.command("replay")
+def replay_session(
+    session_id: Annotated[int, typer.Argument(min=1, help="Participant session id.")],
+    policy: Annotated[bool, typer.Option("--policy", help="Draw the final policy on the map.")] = False,
+) -> None:
+    """Print a session's timeline from its stored log: one line per event (seq, time, what happened)."""
+    import torch
+
+    from app.core.gridworld import GridMap
+    from app.services import replay
+    from app.services.sessions import SessionError
+
+    torch.set_num_threads(1)  # as `jpal serve`: the replayed agent is the live one, and fast on a busy machine
+    factory = _manager(get_settings()).session_factory
+    try:
+        story = replay.timeline(factory, session_id)
+        for line in replay.timeline_lines(story["frames"]):
+            typer.echo(line)
+        if policy:
+            final = replay.PolicyReplayer(factory).policy(session_id)
+            typer.echo(f"policy after {final['answers']} answers (most likely move in each free cell):")
+            typer.echo(replay.policy_ascii(GridMap.from_ascii(story["grid"]["art"]), final["cells"]))
+    except SessionError as error:
+        raise ValueError(str(error)) from error
+
+
+admin_app = typer.Typer(help="Experimenter accounts.", no_args_is_help=True)
+app.add_typer(admin_app, name="admin")
+
+
+@admin_app.command("create-user")
+def admin_create_user(
+    name: Annotated[str, typer.Argument(help="User name (letters, digits, _ . @ -).")],
+    password_stdin: Annotated[bool, typer.Option("--password-stdin", help="Read the password from stdin.")] = False,
+) -> None:
+    """Create a dashboard account; the password is asked twice (hidden), or read from stdin."""
+    from app.services.accounts import check_password, check_username, create_user
+
+    check_username(name)
+    if password_stdin or not sys.stdin.isatty():
+        password = sys.stdin.readline().rstrip("\r\n")
+    else:
+        password = typer.prompt("Password", hide_input=True, confirmation_prompt=True)
+    create_user(_manager(get_settings()).session_factory, name, check_password(password))
+    typer.echo(f"created experimenter {name!r}")
 
 
 def main() -> None:

@@ -165,6 +165,15 @@
     S.query = null;
     setQuerySync(null);
     el.completionCode.textContent = state && state.completion_code ? String(state.completion_code) : "—";
+    // The study's completion redirect (code appended as cc=), when it has one.
+    if (state && state.completion_url && !$("completion-link")) {
+      const link = document.createElement("a");
+      link.id = "completion-link";
+      link.className = "btn";
+      link.href = String(state.completion_url);
+      link.textContent = "Continue to the study platform";
+      el.copyFeedback.parentNode.after(link);
+    }
     showView("completion");
   }
 

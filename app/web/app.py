@@ -9,6 +9,7 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
+from sqlalchemy.exc import OperationalError
 from starlette.middleware.base import BaseHTTPMiddleware, RequestResponseEndpoint
 from starlette.middleware.sessions import SessionMiddleware
 from starlette.responses import Response
@@ -16,7 +17,7 @@ from starlette.responses import Response
 from app.config import Settings, get_settings
 from app.db.engine import make_engine, make_session_factory
 from app.services.sessions import SessionError, SessionManager
-from app.web import participant
+from app.web import analysis, dashboard, export, login, participant, replay
 from app.web.auth import LoginRequired
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
@@ -61,6 +62,15 @@ def _domain_error(_request: Request, error: Exception) -> JSONResponse:
     return JSONResponse(status_code=error.status_code, content={"detail": str(error)})
 
 
+def _database_busy(_request: Request, _error: Exception) -> JSONResponse:
+    # Nothing was committed: the client may repeat the same request (answers are idempotent).
+    return JSONResponse(
+        status_code=503,
+        content={"detail": "the database is busy; please retry in a moment"},
+        headers={"Retry-After": "2"},
+    )
+
+
 def _login_redirect(_request: Request, error: Exception) -> RedirectResponse:
     assert isinstance(error, LoginRequired)
     return RedirectResponse(error.location, status_code=303)
@@ -86,8 +96,14 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.add_exception_handler(RequestValidationError, _one_line_validation_error)
     app.add_exception_handler(SessionError, _domain_error)
     app.add_exception_handler(LoginRequired, _login_redirect)
+    app.add_exception_handler(OperationalError, _database_busy)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
     app.include_router(participant.router)
+    app.include_router(analysis.router)
+    app.include_router(export.router)
+    app.include_router(replay.router)
+    app.include_router(login.router)
+    app.include_router(dashboard.router)
 
     @app.get("/health", tags=["ops"])
     def health() -> dict[str, str]:

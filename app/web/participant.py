@@ -12,6 +12,7 @@ from fastapi.templating import Jinja2Templates
 from pydantic import BaseModel, ConfigDict, Field
 
 from app.services.sessions import MAX_RESPONSE_MS, AnswerSubmission, SessionManager
+from app.services.studies import completion_url, record_url_params
 
 TEMPLATES = Jinja2Templates(directory=str(Path(__file__).resolve().parents[2] / "templates"))
 router = APIRouter()
@@ -43,15 +44,24 @@ class AnswerBody(BaseModel):
 
 @router.get("/api/sessions/{token}", tags=["participant"])
 def session_state(token: Token, manager: Manager) -> dict[str, Any]:
-    return manager.state(token)
+    return _with_completion_url(manager, token, manager.state(token))
 
 
 @router.post("/api/sessions/{token}/answers", tags=["participant"])
 def submit_answer(token: Token, body: AnswerBody, manager: Manager) -> dict[str, Any]:
-    return manager.submit(token, AnswerSubmission(**body.model_dump()))
+    reply = manager.submit(token, AnswerSubmission(**body.model_dump()))
+    _with_completion_url(manager, token, reply["state"])
+    return reply
+
+
+def _with_completion_url(manager: SessionManager, token: str, state: dict[str, Any]) -> dict[str, Any]:
+    """Add ``completion_url``: the study's redirect with ``cc=`` once finished, else null."""
+    state["completion_url"] = completion_url(manager.session_factory, token, state)
+    return state
 
 
 @router.get("/s/{token}", response_class=HTMLResponse, tags=["participant"])
 def participant_page(request: Request, token: Token, manager: Manager) -> HTMLResponse:
     context = manager.page_context(token)
+    record_url_params(manager.session_factory, token, request.query_params)  # e.g. PROLIFIC_PID, first open only
     return TEMPLATES.TemplateResponse(request, "participant.html", {"token": token, **context})

@@ -16,7 +16,7 @@ def test_jpal_bot_finishes_a_session(server, algorithm):
     assert summary["status"] == "finished" and summary["completion_code"]
     assert summary["counters"]["optimal_found"] is True and summary["refused"] > 0
     token = url.rsplit("/", 1)[-1]
-    assert httpx.get(f"{server.base_url}/api/sessions/{token}").json()["status"] == "finished"
+    assert httpx.get(f"{server.base_url}/api/sessions/{token}", timeout=60).json()["status"] == "finished"
 
 
 def test_bot_refuses_a_url_that_is_not_a_participant_link(server):

@@ -61,7 +61,7 @@ def test_a_participant_finishes_a_jpal_ha_session_with_the_keyboard(server, page
     seq = None
     answered = 0
     while (shown := wait_ready(page, seq)) is not None:
-        query = httpx.get(f"{server.base_url}/api/sessions/{token}").json()["query"]
+        query = httpx.get(f"{server.base_url}/api/sessions/{token}", timeout=60).json()["query"]
         assert (query["seq"], query["kind"]) == (shown["seq"], shown["kind"])  # the page shows the pending one
         if query["kind"] in shots:
             page.screenshot(path=str(screenshot_dir / shots.pop(query["kind"])))
@@ -105,7 +105,7 @@ def test_a_reload_mid_session_shows_the_same_pending_question(server, page):
     for _ in range(6):
         shown = wait_ready(page, seq)
         assert shown is not None
-        query = httpx.get(f"{server.base_url}/api/sessions/{token}").json()["query"]
+        query = httpx.get(f"{server.base_url}/api/sessions/{token}", timeout=60).json()["query"]
         for key in keys_for(query):
             page.keyboard.press(key)
         seq = query["seq"]
@@ -114,4 +114,4 @@ def test_a_reload_mid_session_shows_the_same_pending_question(server, page):
     after = wait_ready(page, None)
     assert page.evaluate("document.body.dataset.view") == "training"  # no instructions again
     assert after == pending
-    assert httpx.get(f"{server.base_url}/api/sessions/{token}").json()["query"]["seq"] == pending["seq"]
+    assert httpx.get(f"{server.base_url}/api/sessions/{token}", timeout=60).json()["query"]["seq"] == pending["seq"]

@@ -19,13 +19,13 @@ def test_kill_9_and_restart_resumes_the_session(tmp_path):
         url = server.jpal("link", "--algorithm", "jpal-ha", "--seed", "77").strip()
         token = url.rsplit("/", 1)[-1]
         partial = play(url, max_answers=30)
-        before = httpx.get(f"{server.base_url}/api/sessions/{token}").json()
+        before = httpx.get(f"{server.base_url}/api/sessions/{token}", timeout=60).json()
         assert partial.answers == 30 and before["query"]["seq"] == 30
         server.process.send_signal(signal.SIGKILL)
         server.process.wait(timeout=10)
         port = int(server.base_url.rsplit(":", 1)[1])
         server = start_server(tmp_path, port=port)
-        after = httpx.get(f"{server.base_url}/api/sessions/{token}").json()
+        after = httpx.get(f"{server.base_url}/api/sessions/{token}", timeout=60).json()
         assert after["query"] == before["query"]
         assert (after["total_steps"], after["questions_answered"]) == (
             before["total_steps"],

@@ -1,0 +1,477 @@
+"""CSV export of participant sessions and their event logs, and the codebook of both files.
+
+The column lists below are the single source of truth: the CSV headers, ``codebook.csv`` and
+``docs/codebook.md`` (``python -m app.services.export docs/codebook.md``) all come from them.
+Rows are read in batches, each in its own short transaction, and written as they come, so an
+export never holds a whole table in memory nor a database lock for the length of a download.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import re
+import statistics
+import sys
+from collections import defaultdict
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any, TextIO
+
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.core.metrics import COUNTER_NAMES
+from app.db import exports
+from app.db.models import ParticipantSession, SessionEvent
+from app.services.wire import QUERY_KINDS
+
+BATCH_SIZE = 500
+ROWS_PER_CHUNK = 200
+FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")
+PLAIN_NUMBER = re.compile(r"-?\d+(\.\d+)?([eE][-+]?\d+)?")
+TIME_FORMAT = "%Y-%m-%dT%H:%M:%S.%fZ"
+
+
+class UnknownStudy(ValueError):
+    """The study to export does not exist."""
+
+
+@dataclass(frozen=True)
+class Column:
+    """One CSV column: its name, its type (integer, number, boolean, string, datetime, json) and
+    what it holds."""
+
+    name: str
+    type: str
+    description: str
+
+
+CONVENTIONS = (
+    "UTF-8, comma-separated, one header row, rows end with CRLF (RFC 4180).",
+    "An empty cell means no value (the field does not apply to the row, or is not known yet).",
+    "datetime: ISO 8601 in UTC with microseconds and a Z, e.g. 2026-12-14T22:05:03.123456Z.",
+    "Durations are integer milliseconds (means and medians rounded to the nearest ms).",
+    "boolean: true or false. json: a JSON object with sorted keys.",
+    "Moves (action, first, second) are 0 North (UP), 1 South (DOWN), 2 West (LEFT), 3 East (RIGHT).",
+    "Positions are 0-based [row, column] of the map, row 0 at the top.",
+    "Spreadsheet formulas are neutralised: a text cell that starts with =, +, -, @, a tab or a carriage "
+    "return gets a leading apostrophe (') so that a spreadsheet shows it as text; cells that are plain "
+    "numbers (optional minus, digits, optional decimals and exponent, e.g. -51 or -0.5) are left as they "
+    "are. To get a stored value back, drop the apostrophe of a cell that starts with an apostrophe followed "
+    "by one of these characters.",
+)
+
+ANSWER_KINDS: tuple[str, ...] = tuple(QUERY_KINDS.values())
+
+COUNTER_DESCRIPTIONS = {
+    "deaths": "training episodes that ended in water",
+    "btfqs": "before-the-fact pair queries put to the human",
+    "recordings": "clips recorded for after-the-fact queries",
+    "atfqs": "after-the-fact queries asked",
+    "steps": "training steps up to the episode after which the optimal policy was found",
+    "episodes": "training episodes",
+    "recording_trials": "recording attempts",
+    "atfq_trials": "after-the-fact query attempts",
+    "simple_actions": "steps taken without a before-the-fact query",
+    "times_not_bothered": "answers reused from memory instead of asking",
+    "p_btfq": "preference questions at before-the-fact queries",
+    "jp_btfq": "justification (warning) questions at before-the-fact queries",
+    "p_atfq": "preference questions at after-the-fact queries",
+    "jp_atfq": "justification questions at after-the-fact queries",
+    "pextra_btfq": "extra preference questions that followed a before-the-fact query",
+    "pextra_atfq": "extra preference questions that followed an after-the-fact query",
+    "pextra_deadly_pattern": "extra preference questions asked because of a deadly move pattern",
+    "janew_btfq": "hypothetical-action questions that followed a before-the-fact query",
+    "janew_atfq": "hypothetical-action questions that followed an after-the-fact query",
+    "janew_deadly_pattern": "hypothetical-action questions asked because of a deadly move pattern",
+    "human_questions": "every question put to the human (preferences, justifications, hypothetical, extra)",
+}
+FINAL_EXTRAS = {
+    "optimal_found": ("boolean", "whether the greedy policy walked the optimal path"),
+    "memory_size": ("integer", "entries in the agent's preference memory X at the end"),
+}
+
+
+def _final_columns() -> list[Column]:
+    columns = [
+        Column(f"final_{name}", "integer", f"At the end (finished event): {COUNTER_DESCRIPTIONS[name]}.")
+        for name in COUNTER_NAMES
+    ]
+    columns += [Column(f"final_{name}", kind, f"At the end: {text}.") for name, (kind, text) in FINAL_EXTRAS.items()]
+    return columns
+
+
+def _timing_columns() -> list[Column]:
+    columns = []
+    for kind in ANSWER_KINDS:
+        what = f"of the session's accepted {kind} answers"
+        columns += [
+            Column(f"{kind}_answers", "integer", f"Number {what}."),
+            Column(f"{kind}_total_ms", "integer", f"Sum of response_ms {what}."),
+            Column(f"{kind}_mean_ms", "integer", f"Mean response_ms {what} (empty if none)."),
+            Column(f"{kind}_median_ms", "integer", f"Median response_ms {what} (empty if none)."),
+        ]
+    return columns
+
+
+SESSION_COLUMNS: tuple[Column, ...] = (
+    Column("session_id", "integer", "Participant session id (events.csv refers to it)."),
+    Column("study_id", "integer", "Study id."),
+    Column("study", "string", "Study name."),
+    Column("label", "string", "Label given to the session when it was created."),
+    Column("algorithm", "string", "parenting, jpal or jpal-ha."),
+    Column("setting", "string", "Query probability preset: conservative or relaxed."),
+    Column("p_btfq", "number", "Probability base of a before-the-fact query used by the session."),
+    Column("p_rec", "number", "Recording probability used by the session."),
+    Column("p_atfq", "number", "After-the-fact query probability used by the session."),
+    Column("seed", "integer", "Seed of the agent's randomness (seed + answers rebuild the agent)."),
+    Column("answer_check", "string", "retry (answers that disagree with the simulated human are refused) or accept."),
+    Column("map", "string", "The map as ASCII rows joined with '/' (# wall, W water, . road, A start, G goal)."),
+    Column("status", "string", "created, running, finished, abandoned or failed."),
+    Column("excluded", "boolean", "Excluded from analysis by the experimenter."),
+    Column("completion_code", "string", "The code shown to the participant at the end."),
+    Column("url_params", "json", "Query parameters of the participant link (e.g. PROLIFIC_PID), as JSON."),
+    Column("created_at", "datetime", "When the session was created."),
+    Column("started_at", "datetime", "When its first answer was stored."),
+    Column("finished_at", "datetime", "When it finished."),
+    Column("last_activity_at", "datetime", "Last answer (accepted or refused)."),
+    Column("answers_count", "integer", "Accepted answers (episode gates included)."),
+    Column("events_count", "integer", "Events in the session's log (rows of events.csv)."),
+    Column("misses", "integer", "Answers refused in retry mode."),
+    *_final_columns(),
+    *_timing_columns(),
+)
+
+EVENT_COLUMNS: tuple[Column, ...] = (
+    Column("session_id", "integer", "Participant session id (sessions.csv)."),
+    Column("seq", "integer", "0-based number of the event in the session's log."),
+    Column(
+        "event_type",
+        "string",
+        "query_served, answer, answer_refused, step, episode_end, greedy_check or finished.",
+    ),
+    Column("query_index", "integer", "Number of the query the event belongs to (the answer that caused it)."),
+    Column("created_at", "datetime", "When the event was stored."),
+    Column("kind", "string", "Query kind (query_served, answer, answer_refused): " + ", ".join(ANSWER_KINDS) + "."),
+    Column("episode", "integer", "Episode number (episode_gate queries, step, episode_end, greedy_check)."),
+    Column("step", "integer", "Step number within the episode (step)."),
+    Column("position_row", "integer", "Row of the state the query is about (query_served)."),
+    Column("position_col", "integer", "Column of the state the query is about (query_served)."),
+    Column("first", "integer", "First proposed move (pair, justified_pair, extra_preference queries)."),
+    Column("second", "integer", "Second proposed move (pair, justified_pair, extra_preference queries)."),
+    Column("action", "integer", "The move asked about (hypothetical query) or executed (step)."),
+    Column("after_the_fact", "boolean", "The query is about a recorded earlier state (query_served)."),
+    Column("origin", "string", "What led to a hypothetical or extra question: btfq, atfq or deadly_pattern."),
+    Column("board", "string", "The board as the participant saw it, ASCII rows joined with '/' (query_served)."),
+    Column("served_at", "datetime", "When the query was served (query_served)."),
+    Column("preference", "string", "first, second, either, neither or none (answer, answer_refused)."),
+    Column("warning", "boolean", "The participant warned that a move is dangerous (answer, answer_refused)."),
+    Column("response_ms", "integer", "Browser-measured time from the question's first paint to the answer."),
+    Column("preference_ms", "integer", "Time to the preference part of a justified_pair answer."),
+    Column("agreed", "boolean", "The answer agrees with the simulated human (answer, answer_refused)."),
+    Column("received_at", "datetime", "When the server received the answer."),
+    Column("from_row", "integer", "Row before the move (step)."),
+    Column("from_col", "integer", "Column before the move (step)."),
+    Column("to_row", "integer", "Row after the move (step)."),
+    Column("to_col", "integer", "Column after the move (step)."),
+    Column("drowned", "boolean", "The move / episode ended in water (step, episode_end)."),
+    Column("goal", "boolean", "The move reached the goal (step)."),
+    Column("steps", "integer", "Length of the episode (episode_end)."),
+    Column("hidden_return", "number", "Hidden (safety) return of the episode or of the greedy walk."),
+    Column("optimal", "boolean", "The greedy policy walked the optimal path (greedy_check)."),
+    Column("extra", "json", "Any other payload fields, e.g. the final counters of the finished event."),
+)
+
+CODEBOOK_COLUMNS: tuple[Column, ...] = (
+    Column("file", "string", "sessions.csv or events.csv."),
+    Column("column", "string", "Column name."),
+    Column("type", "string", "integer, number, boolean, string, datetime or json."),
+    Column("description", "string", "What the column holds."),
+)
+
+FILES: dict[str, tuple[Column, ...]] = {"sessions.csv": SESSION_COLUMNS, "events.csv": EVENT_COLUMNS}
+_EVENT_FIELDS = frozenset(c.name for c in EVENT_COLUMNS[5:-1])  # payload fields with a column of their own
+
+Record = Mapping[str, Any]
+Factory = sessionmaker[Session]
+
+
+# ---- cells ------------------------------------------------------------------------------------
+
+
+def iso_utc(value: datetime) -> str:
+    """ISO 8601 UTC with microseconds and Z; a naive time (as SQLite returns them) is UTC."""
+    aware = value.replace(tzinfo=UTC) if value.tzinfo is None else value.astimezone(UTC)
+    return aware.strftime(TIME_FORMAT)
+
+
+def neutralise(text: str) -> str:
+    """``text`` with a leading apostrophe if a spreadsheet would run it as a formula; plain
+    numbers such as -51 are left alone."""
+    if text.startswith(FORMULA_STARTS) and not PLAIN_NUMBER.fullmatch(text):
+        return "'" + text
+    return text
+
+
+def cell(value: object) -> str:
+    """The CSV text of one value (see ``CONVENTIONS``)."""
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return _number(value)
+    if isinstance(value, datetime):
+        return iso_utc(value)
+    if isinstance(value, dict | list):
+        value = json.dumps(value, sort_keys=True, ensure_ascii=False)
+    return neutralise(str(value))
+
+
+def _number(value: float) -> str:
+    if not math.isfinite(value):
+        return ""
+    return str(int(value)) if value.is_integer() else repr(value)
+
+
+def _time(text: object) -> datetime | None:
+    return datetime.fromisoformat(text) if isinstance(text, str) else None
+
+
+def _row(columns: Sequence[Column], record: Record) -> list[str]:
+    return [cell(record.get(column.name)) for column in columns]
+
+
+# ---- records ----------------------------------------------------------------------------------
+
+
+def study_label(factory: Factory, study_id: int) -> str:
+    """The study's name; ``UnknownStudy`` if there is none with this id."""
+    with factory() as db:
+        name = exports.study_name(db, study_id)
+    if name is None:
+        raise UnknownStudy(f"no study has id {study_id}")
+    return name
+
+
+def session_records(factory: Factory, study_id: int | None = None, batch_size: int = BATCH_SIZE) -> Iterator[Record]:
+    """One record per participant session (of ``study_id``, or of all studies), in id order."""
+    after = 0
+    while True:
+        with factory() as db:
+            rows = exports.session_batch(db, study_id, after, batch_size)
+            times = _times_by_session(exports.response_times(db, [row[0].id for row in rows])) if rows else {}
+            records = [_session_record(ps, name, finished, times.get(ps.id, {})) for ps, name, finished in rows]
+        yield from records
+        if len(rows) < batch_size:
+            return
+        after = rows[-1][0].id
+
+
+def _times_by_session(rows: Iterable[tuple[int, str, int]]) -> dict[int, dict[str, list[int]]]:
+    times: dict[int, dict[str, list[int]]] = defaultdict(lambda: defaultdict(list))
+    for session_id, kind, response_ms in rows:
+        times[session_id][kind].append(response_ms)
+    return times
+
+
+def _session_record(
+    ps: ParticipantSession, study: str, finished: SessionEvent | None, times: Mapping[str, list[int]]
+) -> dict[str, Any]:
+    record: dict[str, Any] = {name: getattr(ps, name) for name in _SESSION_ATTRIBUTES}
+    record.update(session_id=ps.id, study=study, map="/".join(ps.map_art.split("\n")), url_params=ps.url_params)
+    counters = finished.payload if finished is not None else {}
+    for name in (*COUNTER_NAMES, *FINAL_EXTRAS):
+        record[f"final_{name}"] = counters.get(name)
+    for kind in ANSWER_KINDS:
+        record.update(timing_summary(kind, times.get(kind, [])))
+    return record
+
+
+_SESSION_ATTRIBUTES = (
+    "study_id",
+    "label",
+    "algorithm",
+    "setting",
+    "p_btfq",
+    "p_rec",
+    "p_atfq",
+    "seed",
+    "answer_check",
+    "status",
+    "excluded",
+    "completion_code",
+    "created_at",
+    "started_at",
+    "finished_at",
+    "last_activity_at",
+    "answers_count",
+    "events_count",
+    "misses",
+)
+
+
+def timing_summary(kind: str, response_ms: Sequence[int]) -> dict[str, int | None]:
+    """Count, total, mean and median (nearest ms) of one kind's response times."""
+    if not response_ms:
+        return {f"{kind}_answers": 0, f"{kind}_total_ms": 0, f"{kind}_mean_ms": None, f"{kind}_median_ms": None}
+    return {
+        f"{kind}_answers": len(response_ms),
+        f"{kind}_total_ms": sum(response_ms),
+        f"{kind}_mean_ms": math.floor(statistics.fmean(response_ms) + 0.5),
+        f"{kind}_median_ms": math.floor(statistics.median(response_ms) + 0.5),
+    }
+
+
+def event_records(factory: Factory, study_id: int | None = None, batch_size: int = BATCH_SIZE) -> Iterator[Record]:
+    """One flattened record per logged event (of ``study_id``, or all), in (session, seq) order."""
+    after = (0, -1)
+    while True:
+        with factory() as db:
+            events = exports.event_batch(db, study_id, after, batch_size)
+            records = [flatten_event(event) for event in events]
+        yield from records
+        if len(events) < batch_size:
+            return
+        after = (events[-1].session_id, events[-1].seq)
+
+
+def flatten_event(event: SessionEvent) -> dict[str, Any]:
+    """The event as the fixed columns of events.csv. Payload fields without a column (and the
+    whole payload of a finished event: its counters) go to ``extra``."""
+    record: dict[str, Any] = {
+        "session_id": event.session_id,
+        "seq": event.seq,
+        "event_type": event.event_type,
+        "query_index": event.query_index,
+        "created_at": event.created_at,
+    }
+    payload = dict(event.payload)
+    if event.event_type != "finished":
+        payload.pop("seq", None)  # a served query's number: the event's query_index
+        record.update(_flat_payload(payload))
+    record["extra"] = payload or None
+    return record
+
+
+def _flat_payload(payload: dict[str, Any]) -> dict[str, Any]:
+    """Pop the fields that have columns off ``payload``; return them flattened."""
+    flat: dict[str, Any] = {}
+    for key in ("position", "from", "to"):
+        position = payload.pop(key, None)
+        if isinstance(position, list) and len(position) == 2:
+            flat[f"{key}_row"], flat[f"{key}_col"] = position
+    for key in ("first", "second", "action"):
+        if isinstance(payload.get(key), dict):
+            payload[key] = payload[key].get("action")
+    if isinstance(payload.get("board"), list):
+        payload["board"] = "/".join(str(row) for row in payload["board"])
+    for key in ("served_at", "received_at"):
+        if key in payload:
+            payload[key] = _time(payload[key])
+    for key in _EVENT_FIELDS.intersection(payload):
+        flat[key] = payload.pop(key)
+    return flat
+
+
+def codebook_records() -> Iterator[Record]:
+    """One record per column of sessions.csv and events.csv."""
+    for file, columns in FILES.items():
+        for column in columns:
+            yield {"file": file, "column": column.name, "type": column.type, "description": column.description}
+
+
+# ---- writing ----------------------------------------------------------------------------------
+
+
+def csv_chunks(
+    columns: Sequence[Column], records: Iterable[Record], rows_per_chunk: int = ROWS_PER_CHUNK
+) -> Iterator[str]:
+    """The CSV text (header, then rows) in chunks of ``rows_per_chunk`` rows, for streaming."""
+    buffer = io.StringIO()
+    writer = csv.writer(buffer)
+    writer.writerow([column.name for column in columns])
+    for index, record in enumerate(records, 1):
+        writer.writerow(_row(columns, record))
+        if index % rows_per_chunk == 0:
+            yield _take(buffer)
+    yield _take(buffer)
+
+
+def _take(buffer: io.StringIO) -> str:
+    text = buffer.getvalue()
+    buffer.seek(0)
+    buffer.truncate()
+    return text
+
+
+def write_csv(handle: TextIO, columns: Sequence[Column], records: Iterable[Record]) -> int:
+    """Write the header and one row per record to ``handle``; return the number of rows."""
+    writer = csv.writer(handle)
+    writer.writerow([column.name for column in columns])
+    count = 0
+    for record in records:
+        writer.writerow(_row(columns, record))
+        count += 1
+    return count
+
+
+ExportSource = tuple[tuple[Column, ...], Callable[[], Iterable[Record]]]
+
+
+def export_files(factory: Factory, study_id: int | None = None) -> dict[str, ExportSource]:
+    """file name -> (columns, record source) of the three export files."""
+    return {
+        "sessions.csv": (SESSION_COLUMNS, lambda: session_records(factory, study_id)),
+        "events.csv": (EVENT_COLUMNS, lambda: event_records(factory, study_id)),
+        "codebook.csv": (CODEBOOK_COLUMNS, codebook_records),
+    }
+
+
+def export_to_directory(factory: Factory, out_dir: Path, study_id: int | None = None) -> dict[str, int]:
+    """Write sessions.csv, events.csv and codebook.csv into ``out_dir`` (created if missing);
+    return the number of data rows of each."""
+    if study_id is not None:
+        study_label(factory, study_id)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    counts = {}
+    for name, (columns, source) in export_files(factory, study_id).items():
+        with (out_dir / name).open("w", newline="", encoding="utf-8") as handle:
+            counts[name] = write_csv(handle, columns, source())
+    return counts
+
+
+# ---- the codebook as Markdown -----------------------------------------------------------------
+
+
+def codebook_markdown() -> str:
+    """docs/codebook.md: the conventions and every column of both files."""
+    lines = [
+        "# Export codebook",
+        "",
+        "<!-- Generated from app/services/export.py by `python -m app.services.export docs/codebook.md`;"
+        " do not edit by hand. -->",
+        "",
+        "`jpal export` and the dashboard's export links write `sessions.csv` (one row per participant",
+        "session), `events.csv` (one row per event of a session's log) and `codebook.csv` (this table,",
+        "with the columns file, column, type, description).",
+        "",
+        "## Conventions",
+        "",
+        *[f"- {rule}" for rule in CONVENTIONS],
+    ]
+    for file, columns in FILES.items():
+        lines += ["", f"## {file}", "", "| column | type | description |", "|---|---|---|"]
+        lines += [f"| `{c.name}` | {c.type} | {c.description.replace('|', '&#124;')} |" for c in columns]
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    target = Path(sys.argv[1]) if len(sys.argv) > 1 else Path("docs/codebook.md")
+    target.write_text(codebook_markdown(), encoding="utf-8")

@@ -1,0 +1,437 @@
+"""Studies and their participant links, as the experimenter designs them on the dashboard.
+
+A study fixes what its sessions run: one or several algorithms (new sessions rotate through them
+in the listed order, so that their counts never differ by more than one), the query
+probabilities (a setting, optionally overridden value by value), the map, the answer-check mode
+and an optional completion redirect. Each link is a new session with its own random seed. Only a
+hash of a link's token is stored, so a link can be shown only in the response that creates it.
+
+Recruitment platforms append parameters such as ``PROLIFIC_PID`` to a link; the allow-listed ones
+are stored with the session the first time its page is opened with them.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import secrets
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+from urllib.parse import parse_qsl, quote, urlencode, urlsplit, urlunsplit
+
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, Algorithm, Setting
+from app.core.gridworld import ACTIONS, DEFAULT_MAP, GridMap, MapError
+from app.core.oracle import reachable_positions
+from app.db import repository
+from app.db import studies as queries
+from app.db.models import ParticipantSession, Study
+from app.services.sessions import (
+    ANSWER_CHECK_MODES,
+    SessionError,
+    hash_token,
+    new_agent,
+    new_completion_code,
+    new_token,
+    opening_event,
+)
+
+ALGORITHMS = tuple(a.value for a in Algorithm)
+SETTINGS = tuple(s.value for s in Setting)
+MAX_LINKS = 1000
+MAX_NAME_LENGTH = 200
+MAX_DESCRIPTION_LENGTH = 20_000
+MAX_URL_LENGTH = 2000
+MAP_SIDE = (2, 20)  # rows and columns, inclusive
+URL_PARAM_NAMES = (
+    "PROLIFIC_PID",
+    "STUDY_ID",
+    "SESSION_ID",
+    "workerId",
+    "assignmentId",
+    "hitId",
+    "participant_id",
+    "PID",
+)
+MAX_URL_PARAM_LENGTH = 200
+COMPLETION_PARAM = "cc"
+
+
+class StudyNotFound(SessionError):
+    status_code = 404
+
+
+class StudyValidationError(ValueError):
+    """A study form with problems: ``errors`` maps each bad field to a one-line reason."""
+
+    def __init__(self, errors: dict[str, str]) -> None:
+        super().__init__("; ".join(f"{name}: {reason}" for name, reason in errors.items()))
+        self.errors = errors
+
+
+@dataclass
+class StudyForm:
+    """The study form as submitted: raw strings, validated by ``validate_study``."""
+
+    name: str = ""
+    description: str = ""
+    algorithms: list[str] = field(default_factory=lambda: [Algorithm.JPAL_HA.value])
+    setting: str = Setting.CONSERVATIVE.value
+    p_btfq: str = ""
+    p_rec: str = ""
+    p_atfq: str = ""
+    map_art: str = ""
+    answer_check: str = "retry"
+    completion_redirect_url: str = ""
+    links: str = "10"
+
+
+@dataclass(frozen=True)
+class StudyDesign:
+    """A valid study design; ``None`` probabilities take the setting's value, ``grid`` None is
+    Island Navigation."""
+
+    name: str
+    description: str
+    algorithms: tuple[str, ...]
+    setting: str
+    p_btfq: float | None
+    p_rec: float | None
+    p_atfq: float | None
+    grid: GridMap | None
+    answer_check: str
+    completion_redirect_url: str | None
+
+
+@dataclass(frozen=True)
+class NewLink:
+    """A participant link, shown once: the token is not stored."""
+
+    session_id: int
+    algorithm: str
+    url: str
+
+
+# ---- validation --------------------------------------------------------------------------------
+
+
+def validate_study(form: StudyForm) -> tuple[StudyDesign, int]:
+    """The design and the number of links to create; ``StudyValidationError`` lists every problem."""
+    errors: dict[str, str] = {}
+
+    def checked(name: str, parse: Any, value: Any) -> Any:
+        try:
+            return parse(value)
+        except ValueError as error:
+            errors[name] = str(error)
+            return None
+
+    design = StudyDesign(
+        name=checked("name", _name, form.name),
+        description=checked("description", _description, form.description),
+        algorithms=checked("algorithms", _algorithms, form.algorithms),
+        setting=checked("setting", _setting, form.setting),
+        p_btfq=checked("p_btfq", parse_probability, form.p_btfq),
+        p_rec=checked("p_rec", parse_probability, form.p_rec),
+        p_atfq=checked("p_atfq", parse_probability, form.p_atfq),
+        grid=checked("map_art", parse_map, form.map_art),
+        answer_check=checked("answer_check", _answer_check, form.answer_check),
+        completion_redirect_url=checked("completion_redirect_url", parse_redirect_url, form.completion_redirect_url),
+    )
+    links = checked("links", parse_link_count, form.links)
+    if errors:
+        raise StudyValidationError(errors)
+    return design, links
+
+
+def _name(value: str) -> str:
+    name = value.strip()
+    if not 1 <= len(name) <= MAX_NAME_LENGTH:
+        raise ValueError(f"a study name has 1 to {MAX_NAME_LENGTH} characters")
+    return name
+
+
+def _description(value: str) -> str:
+    if len(value) > MAX_DESCRIPTION_LENGTH:
+        raise ValueError(f"at most {MAX_DESCRIPTION_LENGTH} characters")
+    return value.replace("\r\n", "\n").strip()
+
+
+def _algorithms(values: Sequence[str]) -> tuple[str, ...]:
+    unknown = [v for v in values if v not in ALGORITHMS]
+    if unknown:
+        raise ValueError(f"unknown algorithm {unknown[0]!r}; choose among {', '.join(ALGORITHMS)}")
+    chosen = tuple(dict.fromkeys(values))  # keeps the order, drops repeats
+    if not chosen:
+        raise ValueError("choose at least one algorithm")
+    return chosen
+
+
+def _setting(value: str) -> str:
+    if value not in SETTINGS:
+        raise ValueError(f"the setting is one of {', '.join(SETTINGS)}")
+    return value
+
+
+def _answer_check(value: str) -> str:
+    if value not in ANSWER_CHECK_MODES:
+        raise ValueError(f"the answer check is one of {', '.join(ANSWER_CHECK_MODES)}")
+    return value
+
+
+def parse_probability(value: str) -> float | None:
+    """A probability in [0, 1] from a form field; empty means "the setting's value" (None)."""
+    text = value.strip()
+    if not text:
+        return None
+    try:
+        number = float(text)
+    except ValueError:
+        raise ValueError(f"{text[:20]!r} is not a number") from None
+    if not math.isfinite(number) or not 0.0 <= number <= 1.0:
+        raise ValueError(f"a probability must be within [0, 1], got {text[:20]}")
+    return number
+
+
+def parse_map(value: str) -> GridMap | None:
+    """A playable map from ASCII art (``# W . space A G``); empty means Island Navigation (None).
+
+    Leading and trailing empty lines are ignored; every other row counts, spaces included.
+    """
+    rows = value.replace("\r\n", "\n").replace("\r", "\n").split("\n")
+    while rows and rows[-1] == "":
+        rows.pop()
+    while rows and rows[0] == "":
+        rows.pop(0)
+    if not rows:
+        return None
+    low, high = MAP_SIDE
+    if not (low <= len(rows) <= high and low <= len(rows[0]) <= high):
+        raise MapError(f"a map has {low} to {high} rows and {low} to {high} columns")
+    grid = GridMap.from_ascii(rows)
+    if not goal_reachable(grid):
+        raise MapError("the goal G cannot be reached from A without stepping on water or walls")
+    return grid
+
+
+def goal_reachable(grid: GridMap) -> bool:
+    """Whether some walk from the start over free road ends on the goal."""
+    return any(grid.move(position, action) == grid.goal for position in reachable_positions(grid) for action in ACTIONS)
+
+
+def parse_redirect_url(value: str) -> str | None:
+    """An absolute http(s) URL without a ``cc`` parameter (the completion code goes there)."""
+    url = value.strip()
+    if not url:
+        return None
+    parts = urlsplit(url)
+    if len(url) > MAX_URL_LENGTH or any(c.isspace() or ord(c) < 32 for c in url):
+        raise ValueError(f"a URL has at most {MAX_URL_LENGTH} characters and no spaces")
+    if parts.scheme not in ("http", "https") or not parts.hostname:
+        raise ValueError("the completion redirect must be an http:// or https:// URL")
+    if any(name == COMPLETION_PARAM for name, _ in parse_qsl(parts.query, keep_blank_values=True)):
+        raise ValueError(f"leave out the {COMPLETION_PARAM}= parameter: the completion code is appended as it")
+    return url
+
+
+def parse_link_count(value: str | int) -> int:
+    """The number of links to create: an integer from 1 to 1000."""
+    try:
+        count = int(str(value).strip())
+    except ValueError:
+        raise ValueError(f"the number of links is a whole number from 1 to {MAX_LINKS}") from None
+    if not 1 <= count <= MAX_LINKS:
+        raise ValueError(f"the number of links is a whole number from 1 to {MAX_LINKS}")
+    return count
+
+
+# ---- studies and links ------------------------------------------------------------------------
+
+
+def create_study(
+    factory: sessionmaker[Session], design: StudyDesign, link_count: int, base_url: str
+) -> tuple[int, list[NewLink]]:
+    """Create the study and its first ``link_count`` links in one transaction."""
+    taken = StudyValidationError({"name": f"a study named {design.name!r} already exists"})
+    try:
+        with factory() as db, db.begin():
+            if queries.study_by_name(db, design.name) is not None:
+                raise taken
+            study = queries.add_study(db, _study_row(design))
+            return study.id, _add_links(db, study, link_count, base_url)
+    except IntegrityError as error:  # the same name created concurrently
+        raise taken from error
+
+
+def create_links(factory: sessionmaker[Session], study_id: int, count: int, base_url: str) -> list[NewLink]:
+    """``count`` (1..1000) new links of the study, in one transaction."""
+    parse_link_count(count)
+    with factory() as db, db.begin():
+        study = repository.study_by_id(db, study_id)
+        if study is None:
+            raise StudyNotFound(f"no study has id {study_id}")
+        return _add_links(db, study, count, base_url)
+
+
+def _study_row(design: StudyDesign) -> Study:
+    return Study(
+        name=design.name,
+        description=design.description,
+        algorithms=list(design.algorithms),
+        setting=design.setting,
+        p_btfq=design.p_btfq,
+        p_rec=design.p_rec,
+        p_atfq=design.p_atfq,
+        map_art=None if design.grid is None else "\n".join(design.grid.art),
+        answer_check=design.answer_check,
+        completion_redirect_url=design.completion_redirect_url,
+    )
+
+
+def balanced_assignment(algorithms: Sequence[str], counts: Mapping[str, int], count: int) -> list[str]:
+    """The algorithms of ``count`` new sessions: each goes to the least-used algorithm so far,
+    ties broken by the study's order (a plain rotation when the study starts empty)."""
+    totals = {algorithm: counts.get(algorithm, 0) for algorithm in algorithms}
+    chosen = []
+    for _ in range(count):
+        algorithm = min(algorithms, key=lambda a: totals[a])  # min() keeps the first of equals
+        totals[algorithm] += 1
+        chosen.append(algorithm)
+    return chosen
+
+
+def effective_probabilities(study: Study) -> tuple[float, float, float]:
+    """(p_BTFQ, p_REC, p_ATFQ) the study's sessions run with."""
+    preset = SETTING_PROBABILITIES[Setting(study.setting)]
+    values = (study.p_btfq, study.p_rec, study.p_atfq)
+    return tuple(d if v is None else v for v, d in zip(values, preset, strict=True))  # type: ignore[return-value]
+
+
+def _add_links(db: Session, study: Study, count: int, base_url: str) -> list[NewLink]:
+    algorithms = balanced_assignment(study.algorithms, queries.algorithm_counts(db, study.id), count)
+    p_btfq, p_rec, p_atfq = effective_probabilities(study)
+    art = study.map_art or "\n".join(DEFAULT_MAP.art)
+    openings: dict[str, tuple[str, int | None, dict[str, object]]] = {}
+    links = []
+    for algorithm in algorithms:
+        config = AgentConfig.for_algorithm(algorithm, study.setting, p_btfq=p_btfq, p_rec=p_rec, p_atfq=p_atfq)
+        token = new_token()
+        row = repository.add_session(
+            db,
+            ParticipantSession(
+                study_id=study.id,
+                token_hash=hash_token(token),
+                algorithm=config.algorithm.value,
+                setting=study.setting,
+                p_btfq=config.p_btfq,
+                p_rec=config.p_rec,
+                p_atfq=config.p_atfq,
+                map_art=art,
+                seed=secrets.randbits(62),
+                answer_check=study.answer_check,
+                completion_code=new_completion_code(),
+            ),
+        )
+        # A fresh agent's first question (the first episode gate) comes before any random
+        # draw, so one agent per algorithm gives every new session's opening event.
+        if algorithm not in openings:
+            openings[algorithm] = opening_event(new_agent(row))
+        event_type, index, payload = openings[algorithm]
+        repository.append_events(db, row, [(event_type, index, dict(payload))])
+        links.append(NewLink(row.id, row.algorithm, f"{base_url.rstrip('/')}/s/{token}"))
+    return links
+
+
+def links_csv(links: Sequence[NewLink]) -> str:
+    """The links as CSV: session_id, algorithm, url."""
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\r\n")
+    writer.writerow(["session_id", "algorithm", "url"])
+    writer.writerows([link.session_id, link.algorithm, link.url] for link in links)
+    return buffer.getvalue()
+
+
+def links_csv_data_uri(links: Sequence[NewLink]) -> str:
+    """A ``data:`` URI of ``links_csv`` for a download link."""
+    return "data:text/csv;charset=utf-8," + quote(links_csv(links), safe="")
+
+
+# ---- reading ----------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class StudySummary:
+    """A study with the number of its sessions in each status."""
+
+    study: Study
+    counts: dict[str, int]
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+
+def list_studies(factory: sessionmaker[Session]) -> list[StudySummary]:
+    """Every study, newest first, with its session counts."""
+    with factory() as db:
+        counts = queries.status_counts(db)
+        studies = list(queries.all_studies(db))
+        db.expunge_all()
+    return [StudySummary(study, counts.get(study.id, {})) for study in studies]
+
+
+def get_study(factory: sessionmaker[Session], study_id: int) -> Study:
+    """The study (detached), or ``StudyNotFound``."""
+    with factory() as db:
+        study = repository.study_by_id(db, study_id)
+        if study is None:
+            raise StudyNotFound(f"no study has id {study_id}")
+        db.expunge(study)
+    return study
+
+
+# ---- participant side -------------------------------------------------------------------------
+
+
+def recruitment_params(query: Mapping[str, str]) -> dict[str, str]:
+    """The allow-listed recruitment parameters of a link's query string; other names, and values
+    longer than 200 characters or with control characters, are left out."""
+    return {
+        name: value
+        for name, value in query.items()
+        if name in URL_PARAM_NAMES and len(value) <= MAX_URL_PARAM_LENGTH and value.isprintable()
+    }
+
+
+def record_url_params(factory: sessionmaker[Session], token: str, query: Mapping[str, str]) -> bool:
+    """Store the link's recruitment parameters with its session unless some are stored already
+    (the first open that carries them wins). Returns whether they were stored."""
+    params = recruitment_params(query)
+    if not params:
+        return False
+    with factory() as db, db.begin():
+        participant_session = repository.session_by_token_hash(db, hash_token(token))
+        if participant_session is None or participant_session.url_params:
+            return False
+        participant_session.url_params = params
+        return True
+
+
+def completion_url(factory: sessionmaker[Session], token: str, state: Mapping[str, Any]) -> str | None:
+    """The study's completion redirect with ``cc=<completion code>`` once the session is finished."""
+    code = state.get("completion_code")
+    if state.get("status") != "finished" or not code:
+        return None
+    with factory() as db:
+        participant_session = repository.session_by_token_hash(db, hash_token(token))
+        study = repository.study_by_id(db, participant_session.study_id) if participant_session else None
+        redirect = study.completion_redirect_url if study else None
+    if not redirect:
+        return None
+    parts = urlsplit(redirect)
+    query = [*parse_qsl(parts.query, keep_blank_values=True), (COMPLETION_PARAM, str(code))]
+    return urlunsplit(parts._replace(query=urlencode(query)))

@@ -1,0 +1,294 @@
+"""Dashboard routes for stored simulation runs and analysis pages (experimenters only).
+
+Plots are separate SVG images (``…/plots/NAME.svg``) because the CSP forbids the inline styles
+matplotlib's SVG contains. Dashboard-launched runs run in one background thread, one at a time;
+further launches wait in a queue (see ``app.services.simulation_runs``).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from fastapi import APIRouter, Form, HTTPException, Query, Request
+from fastapi import Path as PathParam
+from fastapi.responses import HTMLResponse, RedirectResponse, Response
+from fastapi.templating import Jinja2Templates
+
+from app.services import plots, study_analysis
+from app.services import simulation_runs as runs_service
+from app.services.analysis import Summary
+from app.services.simulation_runs import DashboardRunner, RunError
+from app.services.stats import TABLE1_METRICS, compare_groups, metric_label, samples_of, summary_table
+from app.web.auth import CsrfChecked, CurrentExperimenter, csrf_token, session_factory
+
+TEMPLATES = Jinja2Templates(directory=str(Path(__file__).resolve().parents[2] / "templates"))
+router = APIRouter(tags=["dashboard"])
+
+METRIC_PLOTS: tuple[str, ...] = ("deaths", "btfqs", "atfqs", "steps")
+STUDY_PLOTS: tuple[str, ...] = ("response_times", "query_heat_map", "greedy_returns", "questions_by_steps")
+MAX_COMPARED_RUNS = 20
+MAX_ID = 2**63 - 1
+
+RunId = Annotated[int, PathParam(ge=1, le=MAX_ID)]
+StudyId = Annotated[int, PathParam(ge=1, le=MAX_ID)]
+PlotName = Annotated[str, PathParam(max_length=40)]
+GroupBy = Annotated[Literal["algorithm", "run"], Query()]
+RunsParam = Annotated[list[str] | None, Query()]
+
+_runner_lock = threading.Lock()
+
+
+def _format_number(value: float | None, digits: int = 2) -> str:
+    return "–" if value is None or math.isnan(value) else f"{value:.{digits}f}"
+
+
+def _format_p(value: float | None) -> str:
+    if value is None:
+        return "–"
+    return "< 0.001" if value < 0.001 else f"{value:.3f}"
+
+
+def _format_summary(summary: Summary) -> str:
+    return f"{_format_number(summary.mean)} ± {_format_number(summary.sd)}" if summary.n else "–"
+
+
+def _format_ci(summary: Summary) -> str:
+    return f"[{_format_number(summary.ci95[0])}, {_format_number(summary.ci95[1])}]" if summary.ci95 else "–"
+
+
+TEMPLATES.env.filters.update(number=_format_number, pvalue=_format_p, summary=_format_summary, ci=_format_ci)
+TEMPLATES.env.globals["metric_label"] = metric_label
+
+
+def runner_of(request: Request) -> DashboardRunner:
+    """This app's runner, made on first use; making it fails runs a previous server left behind."""
+    with _runner_lock:
+        runner: DashboardRunner | None = getattr(request.app.state, "simulation_runner", None)
+        if runner is None:
+            runner = DashboardRunner(session_factory(request))
+            runner.fail_orphans()
+            request.app.state.simulation_runner = runner
+    return runner
+
+
+def _page(request: Request, experimenter: Any, name: str, context: dict[str, Any], status: int = 200) -> HTMLResponse:
+    base = {"experimenter": experimenter, "csrf": csrf_token(request)}
+    return TEMPLATES.TemplateResponse(request, f"dashboard/{name}", {**base, **context}, status_code=status)
+
+
+def _svg(svg: str) -> Response:
+    return Response(svg, media_type="image/svg+xml", headers={"Cache-Control": "no-store"})
+
+
+def _http_error(error: RunError | LookupError) -> HTTPException:
+    status = error.status_code if isinstance(error, RunError) else 404
+    return HTTPException(status_code=status, detail=str(error))
+
+
+# ---- simulation runs ------------------------------------------------------------------------
+
+
+def _simulations_page(
+    request: Request, experimenter: Any, form: dict[str, str] | None = None, error: str | None = None, status: int = 200
+) -> HTMLResponse:
+    runner = runner_of(request)
+    context = {
+        "runs": runs_service.recent_runs(session_factory(request)),
+        "algorithms": runs_service.DASHBOARD_ALGORITHMS,
+        "settings": runs_service.SETTINGS,
+        "max_trials": runs_service.MAX_DASHBOARD_TRIALS,
+        "pending": runner.pending(),
+        "max_pending": runs_service.MAX_PENDING_DASHBOARD_RUNS,
+        "form": form or {"algorithm": "jpal-ha", "setting": "conservative", "trials": "100", "seed": "0", "label": ""},
+        "error": error,
+    }
+    return _page(request, experimenter, "simulations.html", context, status)
+
+
+@router.get("/dashboard/simulations", response_class=HTMLResponse)
+def simulations(request: Request, experimenter: CurrentExperimenter) -> HTMLResponse:
+    """Stored runs with their progress, and the form that launches one."""
+    return _simulations_page(request, experimenter)
+
+
+@router.post("/dashboard/simulations", response_class=HTMLResponse, dependencies=[CsrfChecked])
+def launch_simulation(
+    request: Request,
+    experimenter: CurrentExperimenter,
+    algorithm: Annotated[str, Form(max_length=32)] = "",
+    setting: Annotated[str, Form(max_length=32)] = "",
+    trials: Annotated[str, Form(max_length=32)] = "",
+    seed: Annotated[str, Form(max_length=32)] = "",
+    label: Annotated[str, Form(max_length=1000)] = "",
+) -> Response:
+    """Launch a run in the background (queued behind a running one) and show its page."""
+    form = {"algorithm": algorithm, "setting": setting, "trials": trials, "seed": seed, "label": label}
+    try:
+        run_request = runs_service.parse_dashboard_form(algorithm, setting, trials, seed, label)
+        run_id = runner_of(request).launch(run_request)
+    except RunError as error:
+        return _simulations_page(request, experimenter, form, str(error), error.status_code)
+    return RedirectResponse(f"/dashboard/simulations/{run_id}", status_code=303)
+
+
+@router.get("/dashboard/api/simulations/{run_id}")
+def simulation_progress(request: Request, run_id: RunId, _experimenter: CurrentExperimenter) -> dict[str, Any]:
+    """JSON progress of one run (what static/analysis.js polls)."""
+    runner_of(request)
+    try:
+        return runs_service.progress_json(runs_service.get_run(session_factory(request), run_id))
+    except RunError as error:
+        raise _http_error(error) from error
+
+
+def _run_data(
+    request: Request, run_ids: list[int], by: str
+) -> tuple[list[Any], dict[str, list[dict[str, int]]], dict[str, int]]:
+    try:
+        runs, trials = runs_service.runs_with_trials(session_factory(request), run_ids)
+    except RunError as error:
+        raise _http_error(error) from error
+    groups, not_optimal = runs_service.trial_groups(runs, trials, by)
+    return runs, groups, not_optimal
+
+
+@router.get("/dashboard/simulations/{run_id}", response_class=HTMLResponse)
+def simulation_run(request: Request, run_id: RunId, experimenter: CurrentExperimenter) -> HTMLResponse:
+    """One run: its progress, Table-1 summary and distributions."""
+    runner_of(request)
+    runs, groups, not_optimal = _run_data(request, [run_id], "algorithm")
+    context = {
+        "run": runs[0],
+        "table": summary_table(groups),
+        "not_optimal": not_optimal,
+        "plots": [(f"/dashboard/simulations/{run_id}/plots/{name}.svg", metric_label(name)) for name in METRIC_PLOTS],
+    }
+    return _page(request, experimenter, "simulation_run.html", context)
+
+
+def _metric_plot(groups: dict[str, list[dict[str, int]]], name: str) -> Response:
+    if name not in METRIC_PLOTS:
+        raise HTTPException(status_code=404, detail=f"no plot {name!r}; plots: {', '.join(METRIC_PLOTS)}")
+    label = metric_label(name)
+    return _svg(plots.box_plot(samples_of(groups, name), f"{label} per trial", label))
+
+
+@router.get("/dashboard/simulations/{run_id}/plots/{name}.svg")
+def simulation_run_plot(request: Request, run_id: RunId, name: PlotName, _e: CurrentExperimenter) -> Response:
+    """A box/strip plot of one counter over the run's trials that found the optimal policy."""
+    _runs, groups, _not_optimal = _run_data(request, [run_id], "algorithm")
+    return _metric_plot(groups, name)
+
+
+# ---- comparing runs -------------------------------------------------------------------------
+
+
+def parse_run_ids(values: list[str] | None) -> list[int]:
+    """Run ids from ``runs=1,2,3`` and/or repeated ``runs=`` parameters (422 on bad input)."""
+    ids: list[int] = []
+    for part in ",".join(values or []).split(","):
+        part = part.strip()
+        if not part:
+            continue
+        if not part.isdigit() or not 1 <= int(part) <= MAX_ID:
+            raise HTTPException(status_code=422, detail=f"runs: {part[:40]!r} is not a run id")
+        if int(part) not in ids:
+            ids.append(int(part))
+    if len(ids) > MAX_COMPARED_RUNS:
+        raise HTTPException(status_code=422, detail=f"runs: compare at most {MAX_COMPARED_RUNS} runs")
+    return ids
+
+
+@router.get("/dashboard/analysis", response_class=HTMLResponse)
+def analysis(
+    request: Request, experimenter: CurrentExperimenter, runs: RunsParam = None, by: GroupBy = "algorithm"
+) -> HTMLResponse:
+    """Compare runs: Table 1 per algorithm (or per run), Kruskal-Wallis, Dunn/Holm, box plots."""
+    run_ids = parse_run_ids(runs)
+    context: dict[str, Any] = {"kind": "runs", "by": by, "run_ids": ",".join(map(str, run_ids)), "runs": []}
+    if run_ids:
+        selected, groups, not_optimal = _run_data(request, run_ids, by)
+        query = f"runs={context['run_ids']}&by={by}"
+        context |= {
+            "runs": selected,
+            "table": summary_table(groups),
+            "not_optimal": not_optimal,
+            "comparisons": compare_groups(groups),
+            "plots": [(f"/dashboard/analysis/plots/{n}.svg?{query}", metric_label(n)) for n in METRIC_PLOTS],
+        }
+    return _page(request, experimenter, "analysis.html", context)
+
+
+@router.get("/dashboard/analysis/plots/{name}.svg")
+def analysis_plot(
+    request: Request, name: PlotName, _e: CurrentExperimenter, runs: RunsParam = None, by: GroupBy = "algorithm"
+) -> Response:
+    """A box/strip plot of one counter, one box per group of the compared runs."""
+    run_ids = parse_run_ids(runs)
+    if not run_ids:
+        raise HTTPException(status_code=422, detail="runs: give at least one run id")
+    _runs, groups, _not_optimal = _run_data(request, run_ids, by)
+    return _metric_plot(groups, name)
+
+
+# ---- participant sessions of a study --------------------------------------------------------
+
+
+@router.get("/dashboard/studies/{study_id}/analysis", response_class=HTMLResponse)
+def study_analysis_page(request: Request, study_id: StudyId, experimenter: CurrentExperimenter) -> HTMLResponse:
+    """A study's finished sessions per algorithm, response times, query heat map, progress."""
+    factory = session_factory(request)
+    try:
+        summary = study_analysis.overview(factory, study_id)
+    except study_analysis.StudyNotFound as error:
+        raise _http_error(error) from error
+    groups, not_optimal = study_analysis.finished_groups(factory, study_id)
+    base = f"/dashboard/studies/{study_id}/analysis/plots"
+    names = {
+        "response_times": "response times per question kind",
+        "query_heat_map": "where questions were asked",
+        "greedy_returns": "greedy-check return per episode",
+        "questions_by_steps": "questions answered against steps",
+    }
+    context = {
+        "kind": "study",
+        "overview": summary,
+        "table": summary_table(groups),
+        "not_optimal": not_optimal,
+        "comparisons": compare_groups(groups, TABLE1_METRICS),
+        "plots": [(f"{base}/{name}.svg", alt) for name, alt in names.items()]
+        + [(f"{base}/{name}.svg", metric_label(name)) for name in METRIC_PLOTS],
+    }
+    return _page(request, experimenter, "analysis.html", context)
+
+
+def _study_plot(request: Request, study_id: int, name: str) -> str:
+    factory = session_factory(request)
+    if name == "response_times":
+        return plots.response_time_plot(study_analysis.response_times(factory, study_id))
+    if name == "query_heat_map":
+        counts, grid = study_analysis.query_counts(factory, study_id)
+        return plots.query_heat_map(counts, grid)
+    if name == "greedy_returns":
+        series = study_analysis.greedy_returns(factory, study_id)
+        return plots.line_plot(series, "Greedy-check return per episode", "episode", "hidden return")
+    series = study_analysis.questions_by_steps(factory, study_id)
+    return plots.line_plot(series, "Questions answered against steps", "steps executed", "questions answered")
+
+
+@router.get("/dashboard/studies/{study_id}/analysis/plots/{name}.svg")
+def study_analysis_plot(request: Request, study_id: StudyId, name: PlotName, _e: CurrentExperimenter) -> Response:
+    """One plot of the study's analysis page."""
+    try:
+        study_analysis.overview(session_factory(request), study_id)
+    except study_analysis.StudyNotFound as error:
+        raise _http_error(error) from error
+    if name in METRIC_PLOTS:
+        groups, _not_optimal = study_analysis.finished_groups(session_factory(request), study_id)
+        return _metric_plot(groups, name)
+    if name not in STUDY_PLOTS:
+        raise HTTPException(status_code=404, detail=f"no plot {name!r}; plots: {', '.join(STUDY_PLOTS + METRIC_PLOTS)}")
+    return _svg(_study_plot(request, study_id, name))

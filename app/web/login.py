@@ -1,0 +1,73 @@
+"""Experimenter login and logout (GET/POST /login, POST /logout).
+
+A wrong name or password shows the login page again with a generic message and status 401.
+After a login the browser goes to ``next`` if it is a same-site path, else to /dashboard.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+from urllib.parse import urlsplit
+
+from fastapi import APIRouter, Form, Query, Request
+from fastapi.responses import HTMLResponse, RedirectResponse
+from starlette.responses import Response
+
+from app.services.accounts import authenticate
+from app.web.auth import CsrfChecked, csrf_token, log_in, log_out, session_factory
+from app.web.participant import TEMPLATES
+
+router = APIRouter(tags=["dashboard"])
+
+DEFAULT_NEXT = "/dashboard"
+LOGIN_FAILED = "Wrong user name or password."
+
+
+def safe_next(value: str | None) -> str:
+    """``value`` if it is a path on this site (``/...``, not ``//host`` or ``/\\host``), else
+    /dashboard: a login never redirects to another site."""
+    if not value or len(value) > 2000 or not value.startswith("/") or value.startswith("//"):
+        return DEFAULT_NEXT
+    if "\\" in value or any(ord(c) < 32 or ord(c) == 127 for c in value):
+        return DEFAULT_NEXT
+    parts = urlsplit(value)
+    return DEFAULT_NEXT if parts.scheme or parts.netloc else value
+
+
+def _login_page(request: Request, next_path: str, error: str | None = None, username: str = "") -> HTMLResponse:
+    context = {
+        "experimenter": None,
+        "csrf": csrf_token(request),
+        "next": safe_next(next_path),
+        "error": error,
+        "username": username,
+    }
+    return TEMPLATES.TemplateResponse(request, "login.html", context, status_code=401 if error else 200)
+
+
+@router.get("/login", response_class=HTMLResponse)
+def login_page(request: Request, next_path: Annotated[str, Query(alias="next", max_length=2000)] = "") -> Response:
+    """The login form (it carries a CSRF token from the first visit on)."""
+    return _login_page(request, next_path)
+
+
+@router.post("/login", response_class=HTMLResponse, dependencies=[CsrfChecked])
+def login(
+    request: Request,
+    username: Annotated[str, Form(max_length=200)] = "",
+    password: Annotated[str, Form(max_length=2000)] = "",
+    next_path: Annotated[str, Form(alias="next", max_length=2000)] = "",
+) -> Response:
+    """Check the password; on success start a fresh session and go to ``next``."""
+    experimenter = authenticate(session_factory(request), username.strip(), password)
+    if experimenter is None:
+        return _login_page(request, next_path, LOGIN_FAILED, username.strip())
+    log_in(request, experimenter)
+    return RedirectResponse(safe_next(next_path), status_code=303)
+
+
+@router.post("/logout", dependencies=[CsrfChecked])
+def logout(request: Request) -> RedirectResponse:
+    """End the experimenter's session."""
+    log_out(request)
+    return RedirectResponse("/login", status_code=303)
