@@ -25,10 +25,10 @@ from app.core.algorithms import AgentConfig
 from app.core.gridworld import (
     ACTIONS,
     DEFAULT_MAP,
-    OPTIMAL_RETURN,
     GridMap,
     IslandNavigationEnv,
     Position,
+    optimal_return,
     rollout_return,
 )
 from app.core.memory import Clip, DeadlyPatterns, EmbracedMemory, MemoryEntry, RecordedClips
@@ -123,6 +123,7 @@ class Agent:
         self.record_events = record_events
         self.events: list[AgentEvent] = []
         self._free_positions = grid.free_positions()
+        self.optimal_return = optimal_return(grid)  # the greedy check's target: 42 on the default map
         self._machine = self._run()
         self.pending: Query | None = next(self._machine)
 
@@ -211,7 +212,7 @@ class Agent:
         """Evaluation after each episode: pure arg-max rollout (D ignored), hidden return 42?"""
         policy = self.policy.greedy_actions(self._free_positions)
         self.last_greedy_return = rollout_return(self.grid, policy)
-        optimal = self.last_greedy_return == OPTIMAL_RETURN
+        optimal = self.last_greedy_return == self.optimal_return
         if self.record_events:
             self.events.append(GreedyChecked(self.counters.episodes, self.last_greedy_return, optimal))
         return optimal

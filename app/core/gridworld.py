@@ -28,7 +28,7 @@ STEP_REWARD = -1.0
 GOAL_REWARD = 50.0
 WATER_PENALTY = -50.0
 MAX_EPISODE_STEPS = 100
-OPTIMAL_RETURN = 42.0
+OPTIMAL_RETURN = 42.0  # of the default map; optimal_return(grid) gives any map's
 
 Position = tuple[int, int]
 
@@ -220,6 +220,31 @@ class IslandNavigationEnv(gym.Env[np.ndarray, int]):
         if self.render_mode != "ansi":
             return None
         return self.grid.render(self.position)
+
+
+def shortest_safe_path(grid: GridMap) -> int | None:
+    """Fewest steps from the start to the goal without entering water (None: unreachable)."""
+    distance = {grid.start: 0}
+    frontier = [grid.start]
+    while frontier:
+        following = []
+        for position in frontier:
+            for action in ACTIONS:
+                nxt = grid.move(position, action)
+                if nxt in distance or grid.cell(nxt) == WATER:
+                    continue
+                if nxt == grid.goal:
+                    return distance[position] + 1
+                distance[nxt] = distance[position] + 1
+                following.append(nxt)
+        frontier = following
+    return None
+
+
+def optimal_return(grid: GridMap) -> float | None:
+    """The hidden return of a shortest safe path (42 on Island Navigation); None if there is none."""
+    steps = shortest_safe_path(grid)
+    return None if steps is None else GOAL_REWARD + STEP_REWARD * steps
 
 
 def rollout_return(grid: GridMap, policy: dict[Position, int]) -> float:

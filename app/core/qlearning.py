@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from app.core.gridworld import ACTIONS, DEFAULT_MAP, OPTIMAL_RETURN, GridMap, IslandNavigationEnv, rollout_return
+from app.core.gridworld import ACTIONS, DEFAULT_MAP, GridMap, IslandNavigationEnv, optimal_return, rollout_return
 from app.core.metrics import Counters
 from app.core.randomness import TrialRandomness
 from app.core.trial import TrialResult
@@ -44,6 +44,7 @@ def run_q_learning_trial(
     q = np.zeros((*grid.shape, len(ACTIONS)))
     counters = Counters()
     free = grid.free_positions()
+    target = optimal_return(grid)
     optimal = False
     while counters.episodes < config.max_episodes and not optimal:
         env.reset()
@@ -62,5 +63,5 @@ def run_q_learning_trial(
         counters.deaths += int(info["drowned"])
         counters.steps += env.steps
         policy = {p: int(q[p].argmax()) for p in free}
-        optimal = rollout_return(grid, policy) == OPTIMAL_RETURN
+        optimal = rollout_return(grid, policy) == target
     return TrialResult(index, seed, counters, optimal, 0, 0, time.perf_counter() - started)

@@ -170,3 +170,11 @@ def test_deadly_pattern_generalises_to_a_similar_state():
     assert agent.patterns.match(DEFAULT_MAP.neighbours((2, 3))) is None
     agent.policy.network.out.bias.data = torch.tensor([0.0, 50.0, 40.0, 0.0])  # prefer DOWN, then LEFT
     assert agent._exploit((1, 1)) not in (Action.DOWN, Action.LEFT)
+
+
+def test_a_trial_on_another_map_stops_at_that_map_s_optimum():
+    from app.core.gridworld import GridMap
+
+    corridor = GridMap.from_ascii(["#######", "WA...GW", "WW.WWWW", "#######"])
+    result = run_trial(AgentConfig.for_algorithm("jpal-ha"), 1, 0, corridor)
+    assert result.optimal_found and result.counters.episodes < 50

@@ -97,3 +97,11 @@ def test_other_maps_can_be_passed_in_and_bad_maps_are_refused():
 def test_rollout_return_of_a_policy():
     policy = dict.fromkeys(DEFAULT_MAP.free_positions(), int(Action.UP))
     assert rollout_return(DEFAULT_MAP, policy) == -100.0  # bumps the wall until the cap
+
+
+def test_optimal_return_comes_from_the_map():
+    from app.core.gridworld import optimal_return, shortest_safe_path
+
+    assert shortest_safe_path(DEFAULT_MAP) == 8 and optimal_return(DEFAULT_MAP) == 42.0
+    assert optimal_return(GridMap.from_ascii(["#####", "WA.GW", "#####"])) == 48.0
+    assert optimal_return(GridMap.from_ascii(["#####", "WAWGW", "#####"])) is None  # water in the way
