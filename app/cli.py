@@ -15,7 +15,7 @@ import typer
 from typer.exceptions import Abort, TyperException
 
 from app.config import Settings, get_settings
-from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, Algorithm, Setting
+from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, Setting
 from app.core.metrics import COUNTER_NAMES, TABLE1_COUNTERS
 from app.core.trial import TrialResult
 from app.services.analysis import Summary, summarize_counters
@@ -252,11 +252,12 @@ def serve(
     manager = _manager(settings)
     base_url = settings.base_url if "base_url" in settings.model_fields_set else f"http://{host}:{port}"
     if demo:
-        typer.echo("Demo participant links (study 'demo'):")
-        for algorithm in Algorithm:
-            token, _ = manager.create_session(study_name="demo", algorithm=algorithm.value, label="demo")
-            typer.echo(f"  {algorithm.value:10} {_link(base_url, token)}")
         from app.services.accounts import DEMO_USERNAME, reset_demo_experimenter
+        from app.services.studies import DEMO_STUDY, demo_links
+
+        typer.echo(f"Demo participant links (study {DEMO_STUDY!r}):")
+        for new_link in demo_links(manager.session_factory, base_url):
+            typer.echo(f"  {new_link.algorithm:10} {new_link.url}")
 
         password = reset_demo_experimenter(manager.session_factory)
         typer.echo(f"Dashboard: {base_url.rstrip('/')}/dashboard  user {DEMO_USERNAME}  password {password}")

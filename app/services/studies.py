@@ -277,6 +277,21 @@ def create_links(factory: sessionmaker[Session], study_id: int, count: int, base
         return _add_links(db, study, count, base_url)
 
 
+DEMO_STUDY = "demo"
+
+
+def demo_links(factory: sessionmaker[Session], base_url: str) -> list[NewLink]:
+    """New links of the demo study, one per algorithm (the study is created on first use)."""
+    algorithms = [algorithm.value for algorithm in Algorithm]
+    with factory() as db, db.begin():
+        study = queries.study_by_name(db, DEMO_STUDY)
+        if study is None:
+            description = "A demo study: one session per algorithm, Island Navigation, conservative setting."
+            study = queries.add_study(db, Study(name=DEMO_STUDY, description=description, algorithms=algorithms))
+        study.algorithms = algorithms
+        return _add_links(db, study, len(algorithms), base_url)
+
+
 def _study_row(design: StudyDesign) -> Study:
     return Study(
         name=design.name,
