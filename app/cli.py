@@ -16,7 +16,7 @@ from typer.exceptions import Abort, TyperException
 
 from app.config import Settings, get_settings
 from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, Setting
-from app.core.metrics import COUNTER_NAMES, TABLE1_COUNTERS
+from app.core.metrics import COUNTER_NAMES, REPORT_LABELS, TABLE1_COUNTERS
 from app.core.trial import TrialResult
 from app.services.analysis import Summary, summarize_counters
 from app.services.sessions import SessionManager
@@ -51,16 +51,6 @@ class AnswerCheck(StrEnum):
 class OutputFormat(StrEnum):
     table = "table"
     json = "json"
-
-
-TABLE_LABELS = {
-    "deaths": "training deaths",
-    "btfqs": "BTFQs",
-    "recordings": "recordings",
-    "atfqs": "ATFQs",
-    "steps": "overall steps",
-    "human_questions": "human questions",
-}
 
 
 @app.callback()
@@ -208,7 +198,7 @@ def format_table(report: dict[str, object]) -> str:
         f"p_ATFQ {report['p_atfq']}): {report['trials']} trials, seed {report['seed']}, {report['seconds']:.1f} s",
         f"{'':18}{'mean ± sd':>18}{'95% CI':>22}{'N':>7}",
     ]
-    for name, label in TABLE_LABELS.items():
+    for name, label in REPORT_LABELS.items():
         m = metrics[name]
         ci = m["ci95"]
         ci_text = f"[{_fmt(ci[0])}, {_fmt(ci[1])}]" if ci else "-"

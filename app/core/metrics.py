@@ -54,3 +54,12 @@ class Counters:
 
 COUNTER_NAMES: tuple[str, ...] = (*tuple(f.name for f in fields(Counters)), "human_questions")
 TABLE1_COUNTERS: tuple[str, ...] = ("deaths", "btfqs", "recordings", "atfqs", "steps")
+# How reports name the counters they show (Table 1's rows plus the total of human questions).
+REPORT_LABELS: dict[str, str] = {
+    "deaths": "training deaths",
+    "btfqs": "BTFQs",
+    "recordings": "recordings",
+    "atfqs": "ATFQs",
+    "steps": "overall steps",
+    "human_questions": "human questions",
+}

@@ -17,17 +17,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import stats as scipy_stats
 
+from app.core.metrics import REPORT_LABELS
 from app.services.analysis import Summary, summarize
 
-TABLE1_METRICS: tuple[str, ...] = ("deaths", "btfqs", "recordings", "atfqs", "steps", "human_questions")
-METRIC_LABELS: dict[str, str] = {
-    "deaths": "training deaths",
-    "btfqs": "BTFQs",
-    "recordings": "recordings",
-    "atfqs": "ATFQs",
-    "steps": "overall steps",
-    "human_questions": "human questions",
-}
+TABLE1_METRICS: tuple[str, ...] = tuple(REPORT_LABELS)
+METRIC_LABELS = REPORT_LABELS
 
 Groups = Mapping[str, Sequence[Mapping[str, float]]]  # group name -> counter dicts
 Samples = Mapping[str, Sequence[float]]  # group name -> values of one metric
