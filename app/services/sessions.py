@@ -108,6 +108,34 @@ def new_completion_code() -> str:
     return f"{code[:4]}-{code[4:]}"
 
 
+def session_row(
+    *,
+    study_id: int,
+    token: str,
+    config: AgentConfig,
+    setting: str,
+    map_art: str,
+    answer_check: str,
+    seed: int | None = None,
+    label: str = "",
+) -> ParticipantSession:
+    """A new session's row: its configuration, a seed (random unless given) and the token's hash."""
+    return ParticipantSession(
+        study_id=study_id,
+        token_hash=hash_token(token),
+        label=label,
+        algorithm=config.algorithm.value,
+        setting=setting,
+        p_btfq=config.p_btfq,
+        p_rec=config.p_rec,
+        p_atfq=config.p_atfq,
+        map_art=map_art,
+        seed=secrets.randbits(62) if seed is None else seed,
+        answer_check=answer_check,
+        completion_code=new_completion_code(),
+    )
+
+
 def grid_of(participant_session: ParticipantSession) -> GridMap:
     return GridMap.from_ascii(participant_session.map_art.split("\n"))
 
@@ -193,19 +221,15 @@ class SessionManager:
             study = repository.get_or_create_study(db, study_name, answer_check or "retry")
             participant_session = repository.add_session(
                 db,
-                ParticipantSession(
+                session_row(
                     study_id=study.id,
-                    token_hash=hash_token(token),
-                    label=label,
-                    algorithm=config.algorithm.value,
+                    token=token,
+                    config=config,
                     setting=Setting(setting).value,
-                    p_btfq=config.p_btfq,
-                    p_rec=config.p_rec,
-                    p_atfq=config.p_atfq,
                     map_art="\n".join(grid.art),
-                    seed=secrets.randbits(62) if seed is None else seed,
                     answer_check=answer_check or study.answer_check,
-                    completion_code=new_completion_code(),
+                    seed=seed,
+                    label=label,
                 ),
             )
             agent = new_agent(participant_session)

@@ -15,7 +15,6 @@ from __future__ import annotations
 import csv
 import io
 import math
-import secrets
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -29,15 +28,15 @@ from app.core.gridworld import ACTIONS, DEFAULT_MAP, GridMap, MapError
 from app.core.oracle import reachable_positions
 from app.db import repository
 from app.db import studies as queries
-from app.db.models import ParticipantSession, Study
+from app.db.models import Study
 from app.services.sessions import (
     ANSWER_CHECK_MODES,
     SessionError,
     hash_token,
     new_agent,
-    new_completion_code,
     new_token,
     opening_event,
+    session_row,
 )
 
 ALGORITHMS = tuple(a.value for a in Algorithm)
@@ -337,18 +336,13 @@ def _add_links(db: Session, study: Study, count: int, base_url: str) -> list[New
         token = new_token()
         row = repository.add_session(
             db,
-            ParticipantSession(
+            session_row(
                 study_id=study.id,
-                token_hash=hash_token(token),
-                algorithm=config.algorithm.value,
+                token=token,
+                config=config,
                 setting=study.setting,
-                p_btfq=config.p_btfq,
-                p_rec=config.p_rec,
-                p_atfq=config.p_atfq,
                 map_art=art,
-                seed=secrets.randbits(62),
                 answer_check=study.answer_check,
-                completion_code=new_completion_code(),
             ),
         )
         # A fresh agent's first question (the first episode gate) comes before any random
