@@ -127,7 +127,7 @@
     if (frame.type === "step") {
       const [cx, cy] = centre(frame.detail.from);
       svg("circle", { cx, cy, r: CELL * 0.2, class: "ghost" }, layer);
-      arrow(layer, frame.detail.from, frame.detail.action, "mark-move", 0.86);
+      arrow(layer, frame.detail.from, frame.detail.action, "mark-move", 0.6);
     } else {
       drawQuery(frame.query, layer);
     }

@@ -105,8 +105,11 @@ def query_heat_map(counts: np.ndarray, grid: GridMap, title: str = "Where questi
     return _svg(figure)
 
 
-def line_plot(series: Mapping[str, Sequence[tuple[float, float]]], title: str, xlabel: str, ylabel: str) -> str:
-    """One line per named series of (x, y) points (e.g. one per participant session)."""
+def line_plot(
+    series: Mapping[str, Sequence[tuple[float, float]]], title: str, xlabel: str, ylabel: str, integer_x: bool = True
+) -> str:
+    """One line per named series of (x, y) points (e.g. one per participant session); x ticks are
+    whole numbers unless ``integer_x`` is off (episodes, steps and questions are counts)."""
     figure, axes = _figure()
     axes.set_title(title)
     drawn = {name: points for name, points in series.items() if points}
@@ -118,6 +121,10 @@ def line_plot(series: Mapping[str, Sequence[tuple[float, float]]], title: str, x
         axes.plot(xs, ys, marker="o" if len(points) < 30 else None, markersize=3, linewidth=1.2, label=name)
     axes.set_xlabel(xlabel)
     axes.set_ylabel(ylabel)
+    if integer_x:
+        from matplotlib.ticker import MaxNLocator
+
+        axes.xaxis.set_major_locator(MaxNLocator(integer=True))
     if len(drawn) <= MAX_LEGEND_ENTRIES:
         axes.legend(fontsize=8)
     return _svg(figure)

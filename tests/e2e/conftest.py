@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import shutil
 import socket
 import subprocess
 import sys
@@ -109,7 +108,5 @@ def page(browser):
 @pytest.fixture(scope="session")
 def screenshot_dir() -> Path:
     path = OUTPUT_DIR / "screenshots"
-    if path.exists():
-        shutil.rmtree(path)
-    path.mkdir(parents=True)
+    path.mkdir(parents=True, exist_ok=True)  # each test overwrites its own files only
     return path

@@ -133,7 +133,7 @@ def test_an_experimenter_runs_a_study_from_the_dashboard(server, browser, screen
         for session_id in session_ids:
             wait_row(page, session_id, STATUS, "finished")
         assert page.evaluate("() => window.jpalSamePage === true"), "the study page was reloaded"
-        assert page.locator("#monitor").get_attribute("data-mode") == "stream"
+        page.wait_for_function("() => document.getElementById('monitor').dataset.mode === 'stream'")  # SSE, not polling
         page.screenshot(path=str(screenshot_dir / "dashboard-monitor.png"), full_page=True)
 
         # 4. the replay of the keyboard session, stepped with the arrow keys
