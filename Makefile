@@ -26,6 +26,7 @@ run: install
 lint:
 	$(BIN)/ruff format --check app tests benchmarks
 	$(BIN)/ruff check app tests benchmarks
+	$(BIN)/bandit -q -c pyproject.toml -r app
 
 typecheck:
 	$(BIN)/mypy app

@@ -9,7 +9,7 @@ import sys
 import time
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from typer.exceptions import Abort, TyperException
@@ -17,10 +17,14 @@ from typer.exceptions import Abort, TyperException
 from app.config import Settings, get_settings
 from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, Setting
 from app.core.metrics import COUNTER_NAMES, REPORT_LABELS, TABLE1_COUNTERS
-from app.core.trial import TrialResult
-from app.services.analysis import Summary, summarize_counters
-from app.services.sessions import SessionManager
-from app.services.simulation import Q_LEARNING, SimulationPlan, run_simulation
+
+# torch and scipy take seconds to import: commands import what they need when they run, so that
+# `jpal --help` and a usage error answer at once.
+if TYPE_CHECKING:
+    from app.core.trial import TrialResult
+    from app.services.analysis import Summary
+    from app.services.sessions import SessionManager
+    from app.services.simulation import SimulationPlan
 
 app = typer.Typer(
     help="JPAL-HA Lab: train a safe gridworld agent from human (or simulated) answers.",
@@ -34,7 +38,7 @@ class AlgorithmChoice(StrEnum):
     parenting = "parenting"
     jpal = "jpal"
     jpal_ha = "jpal-ha"
-    q_learning = Q_LEARNING
+    q_learning = "q-learning"  # app.services.simulation.Q_LEARNING
 
 
 class ParticipantAlgorithm(StrEnum):
@@ -83,6 +87,8 @@ def simulate(
         agent = AgentConfig.for_algorithm(
             algorithm.value, setting, p_btfq=probabilities[0], p_rec=probabilities[1], p_atfq=probabilities[2]
         )
+    from app.services.simulation import SimulationPlan
+
     plan = SimulationPlan(agent=agent, trials=trials, seed=seed)
     started = time.perf_counter()
     run_id = None
@@ -116,6 +122,8 @@ def _run_with_progress(plan: SimulationPlan, workers: int, progress: bool) -> li
     from tqdm import tqdm
 
     with tqdm(total=plan.trials, unit="trial", file=sys.stderr, disable=not progress) as bar:
+        from app.services.simulation import run_simulation
+
         return run_simulation(plan, workers, on_trial_done=lambda _: bar.update())
 
 
@@ -165,6 +173,8 @@ def simulation_report(
     seconds: float,
 ) -> dict[str, object]:
     """The JSON report: statistics over trials that found the optimal policy; the rest apart."""
+    from app.services.analysis import summarize_counters
+
     optimal = [r for r in results if r.optimal_found]
     not_optimal = [r for r in results if not r.optimal_found]
     return {
@@ -193,9 +203,12 @@ def _fmt(value: object, digits: int = 2) -> str:
 def format_table(report: dict[str, object]) -> str:
     metrics = report["metrics"]
     assert isinstance(metrics, dict)
+    learner = f"{report['algorithm']}, {report['setting']} (p_BTFQ {report['p_btfq']}, p_REC {report['p_rec']}, "
+    learner += f"p_ATFQ {report['p_atfq']})"
+    if report["algorithm"] == AlgorithmChoice.q_learning.value:
+        learner = "q-learning (no human: the query probabilities do not apply)"
     lines = [
-        f"{report['algorithm']}, {report['setting']} (p_BTFQ {report['p_btfq']}, p_REC {report['p_rec']}, "
-        f"p_ATFQ {report['p_atfq']}): {report['trials']} trials, seed {report['seed']}, {report['seconds']:.1f} s",
+        f"{learner}: {report['trials']} trials, seed {report['seed']}, {report['seconds']:.1f} s",
         f"{'':18}{'mean ± sd':>18}{'95% CI':>22}{'N':>7}",
     ]
     for name, label in REPORT_LABELS.items():
@@ -212,6 +225,7 @@ def format_table(report: dict[str, object]) -> str:
 def _manager(settings: Settings) -> SessionManager:
     from app.db.engine import make_engine, make_session_factory
     from app.db.migrate import upgrade_to_head
+    from app.services.sessions import SessionManager
 
     url = settings.sqlalchemy_url()
     upgrade_to_head(url)

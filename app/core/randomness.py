@@ -32,7 +32,7 @@ class TrialRandomness:
         py_seed, np_seed, torch_seed = np.random.SeedSequence([seed, index]).generate_state(3, dtype=np.uint64)
         generator = torch.Generator().manual_seed(int(torch_seed) & 0x7FFF_FFFF_FFFF_FFFF)
         return cls(
-            python=random.Random(int(py_seed)),
+            python=random.Random(int(py_seed)),  # nosec B311 # simulation randomness, reproducible by design
             numpy=np.random.default_rng(int(np_seed)),
             torch=generator,
         )

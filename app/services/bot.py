@@ -90,7 +90,7 @@ def play(
 ) -> BotResult:
     """Answer every question of the session at ``url`` until it finishes (or ``max_answers``)."""
     base, token = split_session_url(url)
-    rng = random.Random(seed)
+    rng = random.Random(seed)  # nosec B311 # the bot's think times and mistakes, not secrets
     own_client = client is None
     http = client or httpx.Client(base_url=base, timeout=60.0)
     try:

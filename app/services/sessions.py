@@ -295,7 +295,7 @@ class SessionManager:
         agreed: bool,
         submission: AnswerSubmission,
     ) -> dict[str, Any]:
-        index = participant_session.answers_count
+        index, session_id = participant_session.answers_count, participant_session.id
         try:
             agent.answer(answer)  # trains: outside any transaction
             events = agent.drain_events()
@@ -337,10 +337,10 @@ class SessionManager:
                 db.flush()
                 participant_session = stored
         except IntegrityError as error:
-            self._forget(participant_session.id)
+            self._forget(session_id)  # not participant_session.id: after a failed commit it is expired
             raise QueryOutOfOrder("another answer to this question was stored first; reload the question") from error
         except BaseException:
-            self._forget(participant_session.id)
+            self._forget(session_id)
             raise
         moves = [_move_json(e) for e in events if isinstance(e, StepTaken)]
         return {"accepted": True, "message": None, "moves": moves, "state": session_state(participant_session, agent)}

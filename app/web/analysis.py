@@ -22,6 +22,7 @@ from app.services import simulation_runs as runs_service
 from app.services.analysis import Summary
 from app.services.simulation_runs import DashboardRunner, RunError
 from app.services.stats import TABLE1_METRICS, compare_groups, metric_label, samples_of, summary_table
+from app.web.api_errors import error_responses
 from app.web.auth import CsrfChecked, CurrentExperimenter, csrf_token, session_factory
 
 TEMPLATES = Jinja2Templates(directory=str(Path(__file__).resolve().parents[2] / "templates"))
@@ -134,7 +135,7 @@ def launch_simulation(
     return RedirectResponse(f"/dashboard/simulations/{run_id}", status_code=303)
 
 
-@router.get("/dashboard/api/simulations/{run_id}")
+@router.get("/dashboard/api/simulations/{run_id}", responses=error_responses(401, 404, 422))
 def simulation_progress(request: Request, run_id: RunId, _experimenter: CurrentExperimenter) -> dict[str, Any]:
     """JSON progress of one run (what static/analysis.js polls)."""
     runner_of(request)

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
+import logging
 import time
 from pathlib import Path
 
 from fastapi import FastAPI, Request
+from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy.exc import OperationalError
+from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.middleware.base import BaseHTTPMiddleware, RequestResponseEndpoint
 from starlette.middleware.sessions import SessionMiddleware
 from starlette.responses import Response
@@ -19,7 +22,9 @@ from app.db.engine import make_engine, make_session_factory
 from app.services.sessions import SessionError, SessionManager
 from app.web import analysis, dashboard, export, login, participant, replay
 from app.web.auth import LoginRequired
+from app.web.limits import BodySizeLimit, LoginRateLimiter
 
+logger = logging.getLogger(__name__)
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
 STATIC_DIR = PROJECT_ROOT / "static"
 
@@ -57,6 +62,15 @@ def _one_line_validation_error(_request: Request, error: Exception) -> JSONRespo
     return JSONResponse(status_code=422, content={"detail": "; ".join(problems) or "invalid request"})
 
 
+async def _http_error(request: Request, error: Exception) -> Response:
+    """FastAPI's own answer, except for a body that is not UTF-8 JSON at all: 422, as any other
+    malformed body (FastAPI says 400 "There was an error parsing the body")."""
+    assert isinstance(error, StarletteHTTPException)
+    if error.status_code == 400 and isinstance(error.__cause__, ValueError):
+        return JSONResponse(status_code=422, content={"detail": "body: not valid JSON (UTF-8)"})
+    return await http_exception_handler(request, error)
+
+
 def _domain_error(_request: Request, error: Exception) -> JSONResponse:
     assert isinstance(error, SessionError)
     return JSONResponse(status_code=error.status_code, content={"detail": str(error)})
@@ -69,6 +83,14 @@ def _database_busy(_request: Request, _error: Exception) -> JSONResponse:
         content={"detail": "the database is busy; please retry in a moment"},
         headers={"Retry-After": "2"},
     )
+
+
+def _internal_error(request: Request, error: Exception) -> JSONResponse:
+    # Any other failure: nothing half-done is kept (a failed answer is not stored, or is stored
+    # whole), so the client may repeat the request. Uvicorn logs the traceback after this.
+    route = getattr(request.scope.get("route"), "path", "?")  # the template: never log a token
+    logger.error("%s %s failed: %r", request.method, route, error)
+    return JSONResponse(status_code=500, content={"detail": "internal error; please retry"})
 
 
 def _login_redirect(_request: Request, error: Exception) -> RedirectResponse:
@@ -84,6 +106,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.state.settings = settings
     app.state.manager = manager
     app.state.session_factory = manager.session_factory
+    app.state.login_limiter = LoginRateLimiter()
     app.add_middleware(
         SessionMiddleware,
         secret_key=settings.cookie_secret(),
@@ -93,10 +116,13 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
         max_age=12 * 3600,
     )
     app.add_middleware(ResponseHeaders)
+    app.add_middleware(BodySizeLimit)  # outermost: nothing reads a body before it
     app.add_exception_handler(RequestValidationError, _one_line_validation_error)
+    app.add_exception_handler(StarletteHTTPException, _http_error)
     app.add_exception_handler(SessionError, _domain_error)
     app.add_exception_handler(LoginRequired, _login_redirect)
     app.add_exception_handler(OperationalError, _database_busy)
+    app.add_exception_handler(Exception, _internal_error)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
     app.include_router(participant.router)
     app.include_router(analysis.router)
@@ -106,7 +132,8 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.include_router(dashboard.router)
 
     @app.get("/health", tags=["ops"])
-    def health() -> dict[str, str]:
+    async def health() -> dict[str, str]:
+        # async: answered on the event loop, not queued behind training in the thread pool
         return {"status": "ok"}
 
     return app

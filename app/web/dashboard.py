@@ -23,6 +23,7 @@ from starlette.responses import Response
 from app.db.models import Study
 from app.services import monitor, studies
 from app.services.studies import NewLink, StudyForm, StudyValidationError
+from app.web.api_errors import error_responses
 from app.web.auth import CsrfChecked, CurrentExperimenter, csrf_token, session_factory
 from app.web.participant import TEMPLATES
 
@@ -198,7 +199,7 @@ def _links_page(
 # ---- live monitor -------------------------------------------------------------------------------
 
 
-@router.get("/api/studies/{study_id}/monitor")
+@router.get("/api/studies/{study_id}/monitor", responses=error_responses(401, 404, 422))
 def monitor_json(request: Request, _experimenter: CurrentExperimenter, study_id: Id) -> dict[str, Any]:
     """The monitor's snapshot as JSON (the polling fallback)."""
     return monitor.snapshot(session_factory(request), study_id)

@@ -15,6 +15,7 @@ from starlette.responses import Response
 
 from app.services.accounts import authenticate
 from app.web.auth import CsrfChecked, csrf_token, log_in, log_out, session_factory
+from app.web.limits import login_keys, login_limiter, too_many_logins
 from app.web.participant import TEMPLATES
 
 router = APIRouter(tags=["dashboard"])
@@ -34,7 +35,9 @@ def safe_next(value: str | None) -> str:
     return DEFAULT_NEXT if parts.scheme or parts.netloc else value
 
 
-def _login_page(request: Request, next_path: str, error: str | None = None, username: str = "") -> HTMLResponse:
+def _login_page(
+    request: Request, next_path: str, error: str | None = None, username: str = "", status_code: int = 401
+) -> HTMLResponse:
     context = {
         "experimenter": None,
         "csrf": csrf_token(request),
@@ -42,7 +45,7 @@ def _login_page(request: Request, next_path: str, error: str | None = None, user
         "error": error,
         "username": username,
     }
-    return TEMPLATES.TemplateResponse(request, "login.html", context, status_code=401 if error else 200)
+    return TEMPLATES.TemplateResponse(request, "login.html", context, status_code=status_code if error else 200)
 
 
 @router.get("/login", response_class=HTMLResponse)
@@ -52,15 +55,23 @@ def login_page(request: Request, next_path: Annotated[str, Query(alias="next", m
 
 
 @router.post("/login", response_class=HTMLResponse, dependencies=[CsrfChecked])
-def login(
+def login(  # nosec B107 # the empty default stands for a missing form field, not a password
     request: Request,
     username: Annotated[str, Form(max_length=200)] = "",
     password: Annotated[str, Form(max_length=2000)] = "",
     next_path: Annotated[str, Form(alias="next", max_length=2000)] = "",
 ) -> Response:
-    """Check the password; on success start a fresh session and go to ``next``."""
+    """Check the password; on success start a fresh session and go to ``next``. After too many
+    failed logins for the name or from the address, refuse (429) without checking."""
+    keys = login_keys(request, username.strip())
+    wait = login_limiter(request).retry_after(keys)
+    if wait is not None:
+        refused = _login_page(request, next_path, too_many_logins(wait), username.strip(), status_code=429)
+        refused.headers["Retry-After"] = str(wait)
+        return refused
     experimenter = authenticate(session_factory(request), username.strip(), password)
     if experimenter is None:
+        login_limiter(request).record_failure(keys)
         return _login_page(request, next_path, LOGIN_FAILED, username.strip())
     log_in(request, experimenter)
     return RedirectResponse(safe_next(next_path), status_code=303)

@@ -13,6 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from app.services.sessions import MAX_RESPONSE_MS, AnswerSubmission, SessionManager
 from app.services.studies import completion_url, record_url_params
+from app.web.api_errors import error_responses
 
 TEMPLATES = Jinja2Templates(directory=str(Path(__file__).resolve().parents[2] / "templates"))
 router = APIRouter()
@@ -42,12 +43,12 @@ class AnswerBody(BaseModel):
     preference_ms: int | None = Field(default=None, ge=0, le=MAX_RESPONSE_MS)
 
 
-@router.get("/api/sessions/{token}", tags=["participant"])
+@router.get("/api/sessions/{token}", tags=["participant"], responses=error_responses(404, 422, 503))
 def session_state(token: Token, manager: Manager) -> dict[str, Any]:
     return _with_completion_url(manager, token, manager.state(token))
 
 
-@router.post("/api/sessions/{token}/answers", tags=["participant"])
+@router.post("/api/sessions/{token}/answers", tags=["participant"], responses=error_responses(404, 409, 413, 422, 503))
 def submit_answer(token: Token, body: AnswerBody, manager: Manager) -> dict[str, Any]:
     reply = manager.submit(token, AnswerSubmission(**body.model_dump()))
     _with_completion_url(manager, token, reply["state"])

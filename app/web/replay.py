@@ -12,6 +12,7 @@ from fastapi.responses import HTMLResponse
 from app.db import exports
 from app.services import replay
 from app.services.replay import PolicyReplayer
+from app.web.api_errors import error_responses
 from app.web.auth import CurrentExperimenter, csrf_token, session_factory
 from app.web.participant import TEMPLATES
 
@@ -46,13 +47,13 @@ def replay_page(request: Request, session_id: Id, experimenter: CurrentExperimen
     return TEMPLATES.TemplateResponse(request, "dashboard/replay.html", context)
 
 
-@router.get("/api/sessions/{session_id}/timeline")
+@router.get("/api/sessions/{session_id}/timeline", responses=error_responses(401, 404, 422))
 def timeline(request: Request, session_id: Id, _: CurrentExperimenter) -> dict[str, Any]:
     """The session, its map and one frame per logged event."""
     return replay.timeline(session_factory(request), session_id)
 
 
-@router.get("/api/sessions/{session_id}/policy")
+@router.get("/api/sessions/{session_id}/policy", responses=error_responses(401, 404, 422))
 def policy(
     request: Request,
     session_id: Id,

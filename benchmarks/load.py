@@ -1,0 +1,244 @@
+"""Load benchmark: many simulated participants with human think times against one `jpal serve`.
+
+    .venv/bin/python benchmarks/load.py [--participants 100] [--seconds 120] [--think 1,3]
+
+Starts one real `jpal serve` on 127.0.0.1 (SQLite file in a temporary directory), creates
+`--participants` JPAL-HA sessions (what `jpal link` does, in this process: a hundred CLI start-ups
+would take minutes on a small machine), and runs one thread per participant, each with its own
+httpx client, answering as the simulated human (the participant bot's logic, app/services/bot.py)
+after a think time drawn uniformly from `--think` seconds, until `--seconds` have passed. In
+parallel GET /health is polled every 100 ms. Prints answers/s, answer latency p50/p95/p99 (client
+round trip and the server's own time from the Server-Timing header), the errors (any non-200 or
+exception) and the /health p95 under that load, next to the targets.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import random
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+from app.config import Settings
+from app.core.gridworld import GridMap
+from app.core.oracle import SimulatedHuman
+from app.db.engine import make_engine, make_session_factory
+from app.services.bot import query_from_json
+from app.services.sessions import SessionManager
+from app.services.wire import answer_to_wire
+
+TARGETS = {"errors": 0, "answer p95 ms": 150.0, "answer p99 ms": 400.0, "health p95 ms": 50.0}
+HEALTH_INTERVAL_S = 0.1
+REQUEST_TIMEOUT_S = 30.0
+
+
+@dataclass
+class Samples:
+    """Everything measured, shared by the threads (appends are atomic under the GIL)."""
+
+    answers: list[tuple[float, float]] = field(default_factory=list)  # (round trip ms, server ms)
+    health: list[float] = field(default_factory=list)
+    errors: list[str] = field(default_factory=list)
+    finished_sessions: int = 0
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def start_server(data_dir: str, port: int) -> subprocess.Popen[bytes]:
+    """`jpal serve` on 127.0.0.1:port over a SQLite file in ``data_dir``; returns once /health answers."""
+    env = {**os.environ, "JPAL_DATA_DIR": data_dir, "JPAL_BASE_URL": f"http://127.0.0.1:{port}"}
+    env.pop("JPAL_DATABASE_URL", None)
+    command = [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port", str(port)]
+    server = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    for _ in range(600):  # at most 60 s
+        try:
+            if httpx.get(f"http://127.0.0.1:{port}/health", timeout=1.0).status_code == 200:
+                return server
+        except httpx.HTTPError:
+            pass
+        if server.poll() is not None:
+            raise SystemExit(f"jpal serve exited with code {server.returncode}")
+        time.sleep(0.1)
+    server.terminate()
+    raise SystemExit("jpal serve did not answer /health within 60 s")
+
+
+def create_tokens(data_dir: str, count: int) -> list[str]:
+    """``count`` JPAL-HA sessions in the server's database (as `jpal link --algorithm jpal-ha`)."""
+    engine = make_engine(Settings(data_dir=Path(data_dir)).sqlalchemy_url())
+    try:
+        manager = SessionManager(make_session_factory(engine))
+        return [manager.create_session(study_name="load", algorithm="jpal-ha")[0] for _ in range(count)]
+    finally:
+        engine.dispose()
+
+
+def participant(
+    base_url: str, token: str, deadline: float, think: tuple[float, float], seed: int, out: Samples
+) -> None:
+    """Answer the session's questions as the simulated human until ``deadline`` or the end."""
+    rng = random.Random(seed)
+    with httpx.Client(base_url=base_url, timeout=REQUEST_TIMEOUT_S) as http:
+        try:
+            state = http.get(f"/api/sessions/{token}").raise_for_status().json()
+        except (httpx.HTTPError, ValueError) as error:
+            out.errors.append(f"GET state: {error}")
+            return
+        human = SimulatedHuman(GridMap.from_ascii(state["grid"]["art"]))
+        while state["query"] is not None:
+            pause = rng.uniform(*think)
+            if time.monotonic() + pause >= deadline:
+                return
+            time.sleep(pause)
+            next_state = answer_once(http, token, human, state["query"], round(pause * 1000), out)
+            if next_state is None:
+                return
+            state = next_state
+        out.finished_sessions += 1
+
+
+def answer_once(
+    http: httpx.Client, token: str, human: SimulatedHuman, query: dict, think_ms: int, out: Samples
+) -> dict | None:
+    """POST the simulated human's answer to ``query``; the next state, or None after an error."""
+    preference, warning = answer_to_wire(human.answer(query_from_json(query)))
+    body = {"seq": query["seq"], "kind": query["kind"], "preference": preference, "warning": warning}
+    body["response_ms"] = think_ms
+    started = time.perf_counter()
+    try:
+        response = http.post(f"/api/sessions/{token}/answers", json=body)
+    except httpx.HTTPError as error:
+        out.errors.append(f"POST answer: {type(error).__name__}: {error}")
+        return None
+    round_trip = (time.perf_counter() - started) * 1000
+    if response.status_code != 200:
+        out.errors.append(f"POST answer: {response.status_code} {response.text[:200]}")
+        return None
+    server_ms = float(response.headers.get("server-timing", "dur=nan").split("dur=")[1])
+    out.answers.append((round_trip, server_ms))
+    state: dict = response.json()["state"]
+    return state
+
+
+def poll_health(base_url: str, stop: threading.Event, out: Samples) -> None:
+    """GET /health every 100 ms until ``stop``; latencies in ms (errors counted)."""
+    with httpx.Client(base_url=base_url, timeout=REQUEST_TIMEOUT_S) as http:
+        while not stop.is_set():
+            started = time.perf_counter()
+            try:
+                response = http.get("/health")
+                if response.status_code != 200:
+                    out.errors.append(f"GET /health: {response.status_code}")
+            except httpx.HTTPError as error:
+                out.errors.append(f"GET /health: {type(error).__name__}: {error}")
+            elapsed = time.perf_counter() - started
+            out.health.append(elapsed * 1000)
+            stop.wait(max(0.0, HEALTH_INTERVAL_S - elapsed))
+
+
+def run_load(base_url: str, tokens: list[str], seconds: float, think: tuple[float, float]) -> tuple[Samples, float]:
+    """All participants plus the health poller; (samples, wall-clock seconds of the run)."""
+    out = Samples()
+    stop = threading.Event()
+    started = time.monotonic()
+    deadline = started + seconds
+    poller = threading.Thread(target=poll_health, args=(base_url, stop, out), daemon=True)
+    workers = [
+        threading.Thread(target=participant, args=(base_url, token, deadline, think, i, out), daemon=True)
+        for i, token in enumerate(tokens)
+    ]
+    poller.start()
+    for worker in workers:
+        worker.start()
+    for worker in workers:  # a participant ends before the deadline unless a request hangs
+        worker.join(timeout=max(0.0, deadline - time.monotonic()) + REQUEST_TIMEOUT_S + 5)
+    stop.set()
+    poller.join(timeout=REQUEST_TIMEOUT_S + 1)
+    hung = sum(worker.is_alive() for worker in workers)
+    if hung:
+        out.errors.append(f"{hung} participants still waiting for a reply at the end")
+    return out, time.monotonic() - started
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds of process ``pid`` so far (Linux /proc; NaN elsewhere)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return float("nan")
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def report(out: Samples, elapsed: float, participants: int, cpu: tuple[float, float]) -> None:
+    """Print the measured numbers and the targets as a Markdown table; ``cpu`` = (server, client)
+    CPU seconds during the run."""
+    answers = np.array(out.answers) if out.answers else np.full((1, 2), np.nan)
+    round_trip = np.percentile(answers[:, 0], [50, 95, 99])
+    server = np.percentile(answers[:, 1], [50, 95, 99])
+    health_p95 = float(np.percentile(out.health, 95)) if out.health else float("nan")
+    print(f"{participants} participants, {elapsed:.0f} s, {len(out.answers)} answers accepted,")
+    print(f"{out.finished_sessions} sessions finished, {len(out.health)} /health polls,")
+    print(f"CPU: server {cpu[0] / elapsed:.2f} cores, load client {cpu[1] / elapsed:.2f} cores (of {os.cpu_count()})\n")
+    print("| measure | measured | target | met |")
+    print("|---|---|---|---|")
+    print(f"| answers/s | {len(out.answers) / elapsed:.1f} | | |")
+    rows = [
+        ("answer round trip p50 (ms)", round_trip[0], None),
+        ("answer round trip p95 (ms)", round_trip[1], TARGETS["answer p95 ms"]),
+        ("answer round trip p99 (ms)", round_trip[2], TARGETS["answer p99 ms"]),
+        ("answer server time p50 (ms)", server[0], None),
+        ("answer server time p95 (ms)", server[1], None),
+        ("answer server time p99 (ms)", server[2], None),
+        ("errors (non-200 or exception)", len(out.errors), TARGETS["errors"]),
+        ("/health p95 under load (ms)", health_p95, TARGETS["health p95 ms"]),
+    ]
+    for name, value, target in rows:
+        shown = f"{value:.0f}" if name.startswith("errors") else f"{value:.1f}"
+        if target is None:
+            print(f"| {name} | {shown} | | |")
+        else:
+            sign = "0" if name.startswith("errors") else f"≤ {target:.0f}"
+            print(f"| {name} | {shown} | {sign} | {'yes' if value <= target else 'NO'} |")
+    for error in out.errors[:10]:
+        print("error:", error)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    parser.add_argument("--participants", type=int, default=100, choices=range(1, 501), metavar="1..500")
+    parser.add_argument("--seconds", type=float, default=120.0, help="duration of the load (at most 900)")
+    parser.add_argument("--think", default="1,3", help="think time range in seconds, MIN,MAX")
+    args = parser.parse_args()
+    think_min, think_max = (float(x) for x in args.think.split(","))
+    if not 0 < args.seconds <= 900 or not 0 <= think_min <= think_max:
+        parser.error("--seconds must be in (0, 900] and --think MIN,MAX with 0 <= MIN <= MAX")
+    with tempfile.TemporaryDirectory() as data_dir:
+        port = free_port()
+        server = start_server(data_dir, port)
+        try:
+            tokens = create_tokens(data_dir, args.participants)
+            server_cpu, client_cpu = cpu_seconds(server.pid), time.process_time()
+            out, elapsed = run_load(f"http://127.0.0.1:{port}", tokens, args.seconds, (think_min, think_max))
+            cpu = (cpu_seconds(server.pid) - server_cpu, time.process_time() - client_cpu)
+            report(out, elapsed, args.participants, cpu)
+        finally:
+            server.terminate()
+            server.wait(timeout=10)
+
+
+if __name__ == "__main__":
+    main()
