@@ -11,18 +11,9 @@ from urllib.parse import urlsplit
 
 import httpx
 
-from app.core.gridworld import GridMap, Position
+from app.core.gridworld import GridMap
 from app.core.oracle import SimulatedHuman
-from app.core.queries import (
-    EpisodeGate,
-    ExtraPreferenceQuery,
-    HypotheticalQuery,
-    JustifiedPairQuery,
-    Origin,
-    PairQuery,
-    Query,
-)
-from app.services.wire import PAIR_CHOICES, THREE_WAY_CHOICES, answer_to_wire
+from app.services.wire import PAIR_CHOICES, THREE_WAY_CHOICES, answer_to_wire, query_from_json
 
 
 class BotError(RuntimeError):
@@ -38,21 +29,6 @@ def split_session_url(url: str) -> tuple[str, str]:
     prefix = "/".join(segments[:-2])
     base = f"{parts.scheme}://{parts.netloc}" + (f"/{prefix}" if prefix else "")
     return base, segments[-1]
-
-
-def query_from_json(body: dict[str, Any]) -> Query:
-    kind = body["kind"]
-    if kind == "episode_gate":
-        return EpisodeGate(body["episode"])
-    position: Position = (body["position"][0], body["position"][1])
-    if kind == "hypothetical":
-        return HypotheticalQuery(position, body["action"]["action"], Origin(body["origin"]))
-    first, second = body["first"]["action"], body["second"]["action"]
-    if kind == "pair":
-        return PairQuery(position, first, second, body["after_the_fact"])
-    if kind == "justified_pair":
-        return JustifiedPairQuery(position, first, second, body["after_the_fact"])
-    return ExtraPreferenceQuery(position, first, second, Origin(body["origin"]))
 
 
 @dataclass

@@ -76,6 +76,22 @@ def query_json(query: Query, seq: int) -> dict[str, Any]:
     return body
 
 
+def query_from_json(body: dict[str, Any]) -> Query:
+    """The core query of a ``query_json`` body (its inverse): what a client such as the bot reads."""
+    kind = body["kind"]
+    if kind == "episode_gate":
+        return EpisodeGate(body["episode"])
+    position: Position = (body["position"][0], body["position"][1])
+    if kind == "hypothetical":
+        return HypotheticalQuery(position, body["action"]["action"], Origin(body["origin"]))
+    first, second = body["first"]["action"], body["second"]["action"]
+    if kind == "pair":
+        return PairQuery(position, first, second, body["after_the_fact"])
+    if kind == "justified_pair":
+        return JustifiedPairQuery(position, first, second, body["after_the_fact"])
+    return ExtraPreferenceQuery(position, first, second, Origin(body["origin"]))
+
+
 def grid_json(grid: GridMap) -> dict[str, Any]:
     return {
         "rows": grid.shape[0],

@@ -23,9 +23,9 @@ from app.core.randomness import TrialRandomness
 from app.db import repository
 from app.db.models import ParticipantSession, SessionAnswer
 from app.services import sessions
-from app.services.bot import play, query_from_json
+from app.services.bot import play
 from app.services.sessions import SessionManager, config_of, grid_of
-from app.services.wire import answer_to_wire
+from app.services.wire import answer_to_wire, query_from_json
 from app.web.app import create_app
 
 

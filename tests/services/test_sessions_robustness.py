@@ -8,9 +8,8 @@ from sqlalchemy import func, select
 
 from app.core.oracle import SimulatedHuman
 from app.db.models import ParticipantSession, SessionAnswer
-from app.services.bot import query_from_json
 from app.services.sessions import AnswerSubmission, SessionBroken, SessionClosed
-from app.services.wire import answer_to_wire
+from app.services.wire import answer_to_wire, query_from_json
 
 
 def right_answer(manager, token) -> AnswerSubmission:

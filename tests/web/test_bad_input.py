@@ -15,9 +15,9 @@ from sqlalchemy import func, select
 from app.core.oracle import SimulatedHuman
 from app.db.models import SessionAnswer
 from app.services import studies
-from app.services.bot import play, query_from_json
+from app.services.bot import play
 from app.services.studies import StudyForm
-from app.services.wire import answer_to_wire
+from app.services.wire import answer_to_wire, query_from_json
 from tests.web.login_helpers import log_in_as
 
 STUDY_FORM = {

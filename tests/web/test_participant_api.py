@@ -5,9 +5,9 @@ from sqlalchemy import func, select
 from app.core.oracle import SimulatedHuman
 from app.db.engine import make_engine, make_session_factory
 from app.db.models import ParticipantSession, SessionAnswer, SessionEvent
-from app.services.bot import play, query_from_json
+from app.services.bot import play
 from app.services.sessions import RETRY_MESSAGE, SessionManager, hash_token
-from app.services.wire import answer_to_wire
+from app.services.wire import answer_to_wire, query_from_json
 
 
 def gate_answer(seq: int = 0) -> dict:
