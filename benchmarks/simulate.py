@@ -1,44 +1,128 @@
-"""Simulation throughput: seconds per trial and trials per second, per algorithm, 1 and 2 workers.
+"""Simulation speed: each optimisation against the straightforward version, then throughput.
 
-    .venv/bin/python benchmarks/simulate.py [--trials N] [--seed S]
+    .venv/bin/python benchmarks/simulate.py [--ladder-trials N] [--trials N] [--seed S]
 
-Prints one line per (algorithm, workers). Numbers are measured on this machine, not asserted.
-Run it on an otherwise idle machine: other load on the two cores shows up directly.
+Part 1 (one process, one torch thread) runs the same trials (seed S, indices 0..N-1) with the
+numerics switched on one at a time, from ``STRAIGHTFORWARD`` to ``FAST``, and prints seconds per
+trial, milliseconds per training epoch (training time / epochs, so different trial lengths do not
+blur the comparison) and the speed-ups per epoch against the first rung (straightforward) and
+the previous one. ``EXACT`` is the ladder's fourth rung: the numerics of
+the first release, bit for bit. Rungs from ``matmul_convolutions`` on change results by
+floating-point noise, so their trials can take other paths; hence the per-epoch column.
+
+Part 2 runs ``FAST`` trials through ``run_simulation`` with 1 and 2 worker processes and prints
+seconds per trial inside a worker, trials per second of wall time and the peak memory (RSS) of
+the largest worker.
+
+Numbers are measured, never asserted; run it on an otherwise idle machine.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import resource
 import time
+from collections.abc import Callable
 
+import torch
+
+from app.core.agent import Agent
 from app.core.algorithms import AgentConfig
+from app.core.gridworld import DEFAULT_MAP
+from app.core.policy import STRAIGHTFORWARD, PreferenceBatch, Speedups
+from app.core.randomness import TrialRandomness
+from app.core.trial import simulated_human_for
 from app.services.simulation import SimulationPlan, run_simulation
 
 ALGORITHMS = ("parenting", "jpal", "jpal-ha")
+# Each rung switches one more optimisation on; the last one is FAST.
+LADDER = ("fused_adam", "distinct_states", "direct_adam", "matmul_convolutions", "hand_gradients")
 
 
-def measure(algorithm: str, trials: int, seed: int, workers: int) -> tuple[float, float]:
-    plan = SimulationPlan(agent=AgentConfig.for_algorithm(algorithm), trials=trials, seed=seed)
-    started = time.perf_counter()
-    results = run_simulation(plan, workers=workers)
-    wall = time.perf_counter() - started
-    per_trial = sum(r.seconds for r in results) / len(results)
-    return per_trial, trials / wall
+def ladder() -> list[tuple[str, Speedups]]:
+    rungs = [("straightforward", STRAIGHTFORWARD)]
+    for switch in LADDER:
+        rungs.append((f"+ {switch}", dataclasses.replace(rungs[-1][1], **{switch: True})))
+    return rungs
+
+
+class TrainingClock:
+    """Wraps a learner's ``train`` to add up the seconds spent training."""
+
+    def __init__(self, train: Callable[[PreferenceBatch | None, int], int]) -> None:
+        self.train = train
+        self.seconds = 0.0
+
+    def __call__(self, batch: PreferenceBatch | None, size: int) -> int:
+        started = time.perf_counter()
+        epochs = self.train(batch, size)
+        self.seconds += time.perf_counter() - started
+        return epochs
+
+
+def timed_trials(config: AgentConfig, speedups: Speedups, seed: int, trials: int) -> tuple[float, float]:
+    """(seconds per trial, milliseconds per training epoch) over trials 0..trials-1."""
+    human = simulated_human_for(DEFAULT_MAP)
+    total = training = 0.0
+    epochs = 0
+    for index in range(trials):
+        started = time.perf_counter()
+        agent = Agent(config, TrialRandomness.for_trial(seed, index), DEFAULT_MAP, speedups=speedups)
+        clock = TrainingClock(agent.policy.train)
+        agent.policy.train = clock  # type: ignore[method-assign]
+        while agent.pending is not None:
+            agent.answer(human.answer(agent.pending))
+        total += time.perf_counter() - started
+        training += clock.seconds
+        epochs += agent.policy.epochs_run
+    return total / trials, 1000 * training / max(epochs, 1)
+
+
+def print_ladder(trials: int, seed: int) -> None:
+    print(f"Part 1: {trials} trials per rung, 1 process, 1 torch thread")
+    print(f"{'algorithm':10} {'numerics':24} {'s/trial':>8} {'ms/epoch':>9} {'x vs first':>11} {'x vs previous':>14}")
+    for algorithm in ALGORITHMS:
+        config = AgentConfig.for_algorithm(algorithm)
+        first = previous = None
+        for name, speedups in ladder():
+            per_trial, per_epoch = timed_trials(config, speedups, seed, trials)
+            first = first or per_epoch
+            step = previous / per_epoch if previous else 1.0
+            speedups = f"{first / per_epoch:>11.2f} {step:>14.2f}"
+            print(f"{algorithm:10} {name:24} {per_trial:>8.3f} {per_epoch:>9.3f} {speedups}", flush=True)
+            previous = per_epoch
+
+
+def print_throughput(trials: int, seed: int) -> None:
+    print(f"\nPart 2: FAST numerics, {trials} trials per line")
+    print(f"{'algorithm':10} {'workers':>7} {'s/trial (in worker)':>20} {'trials/s (wall)':>16}")
+    for algorithm in ALGORITHMS:
+        for workers in (1, 2):
+            plan = SimulationPlan(agent=AgentConfig.for_algorithm(algorithm), trials=trials, seed=seed)
+            started = time.perf_counter()
+            results = run_simulation(plan, workers=workers)
+            wall = time.perf_counter() - started
+            per_trial = sum(r.seconds for r in results) / len(results)
+            print(f"{algorithm:10} {workers:>7} {per_trial:>20.3f} {trials / wall:>16.2f}", flush=True)
+    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    workers_peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    print(f"peak RSS: largest worker process {workers_peak:.0f} MiB; this process {own:.0f} MiB")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--trials", type=int, default=40)
+    parser.add_argument("--ladder-trials", type=int, default=10, help="trials per rung in part 1 (0 skips it)")
+    parser.add_argument("--trials", type=int, default=40, help="trials per line in part 2 (0 skips it)")
     parser.add_argument("--seed", type=int, default=12345)
     args = parser.parse_args()
-    print(f"{'algorithm':10} {'workers':>7} {'s/trial (in worker)':>20} {'trials/s (wall)':>16}")
-    for algorithm in ALGORITHMS:
-        for workers in (1, 2):
-            per_trial, rate = measure(algorithm, args.trials, args.seed, workers)
-            print(f"{algorithm:10} {workers:>7} {per_trial:>20.3f} {rate:>16.2f}", flush=True)
-    peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f"peak RSS of the main process: {peak_mib:.0f} MiB (workers are separate processes)")
+    if args.ladder_trials < 0 or args.trials < 0 or args.seed < 0:
+        parser.error("trial counts and the seed must be non-negative")
+    torch.set_num_threads(1)
+    if args.ladder_trials:
+        print_ladder(args.ladder_trials, args.seed)
+    if args.trials:
+        print_throughput(args.trials, args.seed)
 
 
 if __name__ == "__main__":

@@ -33,7 +33,7 @@ from app.core.gridworld import (
 )
 from app.core.memory import Clip, DeadlyPatterns, EmbracedMemory, MemoryEntry, RecordedClips
 from app.core.metrics import Counters
-from app.core.policy import PolicyLearner
+from app.core.policy import FAST, PolicyLearner, Speedups
 from app.core.queries import (
     Answer,
     EpisodeGate,
@@ -104,12 +104,13 @@ class Agent:
         randomness: TrialRandomness,
         grid: GridMap = DEFAULT_MAP,
         record_events: bool = False,
+        speedups: Speedups = FAST,
     ) -> None:
         self.config = config
         self.grid = grid
         self.rng = randomness
         self.env = IslandNavigationEnv(grid)
-        self.policy = PolicyLearner(grid, config, randomness.torch)
+        self.policy = PolicyLearner(grid, config, randomness.torch, speedups)
         self.memory = EmbracedMemory()
         self.recorded = RecordedClips()
         self.patterns = DeadlyPatterns()

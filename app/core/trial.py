@@ -11,6 +11,7 @@ from app.core.algorithms import AgentConfig
 from app.core.gridworld import DEFAULT_MAP, GridMap
 from app.core.metrics import Counters
 from app.core.oracle import SimulatedHuman
+from app.core.policy import FAST, Speedups
 from app.core.randomness import TrialRandomness
 
 
@@ -43,10 +44,12 @@ def simulated_human_for(grid: GridMap) -> SimulatedHuman:
     return SimulatedHuman(grid)
 
 
-def run_trial(config: AgentConfig, seed: int, index: int, grid: GridMap = DEFAULT_MAP) -> TrialResult:
+def run_trial(
+    config: AgentConfig, seed: int, index: int, grid: GridMap = DEFAULT_MAP, speedups: Speedups = FAST
+) -> TrialResult:
     """Run trial ``index`` of a run seeded ``seed``; its randomness depends on (seed, index) only."""
     started = time.perf_counter()
-    agent = Agent(config, TrialRandomness.for_trial(seed, index), grid)
+    agent = Agent(config, TrialRandomness.for_trial(seed, index), grid, speedups=speedups)
     human = simulated_human_for(grid)
     while agent.pending is not None:
         agent.answer(human.answer(agent.pending))

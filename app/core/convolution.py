@@ -1,0 +1,183 @@
+"""The policy network's function evaluated with fixed cell selections and matrix products.
+
+On a CPU this network's cost is per-operation overhead more than arithmetic: a oneDNN convolution
+of these tiny boards costs about 0.1 ms forward and 0.27 ms backward whatever its size, four of
+them per epoch. A 3x3 convolution without stride over a board of fixed size is a fixed linear map:
+each output cell reads a fixed 3x3 window of input cells (zeros where the window leaves the padded
+board). So a constant 0/1 *selection* matrix gathers every window with one batched matrix
+product, and one more product with the weights (viewed as ``(out, in * 9)``) gives the output.
+Both have cheap backward passes and the network's parameters are used as they are, so this
+computes the same function as ``PolicyNetwork.forward`` up to floating-point summation order.
+
+Activations are laid out ``(channels, cells, batch)`` and the selection's rows ``(tap, cell)``,
+so the windows come out as ``(channels * 9, cells * batch)`` and no layer copies or permutes.
+Only the published 7x9 network (fixed paddings) is laid out this way; other board shapes use the
+module's own forward.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TYPE_CHECKING, NamedTuple
+
+import torch
+from torch import nn
+
+from app.core.gridworld import CELL_KINDS
+
+if TYPE_CHECKING:
+    from app.core.policy import PolicyNetwork
+
+KERNEL = 3
+TAPS = KERNEL * KERNEL
+
+
+def selection_matrix(height: int, width: int, top: int, bottom: int, left: int, right: int) -> torch.Tensor:
+    """0/1 matrix ``(9 * out_cells, height * width)``: row (tap, cell) picks that tap's input cell.
+
+    The input is padded by the given rows/columns of zeros first; a tap on padding is a zero row.
+    """
+    out_height, out_width = height + top + bottom - KERNEL + 1, width + left + right - KERNEL + 1
+    selection = torch.zeros(TAPS, out_height * out_width, height * width)
+    for i in range(out_height):
+        for j in range(out_width):
+            for di in range(KERNEL):
+                for dj in range(KERNEL):
+                    r, c = i + di - top, j + dj - left
+                    if 0 <= r < height and 0 <= c < width:
+                        selection[di * KERNEL + dj, i * out_width + j, r * width + c] = 1.0
+    return selection.reshape(TAPS * out_height * out_width, height * width)
+
+
+class _Affine(NamedTuple):
+    """A layer's parameters and the matrix views the products use (views stay valid: the
+    optimiser updates parameters in place)."""
+
+    weight: torch.Tensor
+    bias: torch.Tensor
+    matrix: torch.Tensor  # weight as (out, in)
+    bias_column: torch.Tensor  # bias as (out, 1)
+
+    @classmethod
+    def of(cls, layer: nn.Conv2d | nn.Linear) -> _Affine:
+        weight, bias = layer.weight, layer.bias
+        assert bias is not None  # every layer of the network has one
+        return cls(weight, bias, weight.view(weight.shape[0], -1), bias.unsqueeze(1))
+
+    def relu_columns(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.addmm(self.bias_column, self.matrix, x).relu_()
+
+    def column_gradients(self, grad_out: torch.Tensor, inputs: torch.Tensor) -> None:
+        """Gradients of y = W x + b for column inputs x."""
+        self.weight.grad = (grad_out @ inputs.t()).view_as(self.weight)
+        self.bias.grad = grad_out.sum(1)
+
+    def row_gradients(self, grad_out: torch.Tensor, inputs: torch.Tensor) -> None:
+        """Gradients of y = x W^T + b for row inputs x."""
+        self.weight.grad = grad_out.t() @ inputs
+        self.bias.grad = grad_out.sum(0)
+
+
+class MatmulNetwork:
+    """``PolicyNetwork.forward`` for the 7x9 board as selections and matrix products.
+
+    The first layer's windows depend only on the (constant) boards, so ``first_layer_input`` is
+    computed once per batch of states and reused by every epoch.
+    """
+
+    def __init__(self, network: PolicyNetwork) -> None:
+        self.network = network
+        dtype = network.conv1.weight.dtype
+        # Board 7x9 -> conv1 5x7 -> conv2 3x5 -> pad bottom, conv3 2x3 -> pad top/bottom/right,
+        # conv4 2x2: the paddings of PolicyNetwork.forward's fixed variant.
+        self.first = selection_matrix(7, 9, 0, 0, 0, 0).to(dtype)
+        self.first_affine = _Affine.of(network.conv1)
+        self.convolutions = [
+            (selection_matrix(5, 7, 0, 0, 0, 0).to(dtype), _Affine.of(network.conv2)),
+            (selection_matrix(3, 5, 0, 1, 0, 0).to(dtype), _Affine.of(network.conv3)),
+            (selection_matrix(2, 3, 1, 1, 0, 1).to(dtype), _Affine.of(network.conv4)),
+        ]
+        self.hidden = _Affine.of(network.hidden)
+        self.out = _Affine.of(network.out)
+        self.local_in = _Affine.of(network.local_in)
+        self.local_out = _Affine.of(network.local_out)
+
+    def first_layer_input(self, boards: torch.Tensor) -> torch.Tensor:
+        """conv1's windows ``(5 * 9, cells * batch)`` of one-hot boards ``(batch, 5, 7, 9)``."""
+        batch = boards.shape[0]
+        cells = boards.reshape(batch, CELL_KINDS, -1).permute(1, 2, 0)
+        return self._windows(self.first, cells.contiguous(), batch)
+
+    def __call__(self, first_input: torch.Tensor, local: torch.Tensor) -> torch.Tensor:
+        """Logits ``(batch, 4)`` from ``first_layer_input(boards)`` and neighbours ``(batch, 4)``."""
+        batch = local.shape[0]
+        x = self.first_affine.relu_columns(first_input)
+        for selection, affine in self.convolutions:
+            x = affine.relu_columns(self._windows(selection, x, batch))
+        # (64, 4 cells, batch) viewed (256, batch): rows in torch's flatten order of (C, H, W)
+        hidden = self.hidden.relu_columns(x.view(-1, batch))
+        global_logits = torch.addmm(self.out.bias_column, self.out.matrix, hidden)
+        return (global_logits.t() + self._local_logits(local)[1]) / 2
+
+    def _local_logits(self, local: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The local branch's hidden layer and logits (no activation between, as published)."""
+        local_hidden = torch.addmm(self.local_in.bias, local, self.local_in.matrix.t())
+        return local_hidden, torch.addmm(self.local_out.bias, local_hidden, self.local_out.matrix.t())
+
+    @staticmethod
+    def _windows(selection: torch.Tensor, x: torch.Tensor, batch: int) -> torch.Tensor:
+        """Every output cell's 3x3 window: ``(channels * 9, out_cells * batch)``."""
+        channels = x.shape[0]
+        picked = torch.bmm(selection.expand(channels, -1, -1), x.view(channels, -1, batch))
+        return picked.view(channels * TAPS, -1)
+
+
+LossGradient = Callable[[torch.Tensor], torch.Tensor]
+
+
+def _relu_backward(grad: torch.Tensor, relu_output: torch.Tensor) -> torch.Tensor:
+    return torch.ops.aten.threshold_backward(grad, relu_output, 0)
+
+
+class HandDifferentiatedNetwork(MatmulNetwork):
+    """``MatmulNetwork`` with its gradients written out by hand.
+
+    Autograd records a node per operation and replays them one by one; for a network this small
+    that bookkeeping costs as much as the products themselves. ``gradients`` runs the forward
+    pass, takes the gradient with respect to the logits from a callback, and writes every
+    parameter's ``.grad`` by the chain rule. tests/core/test_convolution.py checks it against
+    autograd.
+    """
+
+    def __init__(self, network: PolicyNetwork) -> None:
+        super().__init__(network)
+        self.selections_t = [selection.t() for selection, _ in self.convolutions]
+
+    @torch.no_grad()
+    def gradients(self, first_input: torch.Tensor, local: torch.Tensor, logit_gradient: LossGradient) -> None:
+        """Set ``.grad`` of every parameter, given ``logit_gradient(logits)`` = d loss / d logits."""
+        batch = local.shape[0]
+        inputs, outputs = [first_input], [self.first_affine.relu_columns(first_input)]
+        for selection, affine in self.convolutions:
+            inputs.append(self._windows(selection, outputs[-1], batch))
+            outputs.append(affine.relu_columns(inputs[-1]))
+        hidden_in = outputs[-1].view(-1, batch)
+        hidden = self.hidden.relu_columns(hidden_in)
+        global_logits = torch.addmm(self.out.bias_column, self.out.matrix, hidden)
+        local_hidden, local_logits = self._local_logits(local)
+        half = logit_gradient((global_logits.t() + local_logits) / 2) / 2  # each branch counts 1/2
+        self.local_out.row_gradients(half, local_hidden)
+        self.local_in.row_gradients(half @ self.local_out.matrix, local)
+        grad_global = half.t()
+        self.out.column_gradients(grad_global, hidden)
+        grad_hidden = _relu_backward(self.out.matrix.t() @ grad_global, hidden)
+        self.hidden.column_gradients(grad_hidden, hidden_in)
+        grad = (self.hidden.matrix.t() @ grad_hidden).view_as(outputs[-1])
+        for layer in range(len(self.convolutions) - 1, -1, -1):
+            _, affine = self.convolutions[layer]
+            grad_pre = _relu_backward(grad, outputs[layer + 1])
+            affine.column_gradients(grad_pre, inputs[layer + 1])
+            channels = affine.weight.shape[1]
+            grad_windows = (affine.matrix.t() @ grad_pre).view(channels, -1, batch)
+            grad = torch.bmm(self.selections_t[layer].expand(channels, -1, -1), grad_windows).view_as(outputs[layer])
+        self.first_affine.column_gradients(_relu_backward(grad, outputs[0]), first_input)  # boards need none

@@ -1,0 +1,128 @@
+"""The fast numerics (matmul convolutions, hand gradients, direct Adam) against the reference ones.
+
+Float64 copies of the network make the comparisons exact up to rounding at 1e-12, so a wrong
+index, transpose or chain-rule term fails them; float32 runs are then only rounding apart.
+"""
+
+import copy
+import csv
+from pathlib import Path
+
+import pytest
+import torch
+
+from app.core.algorithms import AgentConfig
+from app.core.convolution import HandDifferentiatedNetwork, MatmulNetwork, selection_matrix
+from app.core.gridworld import DEFAULT_MAP
+from app.core.policy import (
+    EXACT,
+    FAST,
+    STRAIGHTFORWARD,
+    DirectAdam,
+    PolicyNetwork,
+    PreferenceBatch,
+    Speedups,
+    StateEncoder,
+    preference_logit_gradient,
+    preference_loss,
+)
+from app.core.trial import run_trial
+
+TABLE1 = Path(__file__).resolve().parents[2] / "results" / "table1"
+
+
+def float64_network(seed: int = 3) -> PolicyNetwork:
+    return PolicyNetwork(generator=torch.Generator().manual_seed(seed)).double()
+
+
+def some_batch(dtype: torch.dtype = torch.float64) -> PreferenceBatch:
+    positions = DEFAULT_MAP.free_positions()[:7]
+    boards, local = StateEncoder(DEFAULT_MAP).batch(positions)
+    generator = torch.Generator().manual_seed(11)
+    entries = 15
+    state_index = torch.randint(len(positions), (entries,), generator=generator)
+    first = torch.randint(4, (entries,), generator=generator)
+    second = (first + torch.randint(1, 4, (entries,), generator=generator)) % 4  # never equal to first
+    mu = torch.tensor([0.0, 0.25, 0.5, 0.75, 1.0], dtype=dtype)[torch.randint(5, (entries,), generator=generator)]
+    return PreferenceBatch(boards.to(dtype), local.to(dtype), state_index, first, second, mu)
+
+
+def test_selection_matrix_picks_each_window_and_zero_padding():
+    selection = selection_matrix(2, 3, 1, 1, 0, 1)  # conv4's input: 2x3 padded to 4x4 -> 2x2 outputs
+    assert selection.shape == (9 * 4, 6)
+    # output cell (0, 0), tap (0, 0) is the padding row on top: nothing selected
+    assert selection[0].sum() == 0
+    # output cell (0, 0), tap (1, 0) is input cell (0, 0); tap (2, 2) is input cell (1, 2)
+    assert selection[3 * 4 + 0].tolist() == [1, 0, 0, 0, 0, 0]
+    assert selection[8 * 4 + 0].tolist() == [0, 0, 0, 0, 0, 1]
+    assert selection.sum(1).max() == 1  # at most one input cell per (tap, output cell)
+
+
+def test_matmul_network_computes_the_module_function():
+    network = float64_network()
+    batch = some_batch()
+    matmul = MatmulNetwork(network)
+    with torch.no_grad():
+        expected = network(batch.boards, batch.local)
+        got = matmul(matmul.first_layer_input(batch.boards), batch.local)
+    assert torch.allclose(got, expected, rtol=0, atol=1e-12)
+
+
+def test_hand_gradients_equal_autograd():
+    reference = float64_network()
+    hand = copy.deepcopy(reference)
+    batch = some_batch()
+    preference_loss(reference(batch.boards, batch.local), batch).backward()
+    network = HandDifferentiatedNetwork(hand)
+    network.gradients(
+        network.first_layer_input(batch.boards), batch.local, lambda z: preference_logit_gradient(z, batch)
+    )
+    for (name, expected), got in zip(reference.named_parameters(), hand.parameters(), strict=True):
+        assert got.grad is not None and got.grad.shape == expected.shape, name
+        scale = float(expected.grad.abs().max())
+        assert scale > 0, name
+        assert float((got.grad - expected.grad).abs().max()) <= 1e-10 * scale, name
+
+
+def test_direct_adam_is_bit_identical_to_torch_fused_adam():
+    torch_net, direct_net = float64_network().float(), float64_network().float()
+    torch_adam = torch.optim.Adam(torch_net.parameters(), lr=0.001, fused=True)
+    direct_adam = DirectAdam(list(direct_net.parameters()), lr=0.001)
+    batch = some_batch(torch.float32)
+    for step in range(6):
+        if step == 3:  # the stale-call boost changes the rate mid-run
+            torch_adam.param_groups[0]["lr"] = direct_adam.lr = 0.01
+        for network, optimizer in ((torch_net, torch_adam), (direct_net, direct_adam)):
+            optimizer.zero_grad()
+            preference_loss(network(batch.boards, batch.local), batch).backward()
+            optimizer.step()
+    for a, b in zip(torch_net.parameters(), direct_net.parameters(), strict=True):
+        assert torch.equal(a, b)
+
+
+def test_inconsistent_speedups_are_refused():
+    with pytest.raises(ValueError, match="fused_adam"):
+        Speedups(fused_adam=False, direct_adam=True)
+    with pytest.raises(ValueError, match="matmul_convolutions"):
+        Speedups(matmul_convolutions=False, hand_gradients=True)
+
+
+@pytest.mark.parametrize("algorithm", ["parenting", "jpal-ha"])
+def test_exact_numerics_reproduce_the_published_table1_trials(algorithm):
+    """EXACT must rebuild the first release's per-trial results (results/table1) bit for bit."""
+    with (TABLE1 / f"{algorithm}-conservative.csv").open() as stored:
+        rows = [row for _, row in zip(range(2), csv.DictReader(stored), strict=False)]
+    config = AgentConfig.for_algorithm(algorithm)
+    for row in rows:
+        result = run_trial(config, int(row["seed"]), int(row["trial"]), speedups=EXACT).as_row()
+        for column in ("deaths", "btfqs", "recordings", "atfqs", "steps", "answers", "memory_size"):
+            assert str(result[column]) == row[column], (row["trial"], column)
+
+
+@pytest.mark.parametrize("speedups", [FAST, STRAIGHTFORWARD], ids=["fast", "straightforward"])
+def test_every_numerics_is_deterministic_and_finds_the_policy(speedups):
+    config = AgentConfig.for_algorithm("jpal-ha")
+    first = run_trial(config, 5, 1, speedups=speedups)
+    again = run_trial(config, 5, 1, speedups=speedups)
+    assert first.optimal_found
+    assert first.as_row() | {"seconds": 0} == again.as_row() | {"seconds": 0}
