@@ -34,14 +34,30 @@ def session_by_id(db: Session, session_id: int) -> ParticipantSession | None:
     return db.get(ParticipantSession, session_id)
 
 
+def session_for_update(db: Session, session_id: int) -> ParticipantSession | None:
+    """The session row read fresh and locked until the transaction ends, so that writers from
+    other server processes queue here and then see what the first one stored (PostgreSQL:
+    ``SELECT ... FOR UPDATE``; SQLite renders no clause, its ``BEGIN IMMEDIATE`` already holds
+    the database's write lock)."""
+    statement = (
+        select(ParticipantSession)
+        .where(ParticipantSession.id == session_id)
+        .with_for_update()
+        .execution_options(populate_existing=True)
+    )
+    return db.scalar(statement)
+
+
 def study_by_id(db: Session, study_id: int) -> Study | None:
     return db.get(Study, study_id)
 
 
-def answers_of(db: Session, session_id: int) -> Sequence[SessionAnswer]:
-    return db.scalars(
-        select(SessionAnswer).where(SessionAnswer.session_id == session_id).order_by(SessionAnswer.query_index)
-    ).all()
+def answers_of(db: Session, session_id: int, start: int = 0, stop: int | None = None) -> Sequence[SessionAnswer]:
+    """The session's answers in order; only those to questions ``start`` to ``stop - 1`` if given."""
+    query = select(SessionAnswer).where(SessionAnswer.session_id == session_id, SessionAnswer.query_index >= start)
+    if stop is not None:
+        query = query.where(SessionAnswer.query_index < stop)
+    return db.scalars(query.order_by(SessionAnswer.query_index)).all()
 
 
 def answer_at(db: Session, session_id: int, query_index: int) -> SessionAnswer | None:

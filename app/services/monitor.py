@@ -113,7 +113,9 @@ def abandon(factory: sessionmaker[Session], session_id: int) -> dict[str, Any]:
 
 
 def _session(db: Session, session_id: int) -> ParticipantSession:
-    participant_session = repository.session_by_id(db, session_id)
+    # Locked: an answer being stored by another server process must not finish the session
+    # between our status check and our write.
+    participant_session = repository.session_for_update(db, session_id)
     if participant_session is None:
         raise SessionNotFoundById(f"no session has id {session_id}")
     return participant_session

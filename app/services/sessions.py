@@ -3,13 +3,21 @@
 A session's live agent is rebuilt from its seed, configuration and accepted answers alone
 (replay), so a reload, a second tab or a server restart resumes at the same pending question.
 Live agents are cached per process; the cache is checked against the stored answer count on
-every request and rebuilt when it disagrees.
+every request. A cached agent that is behind (another server process stored answers since) is
+moved forward with just the answers it missed; one that cannot be is rebuilt.
 
 An answer is handled in three phases so that the SQLite write lock is never held while the
 network trains: read and validate, advance the agent (training) outside any transaction, then
 store the answer together with everything it caused in one short transaction. The response is
 sent only after that commit. If the commit fails the cached agent is dropped (it is ahead of the
 database) and will be rebuilt.
+
+Several server processes (``jpal serve --workers N``) may serve the same session: the per-session
+lock only orders requests within one process. Across processes the database decides: the write
+transaction locks the session row (``SELECT ... FOR UPDATE`` on PostgreSQL, ``BEGIN IMMEDIATE``
+on SQLite) and re-reads its answer count, and the unique (session, question) constraint backs
+that up. The loser of a race, found out there, is answered as a repeat of the stored answer
+would be (same reply if it is the same answer, 409 if it is a different one).
 """
 
 from __future__ import annotations
@@ -73,6 +81,11 @@ class SessionClosed(SessionError):
 
 class InvalidAnswer(SessionError):
     status_code = 422
+
+
+class _AnsweredMeanwhile(Exception):
+    """Internal: between this request's read and its write, another request (possibly in another
+    server process) stored an answer to the same question."""
 
 
 class SessionBroken(SessionError):
@@ -157,13 +170,26 @@ def new_agent(participant_session: ParticipantSession) -> Agent:
 
 def rebuild(participant_session: ParticipantSession, rows: list[SessionAnswer]) -> Agent:
     """The agent as it is after the stored answers ``rows``: the live one, by construction."""
-    agent = new_agent(participant_session)
+    return _replay_onto(new_agent(participant_session), rows, participant_session.id)
+
+
+def _replay_onto(agent: Agent, rows: list[SessionAnswer], session_id: int) -> Agent:
+    """``agent`` advanced by the stored answers ``rows`` (the next ones it has not seen). The
+    agent is deterministic, so this equals a rebuild from all the answers."""
     for row in rows:
         if agent.pending is None:
-            raise RuntimeError(f"session {participant_session.id} has answers beyond its end")
+            raise RuntimeError(f"session {session_id} has answers beyond its end")
         agent.answer(answer_from_wire(agent.pending, row.kind, row.preference, row.warning))
     agent.drain_events()
     return agent
+
+
+@dataclass(frozen=True)
+class _StoredAnswers:
+    """Consecutive stored answers of a session, the first one to question ``start``."""
+
+    start: int
+    rows: list[SessionAnswer]
 
 
 class SessionManager:
@@ -282,9 +308,22 @@ class SessionManager:
             except WireError as error:
                 raise InvalidAnswer(str(error)) from error
             agreed = simulated_human_for(agent.grid).answer(query) == answer
-            if not agreed and participant_session.answer_check == "retry":
-                return self._refuse(participant_session, agent, query, submission)
-            return self._accept(participant_session, agent, query, answer, agreed, submission)
+            try:
+                if not agreed and participant_session.answer_check == "retry":
+                    return self._refuse(participant_session, agent, query, submission)
+                return self._accept(participant_session, agent, query, answer, agreed, submission)
+            except _AnsweredMeanwhile:
+                return self._after_conflict(token, submission)
+
+    def _after_conflict(self, token: str, submission: AnswerSubmission) -> dict[str, Any]:
+        """The reply when another request stored an answer to this question first (a double submit
+        that landed on two server processes, or two tabs): read the session again, then answer as
+        for a repeat (the same reply for the same answer, 409 for a different one)."""
+        participant_session, answers = self._load(token)
+        agent = self._live_agent(participant_session, answers)
+        if submission.seq < participant_session.answers_count:
+            return self._repeat(participant_session, agent, submission)
+        raise QueryOutOfOrder("another answer to this question was stored first; reload the question")
 
     def _accept(
         self,
@@ -300,9 +339,11 @@ class SessionManager:
             agent.answer(answer)  # trains: outside any transaction
             events = agent.drain_events()
             with self._transaction() as db:
-                stored = repository.session_by_id(db, participant_session.id)
+                # Fresh and locked: another process may have stored this question's answer while
+                # we trained (our cached agent then is not the stored session's).
+                stored = repository.session_for_update(db, session_id)
                 if stored is None or stored.answers_count != index:
-                    raise QueryOutOfOrder("another answer to this question was stored first; reload the question")
+                    raise _AnsweredMeanwhile
                 if stored.status in CLOSED_STATUSES:
                     raise SessionClosed(f"this session is {stored.status}; it takes no more answers")
                 preference, warning = answer_to_wire(answer)
@@ -336,9 +377,9 @@ class SessionManager:
                 repository.append_events(db, stored, log)
                 db.flush()
                 participant_session = stored
-        except IntegrityError as error:
+        except IntegrityError as error:  # the unique (session, question) constraint: stored meanwhile
             self._forget(session_id)  # not participant_session.id: after a failed commit it is expired
-            raise QueryOutOfOrder("another answer to this question was stored first; reload the question") from error
+            raise _AnsweredMeanwhile from error
         except BaseException:
             self._forget(session_id)
             raise
@@ -349,16 +390,19 @@ class SessionManager:
         self, participant_session: ParticipantSession, agent: Agent, query: Query, submission: AnswerSubmission
     ) -> dict[str, Any]:
         index = participant_session.answers_count
-        with self._transaction() as db:
-            stored = repository.session_by_id(db, participant_session.id)
-            if stored is None or stored.answers_count != index:
-                raise QueryOutOfOrder("this question was answered meanwhile; reload the question")
-            if stored.status in CLOSED_STATUSES:
-                raise SessionClosed(f"this session is {stored.status}; it takes no more answers")
-            stored.misses += 1
-            repository.touch(stored)
-            repository.append_events(db, stored, [_answer_event(query, index, submission, False, accepted=False)])
-            db.flush()
+        try:
+            with self._transaction() as db:
+                stored = repository.session_for_update(db, participant_session.id)  # misses += 1 must not race
+                if stored is None or stored.answers_count != index:
+                    raise _AnsweredMeanwhile
+                if stored.status in CLOSED_STATUSES:
+                    raise SessionClosed(f"this session is {stored.status}; it takes no more answers")
+                stored.misses += 1
+                repository.touch(stored)
+                repository.append_events(db, stored, [_answer_event(query, index, submission, False, accepted=False)])
+                db.flush()
+        except IntegrityError as error:  # the unique (session, seq) of the log: another writer came first
+            raise _AnsweredMeanwhile from error
         return {"accepted": False, "message": RETRY_MESSAGE, "moves": [], "state": session_state(stored, agent)}
 
     def _repeat(
@@ -389,34 +433,56 @@ class SessionManager:
                 raise SessionNotFound("no session has this link")
             return participant_session.id
 
-    def _load(self, token: str) -> tuple[ParticipantSession, list[SessionAnswer]]:
-        """The session row and, unless the cached agent is up to date, its answers (fresh reads)."""
+    def _load(self, token: str) -> tuple[ParticipantSession, _StoredAnswers]:
+        """The session row and the stored answers the cached agent has not seen (all of them if
+        nothing is cached), read in one transaction."""
         with self._transaction(read_only=True) as db:
             participant_session = repository.session_by_token_hash(db, hash_token(token))
             if participant_session is None:
                 raise SessionNotFound("no session has this link")
             cached = self._live.get(participant_session.id)
-            up_to_date = cached is not None and cached.answers_received == participant_session.answers_count
-            answers = [] if up_to_date else list(repository.answers_of(db, participant_session.id))
+            start = 0
+            if cached is not None and cached.answers_received <= participant_session.answers_count:
+                start = cached.answers_received
+            answers = self._answers_upto(db, participant_session, start)
             db.expunge(participant_session)
         return participant_session, answers
+
+    @staticmethod
+    def _answers_upto(db: Session, participant_session: ParticipantSession, start: int = 0) -> _StoredAnswers:
+        """The answers from question ``start`` on that the row counts, no more: another process
+        may have stored further ones since the row was read (on PostgreSQL every statement sees
+        the newest commits), and the agent must match the row it is reported with."""
+        count = participant_session.answers_count
+        rows = [] if start >= count else list(repository.answers_of(db, participant_session.id, start, count))
+        return _StoredAnswers(start, rows)
 
     def _lock_for(self, session_id: int) -> threading.Lock:
         with self._guard:
             return self._locks.setdefault(session_id, threading.Lock())
 
-    def _live_agent(self, participant_session: ParticipantSession, answers: list[SessionAnswer]) -> Agent:
-        """The cached agent if it has seen exactly the stored answers, else a replayed one."""
-        cached = self._live.get(participant_session.id)
-        if cached is not None and cached.answers_received == participant_session.answers_count:
-            self._live.move_to_end(participant_session.id)
+    def _live_agent(self, participant_session: ParticipantSession, answers: _StoredAnswers) -> Agent:
+        """The cached agent if it has seen exactly the stored answers; else the cached agent moved
+        forward by the answers it missed (stored by another process); else a replayed one."""
+        session_id, count = participant_session.id, participant_session.answers_count
+        cached = self._live.get(session_id)
+        if cached is not None and cached.answers_received == count:
+            self._live.move_to_end(session_id)
             return cached
-        if len(answers) != participant_session.answers_count:
+        catch_up = cached is not None and answers.start == cached.answers_received < count
+        if catch_up and len(answers.rows) != count - answers.start:
+            catch_up = False  # a gap in the stored answers: rebuild, which will report it
+        if not catch_up and (answers.start != 0 or len(answers.rows) != count):
             with self._transaction(read_only=True) as db:
-                answers = list(repository.answers_of(db, participant_session.id))
+                answers = self._answers_upto(db, participant_session)
         try:
-            agent = rebuild(participant_session, answers)
+            if catch_up:
+                assert cached is not None
+                agent = _replay_onto(cached, answers.rows, session_id)
+            else:
+                agent = rebuild(participant_session, answers.rows)
         except (WireError, RuntimeError) as error:
+            self._forget(session_id)  # a cached agent may be half moved forward
             self._mark_failed(participant_session.id)
             raise SessionBroken(
                 f"this session's answers could not be replayed ({error}); it has been marked failed"
