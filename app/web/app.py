@@ -19,10 +19,11 @@ from starlette.responses import Response
 
 from app.config import Settings, get_settings
 from app.db.engine import make_engine, make_session_factory
+from app.services.login_limits import LoginRateLimiter
 from app.services.sessions import SessionError, SessionManager
 from app.web import analysis, dashboard, export, login, participant, replay
 from app.web.auth import LoginRequired
-from app.web.limits import BodySizeLimit, LoginRateLimiter
+from app.web.limits import BodySizeLimit
 
 logger = logging.getLogger(__name__)
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
@@ -106,7 +107,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.state.settings = settings
     app.state.manager = manager
     app.state.session_factory = manager.session_factory
-    app.state.login_limiter = LoginRateLimiter()
+    app.state.login_limiter = LoginRateLimiter(manager.session_factory)
     app.add_middleware(
         SessionMiddleware,
         secret_key=settings.cookie_secret(),

@@ -5,31 +5,24 @@ failed dashboard logins.
 parses it): a body over ``MAX_BODY_BYTES``, announced by ``Content-Length`` or found while it
 streams without one, gets ``413`` with a one-line JSON message, for the JSON API and forms alike.
 
-``LoginRateLimiter`` keeps, in memory, the times of failed logins per account name and per client
-address (a sliding window). With several server workers each keeps its own, so the limit is per
-worker; behind a reverse proxy the client address is the proxy's unless uvicorn is told to trust
-its forwarded headers.
+Failed logins are counted per account name and per client address by
+``app.services.login_limits.LoginRateLimiter``, in the database (so the limit holds across server
+workers); this module names the keys. Behind a reverse proxy the client address is the proxy's
+unless uvicorn is told to trust its forwarded headers.
 """
 
 from __future__ import annotations
 
 import json
-import math
-import threading
-import time
-from collections import deque
-from collections.abc import Callable, Iterable
 
 from starlette.datastructures import Headers
 from starlette.requests import Request
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from app.services.login_limits import LoginRateLimiter
+
 MAX_BODY_BYTES = 64 * 1024
 BODY_TOO_LARGE = f"request body too large: at most {MAX_BODY_BYTES // 1024} KiB"
-
-MAX_LOGIN_FAILURES = 5
-LOGIN_WINDOW_SECONDS = 60.0
-MAX_TRACKED_KEYS = 10_000
 
 
 class BodyTooLarge(Exception):
@@ -102,55 +95,6 @@ class BodySizeLimit:
                 raise
         if guard.exceeded and not guard.started:
             await _send_json(send, 413, BODY_TOO_LARGE)
-
-
-class LoginRateLimiter:
-    """At most ``max_failures`` failed logins per key within ``window_seconds`` (a sliding
-    window); ``clock`` (monotonic seconds) is injectable for tests. Thread-safe."""
-
-    def __init__(
-        self,
-        max_failures: int = MAX_LOGIN_FAILURES,
-        window_seconds: float = LOGIN_WINDOW_SECONDS,
-        clock: Callable[[], float] = time.monotonic,
-    ) -> None:
-        self.max_failures = max_failures
-        self.window_seconds = window_seconds
-        self.clock = clock
-        self._failures: dict[str, deque[float]] = {}
-        self._lock = threading.Lock()
-
-    def retry_after(self, keys: Iterable[str]) -> int | None:
-        """Whole seconds until a login may be tried again if any key is at its limit, else None."""
-        now = self.clock()
-        waits = []
-        with self._lock:
-            for key in keys:
-                times = self._recent(key, now)
-                if len(times) >= self.max_failures:
-                    waits.append(times[-self.max_failures] + self.window_seconds - now)
-        return max(1, math.ceil(max(waits))) if waits else None
-
-    def record_failure(self, keys: Iterable[str]) -> None:
-        """Count one failed login against every key."""
-        now = self.clock()
-        with self._lock:
-            if len(self._failures) >= MAX_TRACKED_KEYS:
-                self._forget_old(now)
-            for key in keys:
-                self._recent(key, now).append(now)
-
-    def _recent(self, key: str, now: float) -> deque[float]:
-        times = self._failures.setdefault(key, deque())
-        while times and times[0] <= now - self.window_seconds:
-            times.popleft()
-        return times
-
-    def _forget_old(self, now: float) -> None:
-        for key in [k for k, times in self._failures.items() if not times or times[-1] <= now - self.window_seconds]:
-            del self._failures[key]
-        while len(self._failures) >= MAX_TRACKED_KEYS:  # still full: drop the longest-tracked keys
-            del self._failures[next(iter(self._failures))]
 
 
 def login_keys(request: Request, username: str) -> tuple[str, str]:

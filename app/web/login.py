@@ -63,16 +63,18 @@ def login(  # nosec B107 # the empty default stands for a missing form field, no
 ) -> Response:
     """Check the password; on success start a fresh session and go to ``next``. After too many
     failed logins for the name or from the address, refuse (429) without checking."""
-    keys = login_keys(request, username.strip())
-    wait = login_limiter(request).retry_after(keys)
-    if wait is not None:
-        refused = _login_page(request, next_path, too_many_logins(wait), username.strip(), status_code=429)
-        refused.headers["Retry-After"] = str(wait)
+    limiter = login_limiter(request)
+    attempt = limiter.start(login_keys(request, username.strip()))  # counted as failed until it succeeds
+    if attempt.retry_after is not None:
+        refused = _login_page(
+            request, next_path, too_many_logins(attempt.retry_after), username.strip(), status_code=429
+        )
+        refused.headers["Retry-After"] = str(attempt.retry_after)
         return refused
     experimenter = authenticate(session_factory(request), username.strip(), password)
     if experimenter is None:
-        login_limiter(request).record_failure(keys)
         return _login_page(request, next_path, LOGIN_FAILED, username.strip())
+    limiter.succeeded(attempt)
     log_in(request, experimenter)
     return RedirectResponse(safe_next(next_path), status_code=303)
 

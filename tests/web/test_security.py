@@ -7,6 +7,7 @@ import ast
 import asyncio
 import re
 from concurrent.futures import ThreadPoolExecutor
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import pytest
@@ -15,12 +16,14 @@ from fastapi.testclient import TestClient
 from sqlalchemy import select
 
 from app.config import Settings
-from app.db.models import Study
+from app.db.engine import make_engine, make_session_factory
+from app.db.models import LoginFailure, Study
 from app.services.accounts import create_user
 from app.services.bot import play
-from app.services.sessions import hash_token
+from app.services.login_limits import LoginRateLimiter
+from app.services.sessions import SessionManager, hash_token
 from app.web.app import create_app
-from app.web.limits import MAX_BODY_BYTES, BodySizeLimit, LoginRateLimiter
+from app.web.limits import MAX_BODY_BYTES, BodySizeLimit
 from tests.web.login_helpers import log_in_as
 
 APP_DIR = Path(__file__).resolve().parents[2] / "app"
@@ -29,13 +32,13 @@ STATE_CHANGING = {"POST", "PUT", "PATCH", "DELETE"}
 
 
 class FakeClock:
-    """Monotonic seconds that only move when a test says so."""
+    """UTC time that only moves when a test says so (``clock.now += seconds``)."""
 
     def __init__(self) -> None:
         self.now = 1000.0
 
-    def __call__(self) -> float:
-        return self.now
+    def __call__(self) -> datetime:
+        return datetime(2026, 1, 1, tzinfo=UTC) + timedelta(seconds=self.now)
 
 
 @pytest.fixture
@@ -46,7 +49,7 @@ def token(manager) -> str:
 @pytest.fixture
 def clock(client) -> FakeClock:
     fake = FakeClock()
-    client.app.state.login_limiter = LoginRateLimiter(clock=fake)
+    client.app.state.login_limiter = LoginRateLimiter(client.app.state.session_factory, clock=fake)
     return fake
 
 
@@ -186,20 +189,63 @@ def test_a_successful_login_does_not_count(client, clock, account):
     assert attempt_login(client, account, PASSWORD).status_code == 429
 
 
-def test_the_window_slides():
+def test_the_window_slides_and_old_failures_are_pruned(manager):
     clock = FakeClock()
-    limiter = LoginRateLimiter(max_failures=5, window_seconds=60, clock=clock)
+    limiter = LoginRateLimiter(manager.session_factory, max_failures=5, window_seconds=60, clock=clock)
     keys = ["user:alice"]
-    limiter.record_failure(keys)
+    assert limiter.start(keys).retry_after is None  # each attempt counts as failed unless it succeeds
     clock.now += 30
     for _ in range(4):
-        limiter.record_failure(keys)
-    assert limiter.retry_after(keys) == 30
+        assert limiter.start(keys).retry_after is None
+    assert limiter.start(keys).retry_after == 30
     clock.now += 29.5
-    assert limiter.retry_after(keys) == 1
+    assert limiter.start(keys).retry_after == 1
     clock.now += 0.5  # the first failure leaves the window
-    assert limiter.retry_after(keys) is None
-    assert limiter.retry_after(["user:bob"]) is None
+    assert limiter.start(["user:bob"]).retry_after is None
+    assert limiter.start(keys).retry_after is None  # counted: 5 in the window again
+    assert limiter.start(keys).retry_after == 30
+    with manager.session_factory() as db:  # the failure that left the window is gone
+        assert len(db.scalars(select(LoginFailure)).all()) == 6
+
+
+def test_failures_are_stored_as_hashes_and_a_success_removes_its_own(manager):
+    limiter = LoginRateLimiter(manager.session_factory, clock=FakeClock())
+    limiter.start(["user:alice"])
+    limiter.succeeded(limiter.start(["user:my secret password"]))
+    with manager.session_factory() as db:
+        rows = db.scalars(select(LoginFailure)).all()
+    assert len(rows) == 1 and "alice" not in rows[0].key_hash and len(rows[0].key_hash) == 64
+
+
+@pytest.fixture
+def second_worker(database_url, tmp_path):
+    """Another server process's app on the same database (its own engine, cache and limiter)."""
+    engine = make_engine(database_url)
+    settings = Settings(data_dir=tmp_path, base_url="http://testserver")  # the same cookie secret
+    with TestClient(create_app(settings, SessionManager(make_session_factory(engine)))) as other:
+        yield other
+    engine.dispose()
+
+
+def test_failed_logins_on_one_worker_count_on_the_other(client, second_worker, account):
+    for number in range(5):
+        worker = (client, second_worker)[number % 2]
+        assert attempt_login(worker, account, "wrong password").status_code == 401
+    assert attempt_login(client, account, PASSWORD).status_code == 429
+    assert attempt_login(second_worker, account, PASSWORD).status_code == 429
+
+
+def test_concurrent_failed_logins_on_two_workers_get_five_password_checks_in_all(client, second_worker, account):
+    forms = [(worker, csrf_from_login_page(worker)) for worker in (client, second_worker)]
+
+    def attempt(number: int) -> int:
+        worker, csrf = forms[number % 2]
+        form = {"csrf_token": csrf, "username": account, "password": "wrong password"}
+        return worker.post("/login", data=form, follow_redirects=False).status_code
+
+    with ThreadPoolExecutor(max_workers=6) as pool:
+        statuses = sorted(pool.map(attempt, range(12)))
+    assert statuses == [401] * 5 + [429] * 7
 
 
 # --- cookies -------------------------------------------------------------------------------
