@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 from collections.abc import Collection, Sequence
+from datetime import datetime
 
-from sqlalchemy import select, update
+from sqlalchemy import func, or_, select, update
 from sqlalchemy.orm import Session
 
 from app.db.models import SimulationRun, SimulationTrial, utc_now
@@ -48,11 +49,38 @@ def trials_of(db: Session, run_ids: Collection[int]) -> Sequence[SimulationTrial
     ).all()
 
 
-def fail_orphaned_runs(db: Session, source: str, keep: Collection[int], error: str) -> int:
-    """Mark ``source``'s unfinished runs, except ``keep``, as failed; returns how many."""
+def fail_orphaned_runs(db: Session, source: str, keep: Collection[int], error: str, stale_before: datetime) -> int:
+    """Mark ``source``'s unfinished runs as failed, except ``keep`` and those whose process beat
+    after ``stale_before``; returns how many."""
     statement = (
         update(SimulationRun)
-        .where(SimulationRun.source == source, SimulationRun.status.in_(UNFINISHED), SimulationRun.id.not_in(keep))
+        .where(
+            SimulationRun.source == source,
+            SimulationRun.status.in_(UNFINISHED),
+            SimulationRun.id.not_in(keep),
+            or_(SimulationRun.heartbeat_at.is_(None), SimulationRun.heartbeat_at <= stale_before),
+        )
         .values(status="failed", error=error, finished_at=utc_now())
     )
     return int(db.execute(statement).rowcount or 0)  # type: ignore[attr-defined]
+
+
+def beat(db: Session, run_ids: Collection[int], when: datetime) -> None:
+    """The process running (or queueing) these runs is alive at ``when``."""
+    db.execute(update(SimulationRun).where(SimulationRun.id.in_(run_ids)).values(heartbeat_at=when))
+
+
+def live_unfinished_runs(db: Session, source: str, beat_after: datetime) -> int:
+    """How many of ``source``'s runs are queued or running in a process that beat after ``beat_after``."""
+    return int(
+        db.scalar(
+            select(func.count())
+            .select_from(SimulationRun)
+            .where(
+                SimulationRun.source == source,
+                SimulationRun.status.in_(UNFINISHED),
+                SimulationRun.heartbeat_at > beat_after,
+            )
+        )
+        or 0
+    )

@@ -5,15 +5,28 @@ A run's status goes queued → running → finished, or failed with the error st
 ``jpal simulate --save`` (source "cli") or from the dashboard (source "dashboard"), where the
 ``DashboardRunner`` runs them one at a time in a background thread: a run launched while another
 is running waits in a queue (at most ``MAX_PENDING_DASHBOARD_RUNS`` waiting or running).
+
+With several server processes (``jpal serve --workers N``) each has its own runner: a run goes
+to the process that received its launch, so up to N runs may go on at once, while the limit on
+waiting or running runs counts all processes. Status and progress are in the database, so any
+process shows them. Each runner stores its name on its runs and beats (``heartbeat_at``) every
+``HEARTBEAT_SECONDS`` while it has runs; an unfinished dashboard run whose process has not beaten
+for ``STALE_AFTER_SECONDS`` (it died, or was killed) is marked failed by whichever process next
+shows the simulation pages.
 """
 
 from __future__ import annotations
 
 import logging
+import math
+import os
+import secrets
+import socket
 import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from datetime import datetime, timedelta
 from queue import SimpleQueue
 from typing import Any
 
@@ -36,6 +49,8 @@ BATCH_SECONDS = 0.5  # commit finished trials at least this often...
 BATCH_TRIALS = 100  # ...or when this many are waiting
 logger = logging.getLogger(__name__)
 ORPHAN_ERROR = "interrupted: the server stopped while this run was queued or running"
+HEARTBEAT_SECONDS = 10.0
+STALE_AFTER_SECONDS = 60.0
 
 
 class RunError(ValueError):
@@ -117,24 +132,30 @@ def parse_dashboard_form(algorithm: str, setting: str, trials: str, seed: str, l
     )
 
 
-def create_run(factory: Factory, request: RunRequest, source: str) -> int:
-    """A queued run row for ``request``; returns its id."""
-    p_btfq, p_rec, p_atfq = request.probabilities()
+def create_run(factory: Factory, request: RunRequest, source: str, owner: str | None = None) -> int:
+    """A queued run row for ``request`` (run by ``owner``, which beats from now on); returns its id."""
     with factory() as db, db.begin():
-        run = SimulationRun(
-            label=request.label,
-            algorithm=request.algorithm,
-            setting=request.setting,
-            p_btfq=p_btfq,
-            p_rec=p_rec,
-            p_atfq=p_atfq,
-            trials=request.trials,
-            seed=request.seed,
-            source=source,
-            status="queued",
-            trials_done=0,
-        )
-        return db_runs.add_run(db, run).id
+        return _add_run(db, request, source, owner, utc_now())
+
+
+def _add_run(db: Session, request: RunRequest, source: str, owner: str | None, now: datetime) -> int:
+    p_btfq, p_rec, p_atfq = request.probabilities()
+    run = SimulationRun(
+        label=request.label,
+        algorithm=request.algorithm,
+        setting=request.setting,
+        p_btfq=p_btfq,
+        p_rec=p_rec,
+        p_atfq=p_atfq,
+        trials=request.trials,
+        seed=request.seed,
+        source=source,
+        status="queued",
+        trials_done=0,
+        owner=owner,
+        heartbeat_at=now if owner else None,
+    )
+    return db_runs.add_run(db, run).id
 
 
 def plan_of(run: SimulationRun) -> SimulationPlan:
@@ -297,44 +318,93 @@ def trial_groups(
     return optimal, not_optimal
 
 
+def _process_name() -> str:
+    """A name for this server process, different from every other one's (host, pid, random)."""
+    return f"{socket.gethostname()[:40]}:{os.getpid()}:{secrets.token_hex(4)}"
+
+
 class DashboardRunner:
     """Runs dashboard-launched runs one after another in one background thread (one torch
-    thread, one worker), so the server keeps answering. Runs left queued or running by an
-    earlier server process are marked failed by ``fail_orphans``."""
+    thread, one worker), so the server keeps answering, and beats for them in another. Runs left
+    queued or running by a process that stopped beating are marked failed by ``fail_orphans``."""
 
-    def __init__(self, factory: Factory, max_pending: int = MAX_PENDING_DASHBOARD_RUNS) -> None:
+    def __init__(
+        self,
+        factory: Factory,
+        max_pending: int = MAX_PENDING_DASHBOARD_RUNS,
+        clock: Callable[[], datetime] = utc_now,
+        heartbeat_seconds: float = HEARTBEAT_SECONDS,
+    ) -> None:
         self._factory = factory
         self._max_pending = max_pending
+        self._clock = clock
+        self._heartbeat_seconds = heartbeat_seconds
+        self.owner = _process_name()
         self._queue: SimpleQueue[int] = SimpleQueue()
         self._owned: set[int] = set()  # queued or running here
         self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
+        self._beating: threading.Thread | None = None
+        self._last_reap = -math.inf
 
     def launch(self, request: RunRequest) -> int:
         """Store a queued run and start it (or queue it behind the running one); returns its id."""
         with self._lock:
-            if len(self._owned) >= self._max_pending:
-                raise RunnerBusy(
-                    f"{len(self._owned)} simulation runs are already running or queued; "
-                    "wait for one to finish and try again"
-                )
-            run_id = create_run(self._factory, request, source="dashboard")
+            with self._factory() as db, db.begin():
+                pending = db_runs.live_unfinished_runs(db, "dashboard", self._stale_before())
+                if pending >= self._max_pending:
+                    raise RunnerBusy(
+                        f"{pending} simulation runs are already running or queued; wait for one to finish and try again"
+                    )
+                run_id = _add_run(db, request, "dashboard", self.owner, self._clock())
             self._owned.add(run_id)
             self._queue.put(run_id)
             if self._thread is None:
                 self._thread = threading.Thread(target=self._work, name="simulation-runner", daemon=True)
                 self._thread.start()
+            if self._beating is None:
+                self._beating = threading.Thread(target=self._beat, name="simulation-heartbeat", daemon=True)
+                self._beating.start()
         return run_id
 
     def pending(self) -> int:
-        """How many runs are running or waiting here."""
-        with self._lock:
-            return len(self._owned)
+        """How many dashboard runs are running or waiting, in every server process."""
+        with self._factory() as db:
+            return db_runs.live_unfinished_runs(db, "dashboard", self._stale_before())
 
     def fail_orphans(self) -> int:
-        """Mark dashboard runs that are unfinished but not ours (a crash or restart) as failed."""
-        with self._lock, self._factory() as db, db.begin():
-            return db_runs.fail_orphaned_runs(db, "dashboard", self._owned, ORPHAN_ERROR)
+        """Mark unfinished dashboard runs that are not ours and whose process stopped beating as failed."""
+        with self._lock:
+            owned = set(self._owned)
+        with self._factory() as db, db.begin():
+            return db_runs.fail_orphaned_runs(db, "dashboard", owned, ORPHAN_ERROR, self._stale_before())
+
+    def fail_stale_runs(self) -> int:
+        """``fail_orphans``, at most once per heartbeat period (the pages call it on every view)."""
+        now = time.monotonic()
+        with self._lock:
+            if now - self._last_reap < self._heartbeat_seconds:
+                return 0
+            self._last_reap = now
+        return self.fail_orphans()
+
+    def _stale_before(self) -> datetime:
+        return self._clock() - timedelta(seconds=STALE_AFTER_SECONDS)
+
+    def _beat(self) -> None:
+        """Tell the other processes that our runs are alive, while we have any."""
+        while True:
+            with self._lock:
+                owned = set(self._owned)
+                if not owned:
+                    self._beating = None
+                    return
+            try:
+                with self._factory() as db, db.begin():
+                    db_runs.beat(db, owned, self._clock())
+            except Exception:  # a busy database: the next beat comes well before the runs go stale
+                logger.exception("simulation heartbeat failed")
+            time.sleep(self._heartbeat_seconds)
 
     def _next(self) -> int | None:
         with self._lock:

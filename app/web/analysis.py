@@ -65,13 +65,14 @@ TEMPLATES.env.globals["metric_label"] = metric_label
 
 
 def runner_of(request: Request) -> DashboardRunner:
-    """This app's runner, made on first use; making it fails runs a previous server left behind."""
+    """This app's runner, made on first use; every use (at most every few seconds) marks runs
+    failed whose server process stopped beating (it died, or a previous server left them)."""
     with _runner_lock:
         runner: DashboardRunner | None = getattr(request.app.state, "simulation_runner", None)
         if runner is None:
             runner = DashboardRunner(session_factory(request))
-            runner.fail_orphans()
             request.app.state.simulation_runner = runner
+    runner.fail_stale_runs()
     return runner
 
 

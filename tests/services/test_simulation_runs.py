@@ -4,6 +4,7 @@ import subprocess
 import sys
 import threading
 import time
+from datetime import timedelta
 
 import pytest
 from sqlalchemy import select
@@ -12,7 +13,7 @@ from app.core.algorithms import AgentConfig
 from app.core.metrics import Counters
 from app.core.trial import TrialResult
 from app.db.engine import make_engine, make_session_factory
-from app.db.models import SimulationRun, SimulationTrial
+from app.db.models import SimulationRun, SimulationTrial, utc_now
 from app.services import simulation_runs
 from app.services.simulation import SimulationPlan, run_simulation
 from app.services.simulation_runs import (
@@ -191,6 +192,44 @@ def test_runs_left_unfinished_by_an_earlier_server_are_marked_failed_but_cli_run
     assert stored_run(factory, left_running)[0].status == stored_run(factory, left_queued)[0].status == "failed"
     assert "interrupted" in stored_run(factory, left_running)[0].error
     assert stored_run(factory, cli_running)[0].status == "running"
+
+
+def test_a_run_going_on_in_another_server_process_is_left_alone_and_counts_against_the_limit(factory, monkeypatch):
+    gate = threading.Event()
+
+    def blocking(plan, workers=1, on_trial_done=None):
+        gate.wait(10)
+        return fake_results(plan, workers, on_trial_done)
+
+    monkeypatch.setattr(simulation_runs, "run_simulation", blocking)
+    first, second = DashboardRunner(factory, max_pending=2), DashboardRunner(factory, max_pending=2)  # two workers
+    running = first.launch(RunRequest("jpal", trials=2, seed=1))
+    wait_for(lambda: stored_run(factory, running)[0].status == "running")
+    assert second.fail_orphans() == 0
+    assert second.pending() == 1
+    other = second.launch(RunRequest("jpal", trials=2, seed=2))  # runs in the second worker's own thread
+    with pytest.raises(RunnerBusy, match="2 simulation runs are already running or queued"):
+        first.launch(RunRequest("jpal", trials=2, seed=3))
+    gate.set()
+    wait_for(lambda: first.pending() == 0)
+    for run_id, runner in ((running, first), (other, second)):
+        run, trials = stored_run(factory, run_id)
+        assert (run.status, run.owner, len(trials)) == ("finished", runner.owner, 2)
+    assert first.owner != second.owner
+
+
+def test_a_run_whose_server_process_stopped_beating_for_a_minute_is_marked_failed(factory):
+    run_id = create_run(factory, RunRequest("jpal", trials=2), source="dashboard", owner="gone:1:dead")
+    with factory() as db, db.begin():
+        db.get(SimulationRun, run_id).status = "running"
+    half_a_minute_later = DashboardRunner(factory, clock=lambda: utc_now() + timedelta(seconds=30))
+    assert half_a_minute_later.fail_orphans() == 0
+    assert stored_run(factory, run_id)[0].status == "running"
+    a_minute_later = DashboardRunner(factory, clock=lambda: utc_now() + timedelta(seconds=61))
+    assert a_minute_later.pending() == 0  # a dead process's run does not hold a place
+    assert a_minute_later.fail_orphans() == 1
+    run = stored_run(factory, run_id)[0]
+    assert run.status == "failed" and "interrupted" in run.error
 
 
 def test_jpal_simulate_save_stores_the_run_in_the_data_dir(tmp_path):
