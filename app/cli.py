@@ -236,11 +236,22 @@ def _link(base_url: str, token: str) -> str:
     return f"{base_url.rstrip('/')}/s/{token}"
 
 
+MAX_SERVE_WORKERS = 16  # each worker holds its own torch and agent cache (a few hundred MB)
+
+
 @app.command()
 def serve(
     host: Annotated[str, typer.Option(help="Address to listen on.")] = "127.0.0.1",
     port: Annotated[int, typer.Option(min=1, max=65535, help="Port to listen on.")] = 8000,
     demo: Annotated[bool, typer.Option(help="Create a demo session of each algorithm and print the links.")] = False,
+    workers: Annotated[
+        int,
+        typer.Option(
+            min=1,
+            max=MAX_SERVE_WORKERS,
+            help="Server processes behind the one port (uvicorn workers); PostgreSQL is recommended for more than 1.",
+        ),
+    ] = 1,
 ) -> None:
     """Migrate the database to the newest schema and serve the web app (uvicorn)."""
     import torch
@@ -265,8 +276,26 @@ def serve(
 
         password = reset_demo_experimenter(manager.session_factory)
         typer.echo(f"Dashboard: {base_url.rstrip('/')}/dashboard  user {DEMO_USERNAME}  password {password}")
-    typer.echo(f"Serving on http://{host}:{port} (database: {_safe_url(settings.sqlalchemy_url())})")
-    uvicorn.run(create_app(settings, manager), host=host, port=port, log_level="warning")
+    processes = f", {workers} worker processes" if workers > 1 else ""
+    typer.echo(f"Serving on http://{host}:{port} (database: {_safe_url(settings.sqlalchemy_url())}{processes})")
+    if workers == 1:
+        uvicorn.run(create_app(settings, manager), host=host, port=port, log_level="warning")
+        return
+    _serve_workers(settings, manager, host, port, workers)
+
+
+def _serve_workers(settings: Settings, manager: SessionManager, host: str, port: int, workers: int) -> None:
+    """uvicorn's supervisor: ``workers`` processes share the socket, each builds its app from the
+    environment (``app_from_environment``); this process only migrates (done) and supervises."""
+    import uvicorn
+
+    settings.cookie_secret()  # made once here: the workers would race to create different ones
+    engine = manager.session_factory.kw.get("bind")
+    if engine is not None:
+        engine.dispose()  # the workers open their own connections
+    uvicorn.run(
+        "app.web.app:app_from_environment", factory=True, workers=workers, host=host, port=port, log_level="warning"
+    )
 
 
 def _safe_url(url: str) -> str:

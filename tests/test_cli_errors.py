@@ -33,6 +33,9 @@ CASES: dict[str, tuple[list[str], str]] = {
     "create-user-short-password": (["admin", "create-user", "bob", "--password-stdin"], "short\n"),
     "serve-port-0": (["serve", "--port", "0"], ""),
     "serve-port-70000": (["serve", "--port", "70000"], ""),
+    "serve-no-workers": (["serve", "--workers", "0"], ""),
+    "serve-too-many-workers": (["serve", "--workers", "17"], ""),
+    "serve-workers-not-a-number": (["serve", "--workers", "two"], ""),
 }
 
 

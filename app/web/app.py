@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import secrets
 import time
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.middleware.base import BaseHTTPMiddleware, RequestResponseEndpoint
 from starlette.middleware.sessions import SessionMiddleware
 from starlette.responses import Response
+from starlette.types import ASGIApp
 
 from app.config import Settings, get_settings
 from app.db.engine import make_engine, make_session_factory
@@ -41,9 +43,18 @@ SECURITY_HEADERS = {
 }
 
 
+WORKER_HEADER = "X-Jpal-Worker"
+
+
 class ResponseHeaders(BaseHTTPMiddleware):
-    """Security headers on every response, and the server's own time as ``Server-Timing``
-    (what benchmarks/answer_latency.py reads)."""
+    """Security headers on every response, the server's own time as ``Server-Timing`` (what
+    benchmarks/answer_latency.py reads), and which server process answered as ``X-Jpal-Worker``:
+    a random name per process (no pid, nothing about the host), for tests and logs of
+    ``jpal serve --workers N``."""
+
+    def __init__(self, app: ASGIApp, worker: str) -> None:
+        super().__init__(app)
+        self.worker = worker
 
     async def dispatch(self, request: Request, call_next: RequestResponseEndpoint) -> Response:
         started = time.perf_counter()
@@ -51,6 +62,7 @@ class ResponseHeaders(BaseHTTPMiddleware):
         for name, value in SECURITY_HEADERS.items():
             response.headers.setdefault(name, value)
         response.headers["Server-Timing"] = f"app;dur={(time.perf_counter() - started) * 1000:.2f}"
+        response.headers[WORKER_HEADER] = self.worker
         return response
 
 
@@ -116,7 +128,8 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
         https_only=settings.base_url.startswith("https://"),
         max_age=12 * 3600,
     )
-    app.add_middleware(ResponseHeaders)
+    app.state.worker = secrets.token_hex(4)
+    app.add_middleware(ResponseHeaders, worker=app.state.worker)
     app.add_middleware(BodySizeLimit)  # outermost: nothing reads a body before it
     app.add_exception_handler(RequestValidationError, _one_line_validation_error)
     app.add_exception_handler(StarletteHTTPException, _http_error)
@@ -138,3 +151,13 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
         return {"status": "ok"}
 
     return app
+
+
+def app_from_environment() -> FastAPI:
+    """One server worker's app (``jpal serve --workers N`` has uvicorn call this in each worker
+    process): settings from the ``JPAL_*`` environment, its own engine, agent cache and caches.
+    The parent process has already migrated the database and made the cookie secret."""
+    import torch
+
+    torch.set_num_threads(1)  # as `jpal serve`: one intra-op thread per training request
+    return create_app(get_settings())

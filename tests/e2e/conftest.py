@@ -53,25 +53,42 @@ class Server:
         return done.stdout
 
 
-def start_server(data_dir: Path, port: int | None = None) -> Server:
+def start_server(data_dir: Path, port: int | None = None, workers: int = 1) -> Server:
+    """`jpal serve` (with ``workers`` processes), healthy once every worker has answered /health."""
     port = port or _free_port()
     env = {**os.environ, "JPAL_DATA_DIR": str(data_dir), "JPAL_BASE_URL": f"http://127.0.0.1:{port}"}
     env.pop("JPAL_DATABASE_URL", None)
     log = (data_dir / "server.log").open("ab")
     process = subprocess.Popen(
-        [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port", str(port)],
+        [
+            sys.executable,
+            "-m",
+            "app.cli",
+            "serve",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            str(port),
+            "--workers",
+            str(workers),
+        ],
         env=env,
         stdout=log,
         stderr=subprocess.STDOUT,
     )
     base_url = f"http://127.0.0.1:{port}"
     deadline = time.monotonic() + 60
+    answered: set[str] = set()  # the workers seen (X-Jpal-Worker); each request a new connection
     while time.monotonic() < deadline:
         if process.poll() is not None:
             raise RuntimeError(f"jpal serve exited: {(data_dir / 'server.log').read_text()[-2000:]}")
         try:
-            if httpx.get(f"{base_url}/health", timeout=1).status_code == 200:
-                return Server(base_url, data_dir, env, process)
+            response = httpx.get(f"{base_url}/health", timeout=1)
+            if response.status_code == 200:
+                answered.add(response.headers["x-jpal-worker"])
+                if len(answered) >= workers:
+                    return Server(base_url, data_dir, env, process)
+            time.sleep(0.05)
         except httpx.HTTPError:
             time.sleep(0.2)
     process.kill()
@@ -79,8 +96,9 @@ def start_server(data_dir: Path, port: int | None = None) -> Server:
 
 
 @pytest.fixture
-def server(tmp_path: Path) -> Iterator[Server]:
-    running = start_server(tmp_path)
+def server(tmp_path: Path, request: pytest.FixtureRequest) -> Iterator[Server]:
+    """A running `jpal serve`; ``@pytest.mark.parametrize("server", [N], indirect=True)`` gives N workers."""
+    running = start_server(tmp_path, workers=getattr(request, "param", 1))
     yield running
     running.process.terminate()
     running.process.wait(timeout=10)
