@@ -487,6 +487,9 @@ class SessionManager:
             raise SessionBroken(
                 f"this session's answers could not be replayed ({error}); it has been marked failed"
             ) from error
+        except BaseException:
+            self._forget(session_id)  # likewise: never cache an agent stopped halfway
+            raise
         self._remember(participant_session.id, agent)
         return agent
 
