@@ -189,6 +189,8 @@ class Speedups:
 
 FAST = Speedups()
 EXACT = Speedups(matmul_convolutions=False, hand_gradients=False)
+# The numerics a session or run can be stored with, by name.
+NUMERICS: dict[str, Speedups] = {"fast": FAST, "exact": EXACT}
 STRAIGHTFORWARD = Speedups(
     distinct_states=False, matmul_convolutions=False, fused_adam=False, direct_adam=False, hand_gradients=False
 )

@@ -37,6 +37,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.core.agent import Agent, AgentEvent, EpisodeEnded, GreedyChecked, StepTaken
 from app.core.algorithms import AgentConfig, Algorithm, Setting
 from app.core.gridworld import DEFAULT_MAP, GridMap
+from app.core.policy import NUMERICS
 from app.core.queries import Answer, EpisodeGate, Query
 from app.core.randomness import TrialRandomness
 from app.core.trial import simulated_human_for
@@ -165,7 +166,8 @@ def config_of(participant_session: ParticipantSession) -> AgentConfig:
 
 def new_agent(participant_session: ParticipantSession) -> Agent:
     randomness = TrialRandomness.for_trial(participant_session.seed, 0)
-    return Agent(config_of(participant_session), randomness, grid_of(participant_session), record_events=True)
+    grid, numerics = grid_of(participant_session), NUMERICS[participant_session.numerics]
+    return Agent(config_of(participant_session), randomness, grid, record_events=True, speedups=numerics)
 
 
 def rebuild(participant_session: ParticipantSession, rows: list[SessionAnswer]) -> Agent:

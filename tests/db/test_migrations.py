@@ -42,6 +42,8 @@ def test_upgrading_keeps_existing_rows_and_fills_new_columns(tmp_path):
             "{}",
             "jpal",
         )
+        # played before the fast numerics existed: replayed with the exact ones
+        assert db.execute("SELECT numerics FROM participant_sessions").fetchone() == ("exact",)
 
 
 def test_every_sqlite_connection_gets_the_pragmas(tmp_path):

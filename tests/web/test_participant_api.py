@@ -3,6 +3,7 @@ import torch
 from sqlalchemy import func, select
 
 from app.core.oracle import SimulatedHuman
+from app.core.policy import NUMERICS
 from app.db.engine import make_engine, make_session_factory
 from app.db.models import ParticipantSession, SessionAnswer, SessionEvent
 from app.services.bot import play
@@ -171,3 +172,28 @@ def test_participant_page_has_security_headers_and_no_inline_script(client, toke
     assert response.headers["x-content-type-options"] == "nosniff"
     assert response.headers["referrer-policy"] == "no-referrer"
     assert "<script>" not in response.text and 'src="/static/participant.js"' in response.text
+
+
+def test_a_session_stored_with_exact_numerics_is_replayed_with_them(client, manager, database_url):
+    """Sessions played before the fast numerics (migration 0004 marks them 'exact') must rebuild
+    exactly as they were played: with the fast numerics their networks would drift apart."""
+    networks = {}
+    for numerics in ("exact", "fast"):
+        token, session_id = manager.create_session(algorithm="jpal-ha", seed=11)
+        with manager._factory() as db, db.begin():
+            db.get(ParticipantSession, session_id).numerics = numerics
+        manager.forget_all()
+        play(f"http://testserver/s/{token}", client=client, max_answers=25)
+        live = manager._live[session_id]
+        assert live.policy.speedups is NUMERICS[numerics]
+        engine = make_engine(database_url)
+        restarted = SessionManager(make_session_factory(engine))
+        restarted.state(token)
+        rebuilt = restarted._live[session_id]
+        engine.dispose()
+        assert rebuilt.policy.speedups is NUMERICS[numerics]
+        for a, b in zip(live.policy.network.parameters(), rebuilt.policy.network.parameters(), strict=True):
+            assert torch.equal(a, b)
+        networks[numerics] = [p.detach().clone() for p in live.policy.network.parameters()]
+    # the two numerics really differ (same seed and answers up to the first divergence)
+    assert not all(torch.equal(a, b) for a, b in zip(networks["exact"], networks["fast"], strict=True))
