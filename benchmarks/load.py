@@ -1,15 +1,19 @@
 """Load benchmark: many simulated participants with human think times against one `jpal serve`.
 
     .venv/bin/python benchmarks/load.py [--participants 100] [--seconds 120] [--think 1,3]
+        [--workers N] [--database-url URL]
 
-Starts one real `jpal serve` on 127.0.0.1 (SQLite file in a temporary directory), creates
+Starts one real `jpal serve [--workers N]` on 127.0.0.1 (a SQLite file in a temporary directory,
+or the empty database at --database-url, e.g. a throwaway PostgreSQL), creates
 `--participants` JPAL-HA sessions (what `jpal link` does, in this process: a hundred CLI start-ups
 would take minutes on a small machine), and runs one thread per participant, each with its own
 httpx client, answering as the simulated human (the participant bot's logic, app/services/bot.py)
 after a think time drawn uniformly from `--think` seconds, until `--seconds` have passed. In
 parallel GET /health is polled every 100 ms. Prints answers/s, answer latency p50/p95/p99 (client
 round trip and the server's own time from the Server-Timing header), the errors (any non-200 or
-exception) and the /health p95 under that load, next to the targets.
+exception) and the /health p95 under that load, next to the targets, plus how the answers were
+spread over the server's worker processes (the X-Jpal-Worker header) and the CPU the server's
+processes and this client used.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -46,6 +51,7 @@ class Samples:
     """Everything measured, shared by the threads (appends are atomic under the GIL)."""
 
     answers: list[tuple[float, float]] = field(default_factory=list)  # (round trip ms, server ms)
+    workers: list[str] = field(default_factory=list)  # which server process answered each
     health: list[float] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
     finished_sessions: int = 0
@@ -57,16 +63,27 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def start_server(data_dir: str, port: int) -> subprocess.Popen[bytes]:
-    """`jpal serve` on 127.0.0.1:port over a SQLite file in ``data_dir``; returns once /health answers."""
+def server_environment(data_dir: str, port: int, database_url: str | None) -> dict[str, str]:
     env = {**os.environ, "JPAL_DATA_DIR": data_dir, "JPAL_BASE_URL": f"http://127.0.0.1:{port}"}
     env.pop("JPAL_DATABASE_URL", None)
+    if database_url:
+        env["JPAL_DATABASE_URL"] = database_url
+    return env
+
+
+def start_server(env: dict[str, str], port: int, workers: int) -> subprocess.Popen[bytes]:
+    """`jpal serve --workers N` on 127.0.0.1:port; returns once all N workers answer /health."""
     command = [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port", str(port)]
+    command += ["--workers", str(workers)]
     server = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    seen: set[str] = set()
     for _ in range(600):  # at most 60 s
         try:
-            if httpx.get(f"http://127.0.0.1:{port}/health", timeout=1.0).status_code == 200:
-                return server
+            response = httpx.get(f"http://127.0.0.1:{port}/health", timeout=1.0)  # a new connection each time
+            if response.status_code == 200:
+                seen.add(response.headers.get("x-jpal-worker", ""))
+                if len(seen) >= workers:
+                    return server
         except httpx.HTTPError:
             pass
         if server.poll() is not None:
@@ -76,9 +93,9 @@ def start_server(data_dir: str, port: int) -> subprocess.Popen[bytes]:
     raise SystemExit("jpal serve did not answer /health within 60 s")
 
 
-def create_tokens(data_dir: str, count: int) -> list[str]:
+def create_tokens(database_url: str, count: int) -> list[str]:
     """``count`` JPAL-HA sessions in the server's database (as `jpal link --algorithm jpal-ha`)."""
-    engine = make_engine(Settings(data_dir=Path(data_dir)).sqlalchemy_url())
+    engine = make_engine(database_url)
     try:
         manager = SessionManager(make_session_factory(engine))
         return [manager.create_session(study_name="load", algorithm="jpal-ha")[0] for _ in range(count)]
@@ -129,6 +146,7 @@ def answer_once(
         return None
     server_ms = float(response.headers.get("server-timing", "dur=nan").split("dur=")[1])
     out.answers.append((round_trip, server_ms))
+    out.workers.append(response.headers.get("x-jpal-worker", "?"))
     state: dict = response.json()["state"]
     return state
 
@@ -173,13 +191,29 @@ def run_load(base_url: str, tokens: list[str], seconds: float, think: tuple[floa
     return out, time.monotonic() - started
 
 
+def _stat(pid: int) -> list[str]:
+    return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+
+
 def cpu_seconds(pid: int) -> float:
-    """User + system CPU seconds of process ``pid`` so far (Linux /proc; NaN elsewhere)."""
+    """User + system CPU seconds so far of process ``pid`` and its live children (the uvicorn
+    workers); Linux /proc, NaN elsewhere."""
     try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        pids = [pid] + [int(p.name) for p in Path("/proc").iterdir() if p.name.isdigit() and _ppid(int(p.name)) == pid]
+        ticks = 0
+        for each in pids:
+            fields = _stat(each)
+            ticks += int(fields[11]) + int(fields[12])
     except OSError:
         return float("nan")
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return ticks / os.sysconf("SC_CLK_TCK")
+
+
+def _ppid(pid: int) -> int:
+    try:
+        return int(_stat(pid)[1])
+    except (OSError, IndexError, ValueError):
+        return -1
 
 
 def report(out: Samples, elapsed: float, participants: int, cpu: tuple[float, float]) -> None:
@@ -191,7 +225,9 @@ def report(out: Samples, elapsed: float, participants: int, cpu: tuple[float, fl
     health_p95 = float(np.percentile(out.health, 95)) if out.health else float("nan")
     print(f"{participants} participants, {elapsed:.0f} s, {len(out.answers)} answers accepted,")
     print(f"{out.finished_sessions} sessions finished, {len(out.health)} /health polls,")
-    print(f"CPU: server {cpu[0] / elapsed:.2f} cores, load client {cpu[1] / elapsed:.2f} cores (of {os.cpu_count()})\n")
+    print(f"CPU: server {cpu[0] / elapsed:.2f} cores, load client {cpu[1] / elapsed:.2f} cores (of {os.cpu_count()})")
+    spread = sorted(Counter(out.workers).values(), reverse=True)
+    print(f"answers per server worker: {spread}\n")
     print("| measure | measured | target | met |")
     print("|---|---|---|---|")
     print(f"| answers/s | {len(out.answers) / elapsed:.1f} | | |")
@@ -221,15 +257,19 @@ def main() -> None:
     parser.add_argument("--participants", type=int, default=100, choices=range(1, 501), metavar="1..500")
     parser.add_argument("--seconds", type=float, default=120.0, help="duration of the load (at most 900)")
     parser.add_argument("--think", default="1,3", help="think time range in seconds, MIN,MAX")
+    parser.add_argument("--workers", type=int, default=1, choices=range(1, 17), metavar="1..16")
+    parser.add_argument("--database-url", help="an empty database for the server (default: SQLite in a temp dir)")
     args = parser.parse_args()
     think_min, think_max = (float(x) for x in args.think.split(","))
     if not 0 < args.seconds <= 900 or not 0 <= think_min <= think_max:
         parser.error("--seconds must be in (0, 900] and --think MIN,MAX with 0 <= MIN <= MAX")
     with tempfile.TemporaryDirectory() as data_dir:
         port = free_port()
-        server = start_server(data_dir, port)
+        env = server_environment(data_dir, port, args.database_url)
+        server = start_server(env, port, args.workers)
         try:
-            tokens = create_tokens(data_dir, args.participants)
+            url = args.database_url or Settings(data_dir=Path(data_dir), database_url=None).sqlalchemy_url()
+            tokens = create_tokens(url, args.participants)
             server_cpu, client_cpu = cpu_seconds(server.pid), time.process_time()
             out, elapsed = run_load(f"http://127.0.0.1:{port}", tokens, args.seconds, (think_min, think_max))
             cpu = (cpu_seconds(server.pid) - server_cpu, time.process_time() - client_cpu)
