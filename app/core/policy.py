@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import cast
 
 import torch
@@ -20,6 +20,7 @@ from app.core.convolution import HandDifferentiatedNetwork, MatmulNetwork
 from app.core.gridworld import ACTIONS, CELL_KINDS, GridMap, Position
 
 PROBABILITY_EPSILON = 1e-7  # added to both probabilities before their ratio, as published
+PAIR_SIGNS = torch.tensor([[1.0, -1.0]])  # d rho / d p1 is positive, d rho / d p2 negative
 DEFAULT_SHAPE = (7, 9)
 
 
@@ -103,17 +104,12 @@ class PreferenceBatch:
     second: torch.Tensor
     mu: torch.Tensor
 
-    @property
-    def flat_pairs(self) -> torch.Tensor:
-        """(entries, 2) indices of p(first), p(second) in the flattened (states, 4) probabilities."""
-        cached = self.__dict__.get("_flat_pairs")
-        if cached is None:
-            pairs = torch.stack([self.first, self.second], dim=1)
-            cached = self.state_index.unsqueeze(1) * len(ACTIONS) + pairs
-            object.__setattr__(self, "_flat_pairs", cached)
-        return cached
+    flat_pairs: torch.Tensor = field(init=False, repr=False)  # see __post_init__
 
-    pair_signs = torch.tensor([[1.0, -1.0]])  # d rho / d p1 is positive, d rho / d p2 negative
+    def __post_init__(self) -> None:
+        # (entries, 2) positions of p(first), p(second) in the flattened (states, 4) probabilities
+        pairs = torch.stack([self.first, self.second], dim=1)
+        object.__setattr__(self, "flat_pairs", self.state_index.unsqueeze(1) * len(ACTIONS) + pairs)
 
 
 def preference_loss(logits: torch.Tensor, batch: PreferenceBatch) -> torch.Tensor:
@@ -136,7 +132,7 @@ def preference_logit_gradient(logits: torch.Tensor, batch: PreferenceBatch) -> t
     picked = probabilities.view(-1)[batch.flat_pairs] + PROBABILITY_EPSILON  # (entries, 2)
     rho = picked[:, 0] / picked.sum(1)
     scale = ((rho - batch.mu) / len(rho)).unsqueeze(1)
-    grad_picked = scale * batch.pair_signs.to(picked.dtype) / picked
+    grad_picked = scale * PAIR_SIGNS.to(picked.dtype) / picked
     grad = probabilities.new_zeros(probabilities.numel()).index_add_(0, batch.flat_pairs.view(-1), grad_picked.view(-1))
     grad = grad.view_as(probabilities)
     return probabilities * (grad - (grad * probabilities).sum(1, keepdim=True))
