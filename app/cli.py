@@ -7,6 +7,8 @@ import json
 import math
 import sys
 import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from enum import StrEnum
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
@@ -24,7 +26,7 @@ if TYPE_CHECKING:
     from app.core.trial import TrialResult
     from app.services.analysis import Summary
     from app.services.sessions import SessionManager
-    from app.services.simulation import SimulationPlan
+    from app.services.simulation import SimulationPlan, TrialBackend
 
 app = typer.Typer(
     help="JPAL-HA Lab: train a safe gridworld agent from human (or simulated) answers.",
@@ -57,6 +59,30 @@ class OutputFormat(StrEnum):
     json = "json"
 
 
+class BackendChoice(StrEnum):
+    local = "local"
+    ray = "ray"
+
+
+# Where trials run; the same flags for `simulate` and `sweep`.
+BackendOption = Annotated[
+    BackendChoice,
+    typer.Option(case_sensitive=False, help="local: this machine (--workers); ray: Ray tasks (--address)."),
+]
+AddressOption = Annotated[
+    str | None,
+    typer.Option(
+        help="Ray cluster (--backend ray): auto (the running one), HOST:PORT or ray://HOST:PORT; "
+        "default RAY_ADDRESS, else a new Ray on this machine."
+    ),
+]
+BatchSizeOption = Annotated[
+    int | None,
+    typer.Option(min=1, help="Trials per Ray task (--backend ray; default ceil(trials / (4 x cluster CPUs)))."),
+]
+WorkersOption = Annotated[int | None, typer.Option(min=1, help="Worker processes (--backend local; default 1).")]
+
+
 @app.callback()
 def _root() -> None:
     """JPAL-HA Lab command line."""
@@ -73,12 +99,15 @@ def simulate(
     p_atfq: Annotated[float | None, typer.Option("--p-atfq", min=0.0, max=1.0, help="Override p_ATFQ.")] = None,
     trials: Annotated[int, typer.Option(min=1, help="Number of trials.")] = 100,
     seed: Annotated[int, typer.Option(min=0, max=2**63 - 1, help="Run seed; trial i depends only on (seed, i).")] = 0,
-    workers: Annotated[int, typer.Option(min=1, help="Worker processes.")] = 1,
+    workers: WorkersOption = None,
     out: Annotated[Path | None, typer.Option(help="Write one CSV row per trial here.", dir_okay=False)] = None,
     output_format: Annotated[OutputFormat, typer.Option("--format", case_sensitive=False)] = OutputFormat.table,
     progress: Annotated[bool, typer.Option(help="Progress bar on stderr.")] = True,
     save: Annotated[bool, typer.Option("--save", help="Store the run and its trials in the database.")] = False,
     label: Annotated[str, typer.Option(help="Label of the stored run (with --save).")] = "",
+    backend: BackendOption = BackendChoice.local,
+    address: AddressOption = None,
+    batch_size: BatchSizeOption = None,
 ) -> None:
     """Run simulated-human trials and print Table 1's statistics."""
     probabilities = _probabilities(setting, p_btfq, p_rec, p_atfq)
@@ -87,16 +116,19 @@ def simulate(
         agent = AgentConfig.for_algorithm(
             algorithm.value, setting, p_btfq=probabilities[0], p_rec=probabilities[1], p_atfq=probabilities[2]
         )
-    from app.services.simulation import SimulationPlan
+    with _trial_backend(backend, address, batch_size, workers) as runner:
+        from app.services.simulation import SimulationPlan
 
-    plan = SimulationPlan(agent=agent, trials=trials, seed=seed)
-    started = time.perf_counter()
-    run_id = None
-    if save:
-        run_id, results = _run_and_save(algorithm.value, setting.value, probabilities, plan, workers, progress, label)
-    else:
-        results = _run_with_progress(plan, workers, progress)
-    seconds = time.perf_counter() - started
+        plan = SimulationPlan(agent=agent, trials=trials, seed=seed)
+        started = time.perf_counter()
+        run_id = None
+        if save:
+            run_id, results = _run_and_save(
+                algorithm.value, setting.value, probabilities, plan, runner, progress, label
+            )
+        else:
+            results = _run_with_progress(plan, runner, progress)
+        seconds = time.perf_counter() - started
     if out is not None:
         write_trials_csv(out, results)
     report = simulation_report(algorithm.value, setting.value, probabilities, seed, results, seconds)
@@ -118,13 +150,36 @@ def _probabilities(
     return tuple(p if p is not None else d for p, d in zip(overrides, preset, strict=True))  # type: ignore[return-value]
 
 
-def _run_with_progress(plan: SimulationPlan, workers: int, progress: bool) -> list[TrialResult]:
+@contextmanager
+def _trial_backend(
+    backend: BackendChoice, address: str | None, batch_size: int | None, workers: int | None
+) -> Iterator[TrialBackend]:
+    """The backend the flags choose (connected, for Ray); a flag of the other backend is refused."""
+    if backend is BackendChoice.local:
+        for flag, value in (("--address", address), ("--batch-size", batch_size)):
+            if value is not None:
+                raise typer.BadParameter("needs --backend ray", param_hint=f"'{flag}'")
+        from app.services.simulation import LocalBackend
+
+        yield LocalBackend(workers or 1)
+        return
+    if workers is not None:
+        raise typer.BadParameter("is for --backend local (Ray runs one task per cluster CPU)", param_hint="'--workers'")
+    from app.services.ray_backend import RayBackend, check_address, ray_connection
+
+    try:
+        address = None if address is None else check_address(address)
+    except ValueError as error:
+        raise typer.BadParameter(str(error), param_hint="'--address'") from None
+    with ray_connection(address):
+        yield RayBackend(batch_size)
+
+
+def _run_with_progress(plan: SimulationPlan, runner: TrialBackend, progress: bool) -> list[TrialResult]:
     from tqdm import tqdm
 
     with tqdm(total=plan.trials, unit="trial", file=sys.stderr, disable=not progress) as bar:
-        from app.services.simulation import run_simulation
-
-        return run_simulation(plan, workers, on_trial_done=lambda _: bar.update())
+        return runner.run(plan, on_trial_done=lambda _: bar.update())
 
 
 def _run_and_save(
@@ -132,7 +187,7 @@ def _run_and_save(
     setting: str,
     probabilities: tuple[float, float, float],
     plan: SimulationPlan,
-    workers: int,
+    runner: TrialBackend,
     progress: bool,
     label: str,
 ) -> tuple[int, list[TrialResult]]:
@@ -144,11 +199,16 @@ def _run_and_save(
     p_btfq, p_rec, p_atfq = probabilities
     request = RunRequest(algorithm, setting, plan.trials, plan.seed, label, p_btfq, p_rec, p_atfq)
     with tqdm(total=plan.trials, unit="trial", file=sys.stderr, disable=not progress) as bar:
-        return run_and_store(get_settings().sqlalchemy_url(), request, workers, on_trial_done=lambda _: bar.update())
+        url = get_settings().sqlalchemy_url()
+        return run_and_store(url, request, on_trial_done=lambda _: bar.update(), backend=runner)
 
 
 def write_trials_csv(path: Path, results: list[TrialResult]) -> None:
-    rows = [r.as_row() for r in results]
+    write_rows_csv(path, [r.as_row() for r in results])
+
+
+def write_rows_csv(path: Path, rows: Sequence[dict[str, object]]) -> None:
+    """``rows`` as CSV with a header (the first row's keys)."""
     with path.open("w", newline="", encoding="utf-8") as handle:
         writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
         writer.writeheader()

@@ -1,7 +1,8 @@
 """Batches of simulated-human trials, in this process or in a pool of worker processes.
 
 Each trial's randomness derives only from (seed, trial index), so the per-trial results are the
-same whatever the number of workers; results come back ordered by trial index.
+same whatever the number of workers (or the backend: ``app.services.ray_backend`` runs them as
+Ray tasks); results come back ordered by trial index.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ import multiprocessing
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import torch
 
@@ -19,6 +21,7 @@ from app.core.qlearning import QLearningConfig, run_q_learning_trial
 from app.core.trial import TrialResult, run_trial
 
 Q_LEARNING = "q-learning"
+OnTrialDone = Callable[[TrialResult], None]
 
 
 @dataclass(frozen=True)
@@ -75,3 +78,22 @@ def run_simulation(
             if on_trial_done:
                 on_trial_done(result)
     return sorted(results, key=lambda r: r.index)
+
+
+class TrialBackend(Protocol):
+    """Where trials run: this machine (``LocalBackend``) or a Ray cluster (``ray_backend.RayBackend``)."""
+
+    def run(self, plan: SimulationPlan, on_trial_done: OnTrialDone | None = None) -> list[TrialResult]:
+        """All trials of ``plan``, ordered by index; ``on_trial_done`` is called as each finishes."""
+        ...
+
+
+@dataclass(frozen=True)
+class LocalBackend:
+    """This machine: this process (one worker) or a pool of ``workers`` processes."""
+
+    workers: int = 1
+
+    def run(self, plan: SimulationPlan, on_trial_done: OnTrialDone | None = None) -> list[TrialResult]:
+        """All trials of ``plan``, ordered by index (``run_simulation``)."""
+        return run_simulation(plan, self.workers, on_trial_done)

@@ -1,5 +1,6 @@
-"""Stored simulation runs: a ``SimulationRun`` row, its trials run with ``run_simulation`` and
-stored one ``SimulationTrial`` row each, committed in batches so that the progress is visible.
+"""Stored simulation runs: a ``SimulationRun`` row, its trials run on a trial backend (local
+processes, or Ray tasks) and stored one ``SimulationTrial`` row each, committed in batches so
+that the progress is visible.
 
 A run's status goes queued → running → finished, or failed with the error stored. Runs come from
 ``jpal simulate --save`` (source "cli") or from the dashboard (source "dashboard"), where the
@@ -23,7 +24,7 @@ from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, Algorithm, S
 from app.core.trial import TrialResult
 from app.db import simulations as db_runs
 from app.db.models import SimulationRun, SimulationTrial, utc_now
-from app.services.simulation import Q_LEARNING, SimulationPlan, run_simulation
+from app.services.simulation import Q_LEARNING, SimulationPlan, TrialBackend, run_simulation
 
 DASHBOARD_ALGORITHMS: tuple[str, ...] = tuple(a.value for a in Algorithm)
 RUN_ALGORITHMS: tuple[str, ...] = (*DASHBOARD_ALGORITHMS, Q_LEARNING)
@@ -205,8 +206,10 @@ def execute_run(
     run_id: int,
     workers: int = 1,
     on_trial_done: Callable[[TrialResult], None] | None = None,
+    backend: TrialBackend | None = None,
 ) -> list[TrialResult]:
-    """Run a queued run's trials, storing each; the run ends finished, or failed (and re-raises)."""
+    """Run a queued run's trials (on ``backend``, by default ``workers`` local processes), storing
+    each; the run ends finished, or failed (and re-raises)."""
     plan = _start(factory, run_id)
     recorder = _TrialRecorder(factory, run_id)
     started = time.perf_counter()
@@ -217,7 +220,10 @@ def execute_run(
             on_trial_done(result)
 
     try:
-        results = run_simulation(plan, workers, on_trial_done=done)
+        if backend is None:
+            results = run_simulation(plan, workers, on_trial_done=done)
+        else:
+            results = backend.run(plan, on_trial_done=done)
         recorder.flush()
     except BaseException as error:  # also Ctrl-C: the row must not stay "running"
         _finish(factory, run_id, "failed", time.perf_counter() - started, _one_line(error))
@@ -362,8 +368,10 @@ def run_and_store(
     request: RunRequest,
     workers: int = 1,
     on_trial_done: Callable[[TrialResult], None] | None = None,
+    backend: TrialBackend | None = None,
 ) -> tuple[int, list[TrialResult]]:
-    """``jpal simulate --save``: migrate the database, store a run of ``request`` and run it there."""
+    """``jpal simulate --save``: migrate the database, store a run of ``request`` and run it there
+    (on ``backend``, by default ``workers`` local processes)."""
     from app.db.engine import make_engine, make_session_factory
     from app.db.migrate import upgrade_to_head
 
@@ -372,6 +380,6 @@ def run_and_store(
     try:
         factory = make_session_factory(engine)
         run_id = create_run(factory, request, source="cli")
-        return run_id, execute_run(factory, run_id, workers, on_trial_done)
+        return run_id, execute_run(factory, run_id, workers, on_trial_done, backend)
     finally:
         engine.dispose()
