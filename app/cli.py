@@ -7,11 +7,11 @@ import json
 import math
 import sys
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from enum import StrEnum
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, TypeVar
 
 import typer
 from typer.exceptions import Abort, TyperException
@@ -27,6 +27,9 @@ if TYPE_CHECKING:
     from app.services.analysis import Summary
     from app.services.sessions import SessionManager
     from app.services.simulation import SimulationPlan, TrialBackend
+    from app.services.sweep import SweepConfig
+
+_T = TypeVar("_T")
 
 app = typer.Typer(
     help="JPAL-HA Lab: train a safe gridworld agent from human (or simulated) answers.",
@@ -279,6 +282,107 @@ def format_table(report: dict[str, object]) -> str:
     not_optimal = report["not_optimal"]
     assert isinstance(not_optimal, dict)
     lines.append(f"trials without the optimal policy: {not_optimal['count']} (not in the statistics above)")
+    return "\n".join(lines)
+
+
+@app.command()
+def sweep(
+    algorithm: Annotated[str, typer.Option(help="Comma-separated learners: parenting, jpal, jpal-ha.")],
+    out: Annotated[Path, typer.Option(help="Directory for the CSV files (created if missing).", file_okay=False)],
+    p_btfq: Annotated[str, typer.Option("--p-btfq", help="Comma-separated p_BTFQ values in [0, 1].")] = "0.95",
+    p_rec: Annotated[str, typer.Option("--p-rec", help="Comma-separated p_REC values in [0, 1].")] = "0.8",
+    p_atfq: Annotated[str, typer.Option("--p-atfq", help="Comma-separated p_ATFQ values in [0, 1].")] = "0.8",
+    trials: Annotated[int, typer.Option(min=1, help="Trials per configuration.")] = 100,
+    seed: Annotated[int, typer.Option(min=0, max=2**63 - 1, help="The seed of every configuration.")] = 0,
+    workers: WorkersOption = None,
+    backend: BackendOption = BackendChoice.local,
+    address: AddressOption = None,
+    batch_size: BatchSizeOption = None,
+    progress: Annotated[bool, typer.Option(help="Progress bar on stderr.")] = True,
+) -> None:
+    """Run every combination of the listed algorithms and probabilities, each with the same seed
+    (common random numbers); write one per-trial CSV per configuration and summary.csv to --out,
+    and print the summary."""
+    from tqdm import tqdm
+
+    from app.services.sweep import run_sweep
+
+    configs = _sweep_grid(algorithm, p_btfq, p_rec, p_atfq)
+    rows: list[dict[str, object]] = []
+    with _trial_backend(backend, address, batch_size, workers) as runner:
+        out.mkdir(parents=True, exist_ok=True)
+        with tqdm(total=len(configs) * trials, unit="trial", file=sys.stderr, disable=not progress) as bar:
+            for config, results, seconds in run_sweep(configs, trials, seed, runner, lambda _: bar.update()):
+                write_trials_csv(out / config.file_name(), results)
+                report = simulation_report(config.algorithm, "grid", config.probabilities, seed, results, seconds)
+                rows.append(sweep_row(config, report))
+                write_rows_csv(out / "summary.csv", rows)  # after each configuration: a stopped sweep keeps its rows
+    typer.echo(format_sweep_table(rows))
+    typer.echo(f"{len(rows)} configurations, seed {seed} for each; per-trial CSVs and summary.csv in {out}")
+
+
+def _sweep_grid(algorithm: str, p_btfq: str, p_rec: str, p_atfq: str) -> list[SweepConfig]:
+    from app.services import sweep
+
+    lists = (
+        _parsed(sweep.parse_algorithms, algorithm, "--algorithm"),
+        _parsed(sweep.parse_probabilities, p_btfq, "--p-btfq"),
+        _parsed(sweep.parse_probabilities, p_rec, "--p-rec"),
+        _parsed(sweep.parse_probabilities, p_atfq, "--p-atfq"),
+    )
+    try:
+        return sweep.grid(*lists)
+    except ValueError as error:
+        raise typer.BadParameter(str(error)) from None
+
+
+def _parsed(parse: Callable[[str], _T], text: str, flag: str) -> _T:
+    """``parse(text)``, its ValueError a usage error of ``flag``."""
+    try:
+        return parse(text)
+    except ValueError as error:
+        raise typer.BadParameter(str(error), param_hint=f"'{flag}'") from None
+
+
+def sweep_row(config: SweepConfig, report: dict[str, object]) -> dict[str, object]:
+    """One summary row: the configuration, mean and sd of each reported counter over the trials
+    that found the optimal policy, how many did not, and the wall seconds."""
+    metrics = report["metrics"]
+    not_optimal = report["not_optimal"]
+    assert isinstance(metrics, dict) and isinstance(not_optimal, dict)
+    row: dict[str, object] = {
+        "algorithm": config.algorithm,
+        "p_btfq": config.p_btfq,
+        "p_rec": config.p_rec,
+        "p_atfq": config.p_atfq,
+        "trials": report["trials"],
+        "seed": report["seed"],
+    }
+    for name in REPORT_LABELS:
+        row[f"{name}_mean"], row[f"{name}_sd"] = metrics[name]["mean"], metrics[name]["sd"]
+    row["not_optimal"] = not_optimal["count"]
+    row["seconds"] = report["seconds"]
+    row["trials_csv"] = config.file_name()
+    return row
+
+
+def format_sweep_table(rows: Sequence[dict[str, object]]) -> str:
+    """The summary rows as a fixed-width table, counters as mean ± sd."""
+    headers = ["algorithm", "p_BTFQ", "p_REC", "p_ATFQ", "trials", *REPORT_LABELS.values(), "not optimal", "seconds"]
+    table = [
+        [
+            str(row["algorithm"]),
+            *(f"{row[name]}" for name in ("p_btfq", "p_rec", "p_atfq", "trials")),
+            *(f"{_fmt(row[f'{name}_mean'])} ± {_fmt(row[f'{name}_sd'])}" for name in REPORT_LABELS),
+            str(row["not_optimal"]),
+            f"{row['seconds']:.1f}",
+        ]
+        for row in rows
+    ]
+    widths = [max(len(cells[i]) for cells in [headers, *table]) for i in range(len(headers))]
+    lines = [
+        "  ".join(cell.rjust(width) for cell, width in zip(cells, widths, strict=True)) for cells in [headers, *table]
+    ]
     return "\n".join(lines)
 
 
