@@ -75,8 +75,8 @@ BackendOption = Annotated[
 AddressOption = Annotated[
     str | None,
     typer.Option(
-        help="Ray cluster (--backend ray): auto (the running one), HOST:PORT or ray://HOST:PORT; "
-        "default RAY_ADDRESS, else a new Ray on this machine."
+        help="Ray cluster (--backend ray): auto (the running one), HOST:PORT, ray://HOST:PORT or local (a new "
+        "one here); default RAY_ADDRESS, else the last `ray start` here, else a new Ray on this machine."
     ),
 ]
 BatchSizeOption = Annotated[

@@ -3,6 +3,7 @@ traceback, before any trial runs (the runs against a real Ray: tests/services/te
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -19,7 +20,8 @@ BAD_FLAGS: dict[str, tuple[list[str], str]] = {
     "workers-with-ray": (["--backend", "ray", "--workers", "2"], "'--workers': is for --backend local"),
     "address-malformed": (["--backend", "ray", "--address", "head-node"], "must be auto, local, HOST:PORT"),
     "address-bad-port": (["--backend", "ray", "--address", "10.0.0.1:99999"], "'--address'"),
-    "address-unreachable": (["--backend", "ray", "--address", "127.0.0.1:1"], "cannot reach Ray at 127.0.0.1:1"),
+    # Ray resolves 127.0.0.1 to this machine's address: the message names both
+    "address-unreachable": (["--backend", "ray", "--address", "127.0.0.1:1"], "cannot reach Ray at "),
     "address-unknown-host": (["--backend", "ray", "--address", "no-such-host.invalid:6379"], "cannot reach Ray"),
 }
 
@@ -46,3 +48,11 @@ def test_ray_backend_without_ray_says_how_to_install_it():
     args = ["simulate", "--algorithm", "jpal", "--trials", "1", "--backend", "ray"]
     result = subprocess.run([sys.executable, "-c", WITHOUT_RAY, *args], capture_output=True, text=True, timeout=120)
     assert "pip install 'jpal-ha-lab[ray]'" in one_error_line(result)
+
+
+def test_an_unreachable_ray_address_from_the_environment_is_refused_at_once():
+    env = {**os.environ, "RAY_ADDRESS": "127.0.0.1:1"}
+    command = [sys.executable, "-m", "app.cli", "simulate", "--algorithm", "jpal", "--trials", "1", "--backend", "ray"]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=120, env=env)
+    line = one_error_line(result)
+    assert "cannot reach Ray at " in line and "(from RAY_ADDRESS or the last ray start here)" in line

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 import re
 import socket
 from collections.abc import Iterator
@@ -64,18 +63,33 @@ def _one_line(error: BaseException) -> str:
     return " ".join(str(error).split()) or type(error).__name__
 
 
-def _check_reachable(address: str) -> None:
-    # ray.init retries an address where no Ray listens for many minutes; a plain TCP connect
-    # tells a wrong host or port at once.
-    match = _HOST_PORT.match(address)
-    if match is None:  # auto or local: Ray answers those itself, at once
+def _bootstrap_address(ray: ModuleType, address: str | None) -> str | None:
+    """HOST:PORT where ``ray.init(address)`` will connect, or None for a new local Ray."""
+    if address is not None and address.startswith("ray://"):
+        return address.removeprefix("ray://")
+    # auto and None go through RAY_ADDRESS and the file the last `ray start` here wrote; resolve
+    # them as ray.init does (a private helper: with a Ray without it, only HOST:PORT is checked)
+    resolve = getattr(getattr(ray, "_private", None), "services", None)
+    resolve = getattr(resolve, "canonicalize_bootstrap_address", None)
+    if resolve is None:
+        return None if address in (None, "auto", "local") else address
+    target: str | None = resolve(address)
+    return target
+
+
+def _check_reachable(target: str, address: str | None) -> None:
+    # ray.init retries an address where no Ray listens for about 14 minutes; a plain TCP connect
+    # tells a wrong host or port, or a cluster that has gone, at once.
+    match = _HOST_PORT.match(target)
+    if match is None:
         return
     host, port = match.group(1).strip("[]"), int(match.group(2))
     try:
         with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT):
             pass
     except OSError as error:
-        raise RayClusterError(f"cannot reach Ray at {address}: {error.strerror or _one_line(error)}") from None
+        origin = "" if address == target else f" (from {address or 'RAY_ADDRESS or the last ray start here'})"
+        raise RayClusterError(f"cannot reach Ray at {target}{origin}: {error.strerror or _one_line(error)}") from None
 
 
 def runtime_env() -> dict[str, Any]:
@@ -89,8 +103,9 @@ def runtime_env() -> dict[str, Any]:
 @contextmanager
 def ray_connection(address: str | None) -> Iterator[int]:
     """Connected to Ray for the block; yields the cluster's CPU count. ``address``: auto (a running
-    cluster), HOST:PORT, ray://HOST:PORT, local or None (``RAY_ADDRESS``, else a new Ray on this
-    machine). An existing connection of this process is used as it is and left open."""
+    cluster), HOST:PORT, ray://HOST:PORT, local (a new Ray on this machine) or None (``RAY_ADDRESS``,
+    else the cluster of the last ``ray start`` here, else a new Ray). An existing connection of
+    this process is used as it is and left open."""
     ray = import_ray()
     started = not ray.is_initialized()
     if started:
@@ -103,7 +118,12 @@ def ray_connection(address: str | None) -> Iterator[int]:
 
 
 def _init(ray: ModuleType, address: str | None) -> None:
-    _check_reachable(check_address(address) if address is not None else os.environ.get("RAY_ADDRESS", ""))
+    try:
+        target = _bootstrap_address(ray, None if address is None else check_address(address))
+    except Exception as error:  # e.g. ConnectionError: auto, and no cluster found
+        raise RayClusterError(f"cannot connect to Ray at {address}: {_one_line(error)}") from None
+    if target is not None:
+        _check_reachable(target, address)
     try:
         ray.init(
             address=address,
@@ -113,7 +133,8 @@ def _init(ray: ModuleType, address: str | None) -> None:
             runtime_env=runtime_env(),
         )
     except Exception as error:  # Ray raises ConnectionError, ValueError, RuntimeError... for what it cannot use
-        raise RayClusterError(f"cannot connect to Ray at {address or 'a new local Ray'}: {_one_line(error)}") from None
+        what = f"connect to Ray at {address}" if address else "start Ray on this machine"
+        raise RayClusterError(f"cannot {what}: {_one_line(error)}") from None
 
 
 def cluster_cpus(ray: ModuleType) -> int:

@@ -56,6 +56,7 @@ def ray_address():
     import ray
 
     context = ray.init(
+        address="local",  # a new Ray, even where an earlier `ray start` left its address behind
         num_cpus=2,
         include_dashboard=False,
         object_store_memory=80 * 2**20,
