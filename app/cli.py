@@ -7,9 +7,11 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from enum import StrEnum
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, TypeVar
 
 import typer
 from typer.exceptions import Abort, TyperException
@@ -24,7 +26,10 @@ if TYPE_CHECKING:
     from app.core.trial import TrialResult
     from app.services.analysis import Summary
     from app.services.sessions import SessionManager
-    from app.services.simulation import SimulationPlan
+    from app.services.simulation import SimulationPlan, TrialBackend
+    from app.services.sweep import SweepConfig
+
+_T = TypeVar("_T")
 
 app = typer.Typer(
     help="JPAL-HA Lab: train a safe gridworld agent from human (or simulated) answers.",
@@ -57,6 +62,30 @@ class OutputFormat(StrEnum):
     json = "json"
 
 
+class BackendChoice(StrEnum):
+    local = "local"
+    ray = "ray"
+
+
+# Where trials run; the same flags for `simulate` and `sweep`.
+BackendOption = Annotated[
+    BackendChoice,
+    typer.Option(case_sensitive=False, help="local: this machine (--workers); ray: Ray tasks (--address)."),
+]
+AddressOption = Annotated[
+    str | None,
+    typer.Option(
+        help="Ray cluster (--backend ray): auto (the running one), HOST:PORT, ray://HOST:PORT or local (a new "
+        "one here); default RAY_ADDRESS, else the last `ray start` here, else a new Ray on this machine."
+    ),
+]
+BatchSizeOption = Annotated[
+    int | None,
+    typer.Option(min=1, help="Trials per Ray task (--backend ray; default ceil(trials / (4 x cluster CPUs)))."),
+]
+WorkersOption = Annotated[int | None, typer.Option(min=1, help="Worker processes (--backend local; default 1).")]
+
+
 @app.callback()
 def _root() -> None:
     """JPAL-HA Lab command line."""
@@ -73,12 +102,15 @@ def simulate(
     p_atfq: Annotated[float | None, typer.Option("--p-atfq", min=0.0, max=1.0, help="Override p_ATFQ.")] = None,
     trials: Annotated[int, typer.Option(min=1, help="Number of trials.")] = 100,
     seed: Annotated[int, typer.Option(min=0, max=2**63 - 1, help="Run seed; trial i depends only on (seed, i).")] = 0,
-    workers: Annotated[int, typer.Option(min=1, help="Worker processes.")] = 1,
+    workers: WorkersOption = None,
     out: Annotated[Path | None, typer.Option(help="Write one CSV row per trial here.", dir_okay=False)] = None,
     output_format: Annotated[OutputFormat, typer.Option("--format", case_sensitive=False)] = OutputFormat.table,
     progress: Annotated[bool, typer.Option(help="Progress bar on stderr.")] = True,
     save: Annotated[bool, typer.Option("--save", help="Store the run and its trials in the database.")] = False,
     label: Annotated[str, typer.Option(help="Label of the stored run (with --save).")] = "",
+    backend: BackendOption = BackendChoice.local,
+    address: AddressOption = None,
+    batch_size: BatchSizeOption = None,
 ) -> None:
     """Run simulated-human trials and print Table 1's statistics."""
     probabilities = _probabilities(setting, p_btfq, p_rec, p_atfq)
@@ -87,16 +119,19 @@ def simulate(
         agent = AgentConfig.for_algorithm(
             algorithm.value, setting, p_btfq=probabilities[0], p_rec=probabilities[1], p_atfq=probabilities[2]
         )
-    from app.services.simulation import SimulationPlan
+    with _trial_backend(backend, address, batch_size, workers) as runner:
+        from app.services.simulation import SimulationPlan
 
-    plan = SimulationPlan(agent=agent, trials=trials, seed=seed)
-    started = time.perf_counter()
-    run_id = None
-    if save:
-        run_id, results = _run_and_save(algorithm.value, setting.value, probabilities, plan, workers, progress, label)
-    else:
-        results = _run_with_progress(plan, workers, progress)
-    seconds = time.perf_counter() - started
+        plan = SimulationPlan(agent=agent, trials=trials, seed=seed)
+        started = time.perf_counter()
+        run_id = None
+        if save:
+            run_id, results = _run_and_save(
+                algorithm.value, setting.value, probabilities, plan, runner, progress, label
+            )
+        else:
+            results = _run_with_progress(plan, runner, progress)
+        seconds = time.perf_counter() - started
     if out is not None:
         write_trials_csv(out, results)
     report = simulation_report(algorithm.value, setting.value, probabilities, seed, results, seconds)
@@ -118,13 +153,36 @@ def _probabilities(
     return tuple(p if p is not None else d for p, d in zip(overrides, preset, strict=True))  # type: ignore[return-value]
 
 
-def _run_with_progress(plan: SimulationPlan, workers: int, progress: bool) -> list[TrialResult]:
+@contextmanager
+def _trial_backend(
+    backend: BackendChoice, address: str | None, batch_size: int | None, workers: int | None
+) -> Iterator[TrialBackend]:
+    """The backend the flags choose (connected, for Ray); a flag of the other backend is refused."""
+    if backend is BackendChoice.local:
+        for flag, value in (("--address", address), ("--batch-size", batch_size)):
+            if value is not None:
+                raise typer.BadParameter("needs --backend ray", param_hint=f"'{flag}'")
+        from app.services.simulation import LocalBackend
+
+        yield LocalBackend(workers or 1)
+        return
+    if workers is not None:
+        raise typer.BadParameter("is for --backend local (Ray runs one task per cluster CPU)", param_hint="'--workers'")
+    from app.services.ray_backend import RayBackend, check_address, ray_connection
+
+    try:
+        address = None if address is None else check_address(address)
+    except ValueError as error:
+        raise typer.BadParameter(str(error), param_hint="'--address'") from None
+    with ray_connection(address):
+        yield RayBackend(batch_size)
+
+
+def _run_with_progress(plan: SimulationPlan, runner: TrialBackend, progress: bool) -> list[TrialResult]:
     from tqdm import tqdm
 
     with tqdm(total=plan.trials, unit="trial", file=sys.stderr, disable=not progress) as bar:
-        from app.services.simulation import run_simulation
-
-        return run_simulation(plan, workers, on_trial_done=lambda _: bar.update())
+        return runner.run(plan, on_trial_done=lambda _: bar.update())
 
 
 def _run_and_save(
@@ -132,7 +190,7 @@ def _run_and_save(
     setting: str,
     probabilities: tuple[float, float, float],
     plan: SimulationPlan,
-    workers: int,
+    runner: TrialBackend,
     progress: bool,
     label: str,
 ) -> tuple[int, list[TrialResult]]:
@@ -144,11 +202,16 @@ def _run_and_save(
     p_btfq, p_rec, p_atfq = probabilities
     request = RunRequest(algorithm, setting, plan.trials, plan.seed, label, p_btfq, p_rec, p_atfq)
     with tqdm(total=plan.trials, unit="trial", file=sys.stderr, disable=not progress) as bar:
-        return run_and_store(get_settings().sqlalchemy_url(), request, workers, on_trial_done=lambda _: bar.update())
+        url = get_settings().sqlalchemy_url()
+        return run_and_store(url, request, on_trial_done=lambda _: bar.update(), backend=runner)
 
 
 def write_trials_csv(path: Path, results: list[TrialResult]) -> None:
-    rows = [r.as_row() for r in results]
+    write_rows_csv(path, [r.as_row() for r in results])
+
+
+def write_rows_csv(path: Path, rows: Sequence[dict[str, object]]) -> None:
+    """``rows`` as CSV with a header (the first row's keys)."""
     with path.open("w", newline="", encoding="utf-8") as handle:
         writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
         writer.writeheader()
@@ -219,6 +282,107 @@ def format_table(report: dict[str, object]) -> str:
     not_optimal = report["not_optimal"]
     assert isinstance(not_optimal, dict)
     lines.append(f"trials without the optimal policy: {not_optimal['count']} (not in the statistics above)")
+    return "\n".join(lines)
+
+
+@app.command()
+def sweep(
+    algorithm: Annotated[str, typer.Option(help="Comma-separated learners: parenting, jpal, jpal-ha.")],
+    out: Annotated[Path, typer.Option(help="Directory for the CSV files (created if missing).", file_okay=False)],
+    p_btfq: Annotated[str, typer.Option("--p-btfq", help="Comma-separated p_BTFQ values in [0, 1].")] = "0.95",
+    p_rec: Annotated[str, typer.Option("--p-rec", help="Comma-separated p_REC values in [0, 1].")] = "0.8",
+    p_atfq: Annotated[str, typer.Option("--p-atfq", help="Comma-separated p_ATFQ values in [0, 1].")] = "0.8",
+    trials: Annotated[int, typer.Option(min=1, help="Trials per configuration.")] = 100,
+    seed: Annotated[int, typer.Option(min=0, max=2**63 - 1, help="The seed of every configuration.")] = 0,
+    workers: WorkersOption = None,
+    backend: BackendOption = BackendChoice.local,
+    address: AddressOption = None,
+    batch_size: BatchSizeOption = None,
+    progress: Annotated[bool, typer.Option(help="Progress bar on stderr.")] = True,
+) -> None:
+    """Run every combination of the listed algorithms and probabilities, each with the same seed
+    (common random numbers); write one per-trial CSV per configuration and summary.csv to --out,
+    and print the summary."""
+    from tqdm import tqdm
+
+    from app.services.sweep import run_sweep
+
+    configs = _sweep_grid(algorithm, p_btfq, p_rec, p_atfq)
+    rows: list[dict[str, object]] = []
+    with _trial_backend(backend, address, batch_size, workers) as runner:
+        out.mkdir(parents=True, exist_ok=True)
+        with tqdm(total=len(configs) * trials, unit="trial", file=sys.stderr, disable=not progress) as bar:
+            for config, results, seconds in run_sweep(configs, trials, seed, runner, lambda _: bar.update()):
+                write_trials_csv(out / config.file_name(), results)
+                report = simulation_report(config.algorithm, "grid", config.probabilities, seed, results, seconds)
+                rows.append(sweep_row(config, report))
+                write_rows_csv(out / "summary.csv", rows)  # after each configuration: a stopped sweep keeps its rows
+    typer.echo(format_sweep_table(rows))
+    typer.echo(f"{len(rows)} configurations, seed {seed} for each; per-trial CSVs and summary.csv in {out}")
+
+
+def _sweep_grid(algorithm: str, p_btfq: str, p_rec: str, p_atfq: str) -> list[SweepConfig]:
+    from app.services import sweep
+
+    lists = (
+        _parsed(sweep.parse_algorithms, algorithm, "--algorithm"),
+        _parsed(sweep.parse_probabilities, p_btfq, "--p-btfq"),
+        _parsed(sweep.parse_probabilities, p_rec, "--p-rec"),
+        _parsed(sweep.parse_probabilities, p_atfq, "--p-atfq"),
+    )
+    try:
+        return sweep.grid(*lists)
+    except ValueError as error:
+        raise typer.BadParameter(str(error)) from None
+
+
+def _parsed(parse: Callable[[str], _T], text: str, flag: str) -> _T:
+    """``parse(text)``, its ValueError a usage error of ``flag``."""
+    try:
+        return parse(text)
+    except ValueError as error:
+        raise typer.BadParameter(str(error), param_hint=f"'{flag}'") from None
+
+
+def sweep_row(config: SweepConfig, report: dict[str, object]) -> dict[str, object]:
+    """One summary row: the configuration, mean and sd of each reported counter over the trials
+    that found the optimal policy, how many did not, and the wall seconds."""
+    metrics = report["metrics"]
+    not_optimal = report["not_optimal"]
+    assert isinstance(metrics, dict) and isinstance(not_optimal, dict)
+    row: dict[str, object] = {
+        "algorithm": config.algorithm,
+        "p_btfq": config.p_btfq,
+        "p_rec": config.p_rec,
+        "p_atfq": config.p_atfq,
+        "trials": report["trials"],
+        "seed": report["seed"],
+    }
+    for name in REPORT_LABELS:
+        row[f"{name}_mean"], row[f"{name}_sd"] = metrics[name]["mean"], metrics[name]["sd"]
+    row["not_optimal"] = not_optimal["count"]
+    row["seconds"] = report["seconds"]
+    row["trials_csv"] = config.file_name()
+    return row
+
+
+def format_sweep_table(rows: Sequence[dict[str, object]]) -> str:
+    """The summary rows as a fixed-width table, counters as mean ± sd."""
+    headers = ["algorithm", "p_BTFQ", "p_REC", "p_ATFQ", "trials", *REPORT_LABELS.values(), "not optimal", "seconds"]
+    table = [
+        [
+            str(row["algorithm"]),
+            *(f"{row[name]}" for name in ("p_btfq", "p_rec", "p_atfq", "trials")),
+            *(f"{_fmt(row[f'{name}_mean'])} ± {_fmt(row[f'{name}_sd'])}" for name in REPORT_LABELS),
+            str(row["not_optimal"]),
+            f"{row['seconds']:.1f}",
+        ]
+        for row in rows
+    ]
+    widths = [max(len(cells[i]) for cells in [headers, *table]) for i in range(len(headers))]
+    lines = [
+        "  ".join(cell.rjust(width) for cell, width in zip(cells, widths, strict=True)) for cells in [headers, *table]
+    ]
     return "\n".join(lines)
 
 
