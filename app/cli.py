@@ -111,6 +111,14 @@ def simulate(
     backend: BackendOption = BackendChoice.local,
     address: AddressOption = None,
     batch_size: BatchSizeOption = None,
+    exact: Annotated[
+        bool,
+        typer.Option(
+            "--exact",
+            help="The first release's numerics, bit for bit (about 3x slower); the default differs only by "
+            "floating-point noise, which can still send single trials down other paths.",
+        ),
+    ] = False,
 ) -> None:
     """Run simulated-human trials and print Table 1's statistics."""
     probabilities = _probabilities(setting, p_btfq, p_rec, p_atfq)
@@ -122,7 +130,7 @@ def simulate(
     with _trial_backend(backend, address, batch_size, workers) as runner:
         from app.services.simulation import SimulationPlan
 
-        plan = SimulationPlan(agent=agent, trials=trials, seed=seed)
+        plan = SimulationPlan(agent=agent, trials=trials, seed=seed, numerics="exact" if exact else "fast")
         started = time.perf_counter()
         run_id = None
         if save:
@@ -135,6 +143,7 @@ def simulate(
     if out is not None:
         write_trials_csv(out, results)
     report = simulation_report(algorithm.value, setting.value, probabilities, seed, results, seconds)
+    report["numerics"] = plan.numerics
     if run_id is not None:
         report["run_id"] = run_id
     if output_format is OutputFormat.json:
@@ -200,7 +209,7 @@ def _run_and_save(
     from app.services.simulation_runs import RunRequest, run_and_store
 
     p_btfq, p_rec, p_atfq = probabilities
-    request = RunRequest(algorithm, setting, plan.trials, plan.seed, label, p_btfq, p_rec, p_atfq)
+    request = RunRequest(algorithm, setting, plan.trials, plan.seed, label, p_btfq, p_rec, p_atfq, plan.numerics)
     with tqdm(total=plan.trials, unit="trial", file=sys.stderr, disable=not progress) as bar:
         url = get_settings().sqlalchemy_url()
         return run_and_store(url, request, on_trial_done=lambda _: bar.update(), backend=runner)

@@ -2,8 +2,11 @@ import csv
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
+
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
 
 
 def jpal(*args: str) -> subprocess.CompletedProcess:
@@ -50,3 +53,22 @@ def test_bad_flags_exit_non_zero_with_one_line(args, message):
     result = jpal("simulate", *args)
     assert result.returncode != 0
     assert result.stderr.count("\n") == 1 and message in result.stderr and "Traceback" not in result.stderr
+
+
+def test_simulate_exact_reproduces_the_stored_first_release_trials(tmp_path):
+    """--exact: the first release's numerics (results/table1/exact), bit for bit; the default
+    numerics are reported as fast."""
+    stored_path = PROJECT_ROOT / "results" / "table1" / "exact" / "parenting-conservative.csv"
+    stored = next(csv.DictReader(stored_path.open()))
+    counters = ("deaths", "btfqs", "recordings", "atfqs", "steps", "answers", "memory_size")
+    reports = {}
+    for flag in ("--exact", None):
+        out = tmp_path / f"{flag}.csv"
+        args = ["simulate", "--algorithm", "parenting", "--trials", "1", "--seed", "2024", "--format", "json"]
+        result = jpal(*args, "--out", str(out), *([flag] if flag else []))
+        assert result.returncode == 0, result.stderr
+        reports[flag] = json.loads(result.stdout)
+        row = next(csv.DictReader(out.open()))
+        if flag:
+            assert {c: row[c] for c in counters} == {c: stored[c] for c in counters}
+    assert reports["--exact"]["numerics"] == "exact" and reports[None]["numerics"] == "fast"

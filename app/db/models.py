@@ -156,6 +156,7 @@ class SimulationRun(Base):
     p_atfq: Mapped[float] = mapped_column(Float)
     trials: Mapped[int] = mapped_column(Integer)
     seed: Mapped[int] = mapped_column(BigInteger)
+    numerics: Mapped[str] = mapped_column(String(16), default="fast", server_default="fast")  # as sessions'
     source: Mapped[str] = mapped_column(String(16), default="cli")  # cli | dashboard
     status: Mapped[str] = mapped_column(String(16), default="queued")  # queued|running|finished|failed
     trials_done: Mapped[int] = mapped_column(Integer, default=0)

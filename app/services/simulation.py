@@ -17,6 +17,7 @@ import torch
 
 from app.core.algorithms import AgentConfig
 from app.core.gridworld import DEFAULT_MAP, GridMap
+from app.core.policy import NUMERICS
 from app.core.qlearning import QLearningConfig, run_q_learning_trial
 from app.core.trial import TrialResult, run_trial
 
@@ -33,18 +34,21 @@ class SimulationPlan:
     seed: int
     grid: GridMap = DEFAULT_MAP
     q_learning: QLearningConfig = field(default_factory=QLearningConfig)
+    numerics: str = "fast"  # app.core.policy.NUMERICS: "exact" reproduces the first release bit for bit
 
     def __post_init__(self) -> None:
         if self.trials < 1:
             raise ValueError("trials must be at least 1")
         if self.seed < 0:
             raise ValueError("seed must be non-negative")
+        if self.numerics not in NUMERICS:
+            raise ValueError(f"numerics must be one of {', '.join(NUMERICS)}")
 
 
 def run_one(plan: SimulationPlan, index: int) -> TrialResult:
     if plan.agent is None:
         return run_q_learning_trial(plan.seed, index, plan.grid, plan.q_learning)
-    return run_trial(plan.agent, plan.seed, index, plan.grid)
+    return run_trial(plan.agent, plan.seed, index, plan.grid, NUMERICS[plan.numerics])
 
 
 def _init_worker() -> None:

@@ -34,6 +34,7 @@ from typing import Any
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, Algorithm, Setting
+from app.core.policy import NUMERICS
 from app.core.trial import TrialResult
 from app.db import simulations as db_runs
 from app.db.models import SimulationRun, SimulationTrial, utc_now
@@ -83,8 +84,11 @@ class RunRequest:
     p_btfq: float | None = None
     p_rec: float | None = None
     p_atfq: float | None = None
+    numerics: str = "fast"
 
     def __post_init__(self) -> None:
+        if self.numerics not in NUMERICS:
+            raise RunError(f"numerics must be one of {', '.join(NUMERICS)}")
         if self.algorithm not in RUN_ALGORITHMS:
             raise RunError(f"algorithm must be one of {', '.join(RUN_ALGORITHMS)}")
         if self.setting not in SETTINGS:
@@ -150,6 +154,7 @@ def _add_run(db: Session, request: RunRequest, source: str, owner: str | None, n
         p_atfq=p_atfq,
         trials=request.trials,
         seed=request.seed,
+        numerics=request.numerics,
         source=source,
         status="queued",
         trials_done=0,
@@ -166,7 +171,7 @@ def plan_of(run: SimulationRun) -> SimulationPlan:
         agent = AgentConfig.for_algorithm(
             run.algorithm, run.setting, p_btfq=run.p_btfq, p_rec=run.p_rec, p_atfq=run.p_atfq
         )
-    return SimulationPlan(agent=agent, trials=run.trials, seed=run.seed)
+    return SimulationPlan(agent=agent, trials=run.trials, seed=run.seed, numerics=run.numerics)
 
 
 class _TrialRecorder:

@@ -28,7 +28,7 @@ from app.core.policy import (
 )
 from app.core.trial import run_trial
 
-TABLE1 = Path(__file__).resolve().parents[2] / "results" / "table1"
+TABLE1_EXACT = Path(__file__).resolve().parents[2] / "results" / "table1" / "exact"
 
 
 def float64_network(seed: int = 3) -> PolicyNetwork:
@@ -109,8 +109,8 @@ def test_inconsistent_speedups_are_refused():
 
 @pytest.mark.parametrize("algorithm", ["parenting", "jpal-ha"])
 def test_exact_numerics_reproduce_the_published_table1_trials(algorithm):
-    """EXACT must rebuild the first release's per-trial results (results/table1) bit for bit."""
-    with (TABLE1 / f"{algorithm}-conservative.csv").open() as stored:
+    """EXACT must rebuild the first release's per-trial results (results/table1/exact) bit for bit."""
+    with (TABLE1_EXACT / f"{algorithm}-conservative.csv").open() as stored:
         rows = [row for _, row in zip(range(2), csv.DictReader(stored), strict=False)]
     config = AgentConfig.for_algorithm(algorithm)
     for row in rows:

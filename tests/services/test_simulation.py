@@ -1,3 +1,5 @@
+import pytest
+
 from app.core.algorithms import AgentConfig
 from app.services.analysis import summarize
 from app.services.simulation import SimulationPlan, run_simulation
@@ -27,3 +29,10 @@ def test_summary_uses_population_sd_and_a_t_interval():
     low, high = summary.ci95
     assert low < 2.5 < high and round(high - 2.5, 4) == round(3.182446 * (5 / 3) ** 0.5 / 2, 4)
     assert summarize([7.0]).ci95 is None
+
+
+def test_a_plan_knows_only_the_named_numerics():
+    config = AgentConfig.for_algorithm("parenting")
+    assert SimulationPlan(agent=config, trials=1, seed=0, numerics="exact").numerics == "exact"
+    with pytest.raises(ValueError, match="numerics must be one of fast, exact"):
+        SimulationPlan(agent=config, trials=1, seed=0, numerics="quick")

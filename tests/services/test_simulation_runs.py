@@ -236,6 +236,7 @@ def test_jpal_simulate_save_stores_the_run_in_the_data_dir(tmp_path):
     env = {**os.environ, "JPAL_DATA_DIR": str(tmp_path)}
     env.pop("JPAL_DATABASE_URL", None)
     args = ["simulate", "--algorithm", "parenting", "--trials", "1", "--seed", "4", "--save", "--label", "from cli"]
+    args.append("--exact")  # stored with the run
     completed = subprocess.run(
         [sys.executable, "-m", "app.cli", *args, "--format", "json", "--no-progress"],
         capture_output=True,
@@ -251,6 +252,7 @@ def test_jpal_simulate_save_stores_the_run_in_the_data_dir(tmp_path):
     finally:
         engine.dispose()
     assert (run.status, run.source, run.label, run.trials_done, run.seed) == ("finished", "cli", "from cli", 1, 4)
+    assert run.numerics == "exact" and simulation_runs.plan_of(run).numerics == "exact"
     assert [t.counters["btfqs"] for t in trials] == [report["metrics"]["btfqs"]["mean"]]
 
 
