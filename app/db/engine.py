@@ -1,18 +1,32 @@
-"""Engines and sessions. SQLite gets WAL, synchronous=FULL, foreign keys and a busy timeout on
-every connection, and write transactions start with BEGIN IMMEDIATE so that two writers queue on
-the busy timeout instead of failing halfway through a transaction."""
+"""Engines and sessions, per backend.
+
+SQLite gets WAL, synchronous=FULL, foreign keys and a busy timeout on every connection, and write
+transactions start with BEGIN IMMEDIATE so that two writers queue on the busy timeout instead of
+failing halfway through a transaction. That lock makes SQLite's writers run one at a time.
+
+PostgreSQL runs writers concurrently (READ COMMITTED), so the repository locks what a writer reads
+and then changes (``SELECT ... FOR NO KEY UPDATE``; SQLite leaves the clause out) and the unique
+constraints catch doubled rows. Its connections come from a bounded pool, are pinged before use
+(a restarted server or a dropped connection costs a reconnect, not a failed request) and talk UTC.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import Engine, create_engine, event
+from sqlalchemy import URL, Engine, create_engine, event
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, sessionmaker
 
 SQLITE_BUSY_TIMEOUT_MS = 10_000
-READ_ONLY = "jpal_read_only"  # execution option: this transaction only reads
+READ_ONLY = "jpal_read_only"  # execution option: this transaction only reads (SQLite takes no write lock)
+
+# Per process. The server's thread pool has 40 threads, but a request holds a connection only for
+# its short transactions (training happens outside them); 20 connections per process leave room
+# for several `jpal serve` workers under PostgreSQL's default max_connections of 100.
+POSTGRES_POOL = {"pool_size": 10, "max_overflow": 10, "pool_timeout": 30, "pool_recycle": 1800}
+POSTGRES_CONNECT = {"options": "-c timezone=UTC", "connect_timeout": 10, "application_name": "jpal"}
 
 
 def _sqlite_pragmas(dbapi_connection: Any, _record: Any) -> None:
@@ -33,15 +47,32 @@ def _begin_immediate(connection: Any) -> None:
 
 
 def make_engine(url: str) -> Engine:
+    """An engine for any SQLAlchemy URL, set up as described above for SQLite and PostgreSQL."""
     parsed = make_url(url)
-    if parsed.get_backend_name() != "sqlite":
-        return create_engine(url, pool_pre_ping=True)
-    if parsed.database and parsed.database != ":memory:":
-        Path(parsed.database).parent.mkdir(parents=True, exist_ok=True)
+    backend = parsed.get_backend_name()
+    try:
+        if backend == "sqlite":
+            return _sqlite_engine(parsed)
+        if backend == "postgresql":
+            return _postgresql_engine(parsed)
+        return create_engine(parsed, pool_pre_ping=True)
+    except ImportError as error:  # the URL names a driver that is not installed
+        raise ValueError(f"no database driver for {parsed.drivername}: {error}") from error
+
+
+def _sqlite_engine(url: URL) -> Engine:
+    if url.database and url.database != ":memory:":
+        Path(url.database).parent.mkdir(parents=True, exist_ok=True)
     engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": SQLITE_BUSY_TIMEOUT_MS / 1000})
     event.listen(engine, "connect", _sqlite_pragmas)
     event.listen(engine, "begin", _begin_immediate)
     return engine
+
+
+def _postgresql_engine(url: URL) -> Engine:
+    # What the URL's query string sets (e.g. ?application_name=...) wins over the defaults.
+    connect_args = {name: value for name, value in POSTGRES_CONNECT.items() if name not in url.query}
+    return create_engine(url, pool_pre_ping=True, connect_args=connect_args, **POSTGRES_POOL)
 
 
 def make_session_factory(engine: Engine) -> sessionmaker[Session]:
