@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 from alembic import context
+from sqlalchemy import Connection
 
 from app.config import get_settings
 from app.db.engine import make_engine
 from app.db.models import Base
 
 config = context.config
+MIGRATION_LOCK_KEY = 7_215_339_412  # any constant the app uses for nothing else
 
 
 def _url() -> str:
@@ -33,10 +35,19 @@ def run_migrations_online() -> None:
     engine.dispose()
 
 
-def _run(connection: object) -> None:
+def _run(connection: Connection) -> None:
     context.configure(connection=connection, target_metadata=Base.metadata, render_as_batch=True)
     with context.begin_transaction():
+        _one_migrator_at_a_time(connection)
         context.run_migrations()
+
+
+def _one_migrator_at_a_time(connection: Connection) -> None:
+    """On PostgreSQL, concurrent migrators (several `jpal` processes starting on a new database)
+    queue on a transaction-scoped advisory lock; each then reads the revision the previous one
+    committed. SQLite's BEGIN IMMEDIATE already does this."""
+    if connection.dialect.name == "postgresql":
+        connection.exec_driver_sql(f"SELECT pg_advisory_xact_lock({MIGRATION_LOCK_KEY})")
 
 
 if context.is_offline_mode():

@@ -1,4 +1,5 @@
-"""Every query the app makes. Callers own the transaction (they pass an ORM session)."""
+"""Every query the app makes on sessions. Callers own the transaction (they pass an ORM session).
+``lock=True`` is for a writer that checks the row and then changes it (see ``app.db.locking``)."""
 
 from __future__ import annotations
 
@@ -6,17 +7,25 @@ from collections.abc import Sequence
 from datetime import datetime
 
 from sqlalchemy import select
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
+from app.db.locking import for_writer
 from app.db.models import ParticipantSession, SessionAnswer, SessionEvent, Study, utc_now
 
 
 def get_or_create_study(db: Session, name: str, answer_check: str = "retry", description: str = "") -> Study:
+    """The study named ``name``, created if there is none (also when another transaction creates
+    it at the same time: the unique name refuses the second insert, which then reads the first)."""
     study = db.scalar(select(Study).where(Study.name == name))
-    if study is None:
-        study = Study(name=name, answer_check=answer_check, description=description)
-        db.add(study)
-        db.flush()
+    if study is not None:
+        return study
+    try:
+        with db.begin_nested():
+            study = Study(name=name, answer_check=answer_check, description=description)
+            db.add(study)
+    except IntegrityError:
+        study = db.scalars(select(Study).where(Study.name == name)).one()
     return study
 
 
@@ -26,16 +35,16 @@ def add_session(db: Session, participant_session: ParticipantSession) -> Partici
     return participant_session
 
 
-def session_by_token_hash(db: Session, token_hash: str) -> ParticipantSession | None:
-    return db.scalar(select(ParticipantSession).where(ParticipantSession.token_hash == token_hash))
+def session_by_token_hash(db: Session, token_hash: str, *, lock: bool = False) -> ParticipantSession | None:
+    return db.scalar(for_writer(select(ParticipantSession).where(ParticipantSession.token_hash == token_hash), lock))
 
 
-def session_by_id(db: Session, session_id: int) -> ParticipantSession | None:
-    return db.get(ParticipantSession, session_id)
+def session_by_id(db: Session, session_id: int, *, lock: bool = False) -> ParticipantSession | None:
+    return db.scalar(for_writer(select(ParticipantSession).where(ParticipantSession.id == session_id), lock))
 
 
-def study_by_id(db: Session, study_id: int) -> Study | None:
-    return db.get(Study, study_id)
+def study_by_id(db: Session, study_id: int, *, lock: bool = False) -> Study | None:
+    return db.scalar(for_writer(select(Study).where(Study.id == study_id), lock))
 
 
 def answers_of(db: Session, session_id: int) -> Sequence[SessionAnswer]:

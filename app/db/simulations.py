@@ -7,6 +7,7 @@ from collections.abc import Collection, Sequence
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
+from app.db.locking import for_writer
 from app.db.models import SimulationRun, SimulationTrial, utc_now
 
 UNFINISHED = ("queued", "running")
@@ -18,8 +19,10 @@ def add_run(db: Session, run: SimulationRun) -> SimulationRun:
     return run
 
 
-def run_by_id(db: Session, run_id: int) -> SimulationRun | None:
-    return db.get(SimulationRun, run_id)
+def run_by_id(db: Session, run_id: int, *, lock: bool = False) -> SimulationRun | None:
+    """The run; ``lock=True`` for a writer that checks its status and then changes it (see
+    ``app.db.locking``)."""
+    return db.scalar(for_writer(select(SimulationRun).where(SimulationRun.id == run_id), lock))
 
 
 def runs_by_ids(db: Session, run_ids: Collection[int]) -> Sequence[SimulationRun]:

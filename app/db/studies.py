@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from sqlalchemy import case, func, select
 from sqlalchemy.orm import Session
 
+from app.db.locking import for_writer
 from app.db.models import ParticipantSession, SessionAnswer, SessionEvent, Study
 
 
@@ -24,6 +25,12 @@ class EventTotals:
 
 def study_by_name(db: Session, name: str) -> Study | None:
     return db.scalar(select(Study).where(Study.name == name))
+
+
+def lock_study(db: Session, study: Study) -> None:
+    """Lock the study's row until the transaction ends (see ``app.db.locking``): link creation
+    counts the study's sessions per algorithm and then adds to the smallest counts."""
+    db.scalar(for_writer(select(Study).where(Study.id == study.id), lock=True))
 
 
 def add_study(db: Session, study: Study) -> Study:

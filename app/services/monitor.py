@@ -113,7 +113,7 @@ def abandon(factory: sessionmaker[Session], session_id: int) -> dict[str, Any]:
 
 
 def _session(db: Session, session_id: int) -> ParticipantSession:
-    participant_session = repository.session_by_id(db, session_id)
+    participant_session = repository.session_by_id(db, session_id, lock=True)
     if participant_session is None:
         raise SessionNotFoundById(f"no session has id {session_id}")
     return participant_session

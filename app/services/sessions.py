@@ -300,7 +300,7 @@ class SessionManager:
             agent.answer(answer)  # trains: outside any transaction
             events = agent.drain_events()
             with self._transaction() as db:
-                stored = repository.session_by_id(db, participant_session.id)
+                stored = repository.session_by_id(db, participant_session.id, lock=True)
                 if stored is None or stored.answers_count != index:
                     raise QueryOutOfOrder("another answer to this question was stored first; reload the question")
                 if stored.status in CLOSED_STATUSES:
@@ -350,7 +350,7 @@ class SessionManager:
     ) -> dict[str, Any]:
         index = participant_session.answers_count
         with self._transaction() as db:
-            stored = repository.session_by_id(db, participant_session.id)
+            stored = repository.session_by_id(db, participant_session.id, lock=True)
             if stored is None or stored.answers_count != index:
                 raise QueryOutOfOrder("this question was answered meanwhile; reload the question")
             if stored.status in CLOSED_STATUSES:
@@ -433,7 +433,7 @@ class SessionManager:
 
     def _mark_failed(self, session_id: int) -> None:
         with self._transaction() as db:
-            stored = repository.session_by_id(db, session_id)
+            stored = repository.session_by_id(db, session_id, lock=True)
             if stored is not None:
                 stored.status = "failed"
 

@@ -179,7 +179,7 @@ class _TrialRecorder:
 
 def _start(factory: Factory, run_id: int) -> SimulationPlan:
     with factory() as db, db.begin():
-        run = db_runs.run_by_id(db, run_id)
+        run = db_runs.run_by_id(db, run_id, lock=True)
         if run is None:
             raise RunNotFound(f"no simulation run {run_id}")
         if run.status != "queued":

@@ -270,7 +270,7 @@ def create_links(factory: sessionmaker[Session], study_id: int, count: int, base
     """``count`` (1..1000) new links of the study, in one transaction."""
     parse_link_count(count)
     with factory() as db, db.begin():
-        study = repository.study_by_id(db, study_id)
+        study = repository.study_by_id(db, study_id, lock=True)
         if study is None:
             raise StudyNotFound(f"no study has id {study_id}")
         return _add_links(db, study, count, base_url)
@@ -282,11 +282,10 @@ DEMO_STUDY = "demo"
 def demo_links(factory: sessionmaker[Session], base_url: str) -> list[NewLink]:
     """New links of the demo study, one per algorithm (the study is created on first use)."""
     algorithms = [algorithm.value for algorithm in Algorithm]
+    description = "A demo study: one session per algorithm, Island Navigation, conservative setting."
     with factory() as db, db.begin():
-        study = queries.study_by_name(db, DEMO_STUDY)
-        if study is None:
-            description = "A demo study: one session per algorithm, Island Navigation, conservative setting."
-            study = queries.add_study(db, Study(name=DEMO_STUDY, description=description, algorithms=algorithms))
+        study = repository.get_or_create_study(db, DEMO_STUDY, description=description)
+        queries.lock_study(db, study)
         study.algorithms = algorithms
         return _add_links(db, study, len(algorithms), base_url)
 
@@ -423,7 +422,7 @@ def record_url_params(factory: sessionmaker[Session], token: str, query: Mapping
     if not params:
         return False
     with factory() as db, db.begin():
-        participant_session = repository.session_by_token_hash(db, hash_token(token))
+        participant_session = repository.session_by_token_hash(db, hash_token(token), lock=True)
         if participant_session is None or participant_session.url_params:
             return False
         participant_session.url_params = params
