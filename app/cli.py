@@ -17,6 +17,7 @@ from typer.exceptions import Abort, TyperException
 from app.config import Settings, get_settings
 from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, Setting
 from app.core.metrics import COUNTER_NAMES, REPORT_LABELS, TABLE1_COUNTERS
+from app.db import MAX_ROW_ID
 
 # torch and scipy take seconds to import: commands import what they need when they run, so that
 # `jpal --help` and a usage error answer at once.
@@ -232,6 +233,9 @@ def _manager(settings: Settings) -> SessionManager:
     return SessionManager(make_session_factory(make_engine(url)))
 
 
+MAX_STUDY_NAME = 200  # the studies.name column, as app.services.studies checks it
+
+
 def _link(base_url: str, token: str) -> str:
     return f"{base_url.rstrip('/')}/s/{token}"
 
@@ -284,6 +288,8 @@ def link(
     seed: Annotated[int | None, typer.Option(min=0, max=2**63 - 1, help="Session seed (random if not given).")] = None,
 ) -> None:
     """Create a participant session and print its link (one line)."""
+    if not study.strip() or len(study) > MAX_STUDY_NAME:
+        raise typer.BadParameter(f"a study name has 1 to {MAX_STUDY_NAME} characters", param_hint="--study")
     settings = get_settings()
     token, _ = _manager(settings).create_session(
         study_name=study,
@@ -325,7 +331,7 @@ def bot(
 @app.command("export")
 def export_csv(
     out: Annotated[Path, typer.Option(help="Directory for the CSV files (created if missing).", file_okay=False)],
-    study: Annotated[int | None, typer.Option(min=1, help="Study id (default: all studies).")] = None,
+    study: Annotated[int | None, typer.Option(min=1, max=MAX_ROW_ID, help="Study id (default: all studies).")] = None,
 ) -> None:
     """Write sessions.csv, events.csv and codebook.csv (docs/codebook.md) and print their row counts."""
     from app.services.export import export_to_directory
@@ -337,7 +343,7 @@ def export_csv(
 
 @app.command("replay")
 def replay_session(
-    session_id: Annotated[int, typer.Argument(min=1, help="Participant session id.")],
+    session_id: Annotated[int, typer.Argument(min=1, max=MAX_ROW_ID, help="Participant session id.")],
     policy: Annotated[bool, typer.Option("--policy", help="Draw the final policy on the map.")] = False,
 ) -> None:
     """Print a session's timeline from its stored log: one line per event (seq, time, what happened)."""
@@ -395,7 +401,25 @@ def main() -> None:
     except (ValueError, OSError) as error:
         typer.echo(f"jpal: error: {error}", err=True)
         sys.exit(1)
+    except Exception as error:
+        message = _database_error(error)
+        if message is None:
+            raise
+        typer.echo(f"jpal: error: {message}", err=True)
+        sys.exit(1)
     sys.exit(code if isinstance(code, int) else 0)
+
+
+def _database_error(error: Exception) -> str | None:
+    """One line for a database failure (a server that cannot be reached, a JPAL_DATABASE_URL that
+    is not a database URL, a value the database refuses), None for any other error."""
+    from sqlalchemy.exc import DBAPIError, SQLAlchemyError  # only once something failed: slow to import
+
+    if not isinstance(error, SQLAlchemyError):
+        return None
+    cause = error.orig if isinstance(error, DBAPIError) else error
+    lines = str(cause).strip().splitlines()
+    return f"database: {lines[0] if lines else type(cause).__name__}"
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ from fastapi import Path as PathParam
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from fastapi.templating import Jinja2Templates
 
+from app.db import MAX_ROW_ID
 from app.services import plots, study_analysis
 from app.services import simulation_runs as runs_service
 from app.services.analysis import Summary
@@ -31,10 +32,9 @@ router = APIRouter(tags=["dashboard"])
 METRIC_PLOTS: tuple[str, ...] = ("deaths", "btfqs", "atfqs", "steps")
 STUDY_PLOTS: tuple[str, ...] = ("response_times", "query_heat_map", "greedy_returns", "questions_by_steps")
 MAX_COMPARED_RUNS = 20
-MAX_ID = 2**63 - 1
 
-RunId = Annotated[int, PathParam(ge=1, le=MAX_ID)]
-StudyId = Annotated[int, PathParam(ge=1, le=MAX_ID)]
+RunId = Annotated[int, PathParam(ge=1, le=MAX_ROW_ID)]
+StudyId = Annotated[int, PathParam(ge=1, le=MAX_ROW_ID)]
 PlotName = Annotated[str, PathParam(max_length=40)]
 GroupBy = Annotated[Literal["algorithm", "run"], Query()]
 RunsParam = Annotated[list[str] | None, Query()]
@@ -194,7 +194,7 @@ def parse_run_ids(values: list[str] | None) -> list[int]:
         part = part.strip()
         if not part:
             continue
-        if not part.isdigit() or not 1 <= int(part) <= MAX_ID:
+        if not part.isdigit() or not 1 <= int(part) <= MAX_ROW_ID:
             raise HTTPException(status_code=422, detail=f"runs: {part[:40]!r} is not a run id")
         if int(part) not in ids:
             ids.append(int(part))

@@ -20,6 +20,7 @@ from fastapi.responses import HTMLResponse, JSONResponse, RedirectResponse, Stre
 from starlette.concurrency import run_in_threadpool
 from starlette.responses import Response
 
+from app.db import MAX_ROW_ID
 from app.db.models import Study
 from app.services import monitor, studies
 from app.services.studies import NewLink, StudyForm, StudyValidationError
@@ -47,7 +48,7 @@ FIELD_LABELS = {
     "links": "Participant links",
 }
 
-Id = Annotated[int, PathParam(ge=1, le=2**31 - 1)]
+Id = Annotated[int, PathParam(ge=1, le=MAX_ROW_ID)]
 Text = Annotated[str, Form(max_length=100_000)]
 
 

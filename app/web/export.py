@@ -12,12 +12,13 @@ from fastapi import APIRouter, HTTPException, Request
 from fastapi import Path as PathParam
 from fastapi.responses import StreamingResponse
 
+from app.db import MAX_ROW_ID
 from app.services import export
 from app.web.auth import CurrentExperimenter, session_factory
 
 router = APIRouter(prefix="/dashboard", tags=["dashboard"])
 
-Id = Annotated[int, PathParam(ge=1, le=2**31 - 1)]
+Id = Annotated[int, PathParam(ge=1, le=MAX_ROW_ID)]
 
 
 class ExportFile(StrEnum):

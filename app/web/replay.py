@@ -9,7 +9,7 @@ from fastapi import APIRouter, Query, Request
 from fastapi import Path as PathParam
 from fastapi.responses import HTMLResponse
 
-from app.db import exports
+from app.db import MAX_ROW_ID, exports
 from app.services import replay
 from app.services.replay import PolicyReplayer
 from app.web.api_errors import error_responses
@@ -18,7 +18,7 @@ from app.web.participant import TEMPLATES
 
 router = APIRouter(prefix="/dashboard", tags=["dashboard"])
 
-Id = Annotated[int, PathParam(ge=1, le=2**31 - 1)]
+Id = Annotated[int, PathParam(ge=1, le=MAX_ROW_ID)]
 _REPLAYER_GUARD = threading.Lock()
 
 
