@@ -1,5 +1,31 @@
+import os
+
 import pytest
 import torch
+
+from tests import databases
+
+# A test that requests one of these touches a database; `pytest -m database` selects them all
+# (the PostgreSQL pass, see scripts/with-postgres.sh).
+DATABASE_FIXTURES = {"fresh_database", "database_url", "data_dir_database"}
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    # Each test makes its own database (tests/databases.py); nothing may use the server's own.
+    os.environ.pop("JPAL_DATABASE_URL", None)
+
+
+def pytest_report_header() -> str:
+    return databases.describe()
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        sqlite_only = item.get_closest_marker("sqlite_only")
+        if sqlite_only is not None or DATABASE_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.database)
+        if sqlite_only is not None and databases.ON_POSTGRES:
+            item.add_marker(pytest.mark.skip(reason=f"SQLite only: {sqlite_only.args[0]}"))
 
 
 @pytest.fixture(autouse=True, scope="session")
@@ -8,14 +34,29 @@ def _one_torch_thread() -> None:
     torch.set_num_threads(1)
 
 
+@pytest.fixture(scope="session")
+def fresh_database():
+    """``fresh_database(sqlite_file)``: a context manager giving a new empty database's URL (for
+    fixtures of any scope; see tests/databases.py)."""
+    return databases.fresh_database
+
+
 @pytest.fixture
-def database_url(tmp_path) -> str:
-    """A fresh SQLite file migrated to the newest schema, as `jpal serve` would."""
+def database_url(tmp_path, fresh_database):
+    """A new database migrated to the newest schema, as `jpal serve` would."""
     from app.db.migrate import upgrade_to_head
 
-    url = f"sqlite:///{tmp_path / 'test.sqlite3'}"
-    upgrade_to_head(url)
-    return url
+    with fresh_database(tmp_path / "test.sqlite3") as url:
+        upgrade_to_head(url)
+        yield url
+
+
+@pytest.fixture
+def data_dir_database(tmp_path, fresh_database):
+    """The (empty) database of a `jpal` subprocess whose data directory is ``tmp_path`` and whose
+    environment is ``databases.jpal_env(tmp_path, data_dir_database)``."""
+    with fresh_database(databases.data_dir_sqlite(tmp_path)) as url:
+        yield url
 
 
 @pytest.fixture

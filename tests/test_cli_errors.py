@@ -3,13 +3,14 @@ stderr and no traceback. The invocations run as real subprocesses, a few at a ti
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
 
 import pytest
+
+from tests.databases import DataDir, fresh_data_dir
 
 UNREACHABLE = "http://127.0.0.1:1/s/" + "A" * 32
 
@@ -24,11 +25,15 @@ CASES: dict[str, tuple[list[str], str]] = {
     "link-bad-setting": (["link", "--setting", "reckless"], ""),
     "link-bad-answer-check": (["link", "--answer-check", "never"], ""),
     "link-seed-too-big": (["link", "--seed", str(2**63)], ""),
+    "link-study-name-too-long": (["link", "--study", "s" * 201], ""),
+    "link-study-name-blank": (["link", "--study", " "], ""),
     "bot-not-a-url": (["bot", "not a url"], ""),
     "bot-unreachable": (["bot", UNREACHABLE], ""),
     "export-unknown-study": (["export", "--study", "999", "--out", "{dir}"], ""),
     "export-out-is-a-file": (["export", "--out", "{file}"], ""),
     "replay-unknown-session": (["replay", "999"], ""),
+    "replay-session-id-too-big": (["replay", str(2**31)], ""),  # beyond a 32-bit id (PostgreSQL's INTEGER)
+    "export-study-id-too-big": (["export", "--study", str(2**31), "--out", "{dir}"], ""),
     "create-user-duplicate": (["admin", "create-user", "alice", "--password-stdin"], "another password\n"),
     "create-user-short-password": (["admin", "create-user", "bob", "--password-stdin"], "short\n"),
     "serve-port-0": (["serve", "--port", "0"], ""),
@@ -36,29 +41,32 @@ CASES: dict[str, tuple[list[str], str]] = {
 }
 
 
-def jpal(data_dir: Path, args: list[str], stdin: str = "") -> subprocess.CompletedProcess:
-    env = {**os.environ, "JPAL_DATA_DIR": str(data_dir)}
-    env.pop("JPAL_DATABASE_URL", None)
+def jpal(data_dir: DataDir, args: list[str], stdin: str = "") -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "app.cli", *args], input=stdin, capture_output=True, text=True, env=env, timeout=120
+        [sys.executable, "-m", "app.cli", *args],
+        input=stdin,
+        capture_output=True,
+        text=True,
+        env=data_dir.env(),
+        timeout=120,
     )
 
 
 @pytest.fixture(scope="module")
-def results(tmp_path_factory) -> dict[str, subprocess.CompletedProcess]:
-    data_dir = tmp_path_factory.mktemp("jpal-data")
-    created = jpal(data_dir, ["admin", "create-user", "alice", "--password-stdin"], "a good password\n")
-    assert created.returncode == 0, created.stderr  # also migrates the database once, before the rest
-    a_file = data_dir / "not-a-directory"
-    a_file.write_text("x", encoding="utf-8")
-    paths = {"{dir}": str(data_dir / "export"), "{file}": str(a_file)}
+def results(tmp_path_factory, fresh_database) -> Iterator[dict[str, subprocess.CompletedProcess]]:
+    with fresh_data_dir(tmp_path_factory.mktemp("jpal-data")) as data_dir:
+        created = jpal(data_dir, ["admin", "create-user", "alice", "--password-stdin"], "a good password\n")
+        assert created.returncode == 0, created.stderr  # also migrates the database once, before the rest
+        a_file = data_dir.path / "not-a-directory"
+        a_file.write_text("x", encoding="utf-8")
+        paths = {"{dir}": str(data_dir.path / "export"), "{file}": str(a_file)}
 
-    def run(case: tuple[list[str], str]) -> subprocess.CompletedProcess:
-        args, stdin = case
-        return jpal(data_dir, [paths.get(arg, arg) for arg in args], stdin)
+        def run(case: tuple[list[str], str]) -> subprocess.CompletedProcess:
+            args, stdin = case
+            return jpal(data_dir, [paths.get(arg, arg) for arg in args], stdin)
 
-    with ThreadPoolExecutor(max_workers=4) as pool:
-        return dict(zip(CASES, pool.map(run, CASES.values()), strict=True))
+        with ThreadPoolExecutor(max_workers=4) as pool:
+            yield dict(zip(CASES, pool.map(run, CASES.values()), strict=True))
 
 
 @pytest.mark.parametrize("name", list(CASES))
@@ -69,3 +77,21 @@ def test_bad_input_exits_non_zero_with_one_error_line(results, name):
     assert "Traceback" not in result.stderr
     assert len(lines) == 1 and lines[0].startswith("jpal: error: "), result.stderr
     assert len(lines[0]) > len("jpal: error: ") + 5  # a reason, not just the prefix
+
+
+@pytest.mark.parametrize(
+    "url",
+    [
+        "postgresql+psycopg://nobody@/nothing?host=/nonexistent-socket-dir",  # no server there
+        "not a database url",
+        "mysql+nosuchdriver://x@localhost/db",  # a driver that is not installed
+    ],
+)
+def test_a_database_that_cannot_be_used_is_one_error_line(tmp_path, url):
+    env = {**DataDir(tmp_path, f"sqlite:///{tmp_path / 'jpal.sqlite3'}").env(), "JPAL_DATABASE_URL": url}
+    result = subprocess.run(
+        [sys.executable, "-m", "app.cli", "link"], capture_output=True, text=True, env=env, timeout=120
+    )
+    assert result.returncode == 1 and "Traceback" not in result.stderr
+    assert result.stderr.count("\n") == 1 and result.stderr.startswith("jpal: error: "), result.stderr
+    assert "database" in result.stderr

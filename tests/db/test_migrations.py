@@ -1,49 +1,74 @@
-import sqlite3
+import subprocess
+import sys
+from pathlib import Path
 
+import pytest
+import sqlalchemy as sa
 from alembic import command
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
-from sqlalchemy import create_engine
+from sqlalchemy import create_engine, text
 
 from app.db.engine import make_engine
 from app.db.migrate import alembic_config, upgrade_to_head
 from app.db.models import Base
+from tests.databases import ON_POSTGRES
+
+STUDIES = sa.table("studies", sa.column("algorithms", sa.JSON), sa.column("setting", sa.String))
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
+SESSIONS = sa.table(
+    "participant_sessions",
+    sa.column("excluded", sa.Boolean),
+    sa.column("url_params", sa.JSON),
+    sa.column("algorithm", sa.String),
+)
 
 
-def test_migrations_build_exactly_the_models(tmp_path):
-    url = f"sqlite:///{tmp_path / 'm.sqlite3'}"
-    upgrade_to_head(url)
-    engine = create_engine(url)
+def test_migrations_build_exactly_the_models(data_dir_database):
+    upgrade_to_head(data_dir_database)
+    engine = create_engine(data_dir_database)
     with engine.connect() as connection:
         diff = compare_metadata(MigrationContext.configure(connection, opts={"render_as_batch": True}), Base.metadata)
     engine.dispose()
     assert diff == []
 
 
-def test_upgrading_keeps_existing_rows_and_fills_new_columns(tmp_path):
-    path = tmp_path / "old.sqlite3"
-    url = f"sqlite:///{path}"
-    command.upgrade(alembic_config(url), "0001")
-    with sqlite3.connect(path) as db:
-        db.execute(
-            "INSERT INTO studies (name, description, answer_check, created_at) VALUES ('s', '', 'retry', '2026-01-01')"
-        )
-        db.execute(
-            "INSERT INTO participant_sessions (study_id, token_hash, label, algorithm, setting, p_btfq, p_rec, p_atfq,"
-            " map_art, seed, answer_check, status, completion_code, answers_count, events_count, misses, created_at)"
-            " VALUES (1, 'h', '', 'jpal', 'conservative', 0.95, 0.8, 0.8, 'A', 1, 'retry', 'created', 'C', 0, 0, 0,"
-            " '2026-01-01')"
-        )
-    upgrade_to_head(url)
-    with sqlite3.connect(path) as db:
-        assert db.execute("SELECT algorithms, setting FROM studies").fetchone() == ('["jpal-ha"]', "conservative")
-        assert db.execute("SELECT excluded, url_params, algorithm FROM participant_sessions").fetchone() == (
-            0,
-            "{}",
-            "jpal",
-        )
+def test_downgrading_to_nothing_and_upgrading_again_works(data_dir_database):
+    upgrade_to_head(data_dir_database)
+    command.downgrade(alembic_config(data_dir_database), "base")
+    engine = create_engine(data_dir_database)
+    assert sa.inspect(engine).get_table_names() == ["alembic_version"]
+    upgrade_to_head(data_dir_database)
+    assert set(sa.inspect(engine).get_table_names()) == {"alembic_version", *Base.metadata.tables}
+    engine.dispose()
 
 
+def test_upgrading_keeps_existing_rows_and_fills_new_columns(data_dir_database):
+    command.upgrade(alembic_config(data_dir_database), "0001")
+    engine = create_engine(data_dir_database)
+    with engine.begin() as db:
+        db.execute(
+            text(
+                "INSERT INTO studies (name, description, answer_check, created_at)"
+                " VALUES ('s', '', 'retry', '2026-01-01')"
+            )
+        )
+        db.execute(
+            text(
+                "INSERT INTO participant_sessions (study_id, token_hash, label, algorithm, setting, p_btfq, p_rec,"
+                " p_atfq, map_art, seed, answer_check, status, completion_code, answers_count, events_count, misses,"
+                " created_at) VALUES ((SELECT id FROM studies), 'h', '', 'jpal', 'conservative', 0.95, 0.8, 0.8, 'A',"
+                " 1, 'retry', 'created', 'C', 0, 0, 0, '2026-01-01')"
+            )
+        )
+    upgrade_to_head(data_dir_database)
+    with engine.connect() as db:
+        assert db.execute(sa.select(STUDIES)).one() == (["jpal-ha"], "conservative")
+        assert db.execute(sa.select(SESSIONS)).one() == (False, {}, "jpal")
+    engine.dispose()
+
+
+@pytest.mark.sqlite_only("reads SQLite's PRAGMAs")
 def test_every_sqlite_connection_gets_the_pragmas(tmp_path):
     engine = make_engine(f"sqlite:///{tmp_path / 'p.sqlite3'}")
     with engine.connect() as connection:
@@ -53,3 +78,44 @@ def test_every_sqlite_connection_gets_the_pragmas(tmp_path):
         }
     engine.dispose()
     assert read == {"journal_mode": "wal", "synchronous": 2, "foreign_keys": 1, "busy_timeout": 10_000}
+
+
+@pytest.mark.skipif(not ON_POSTGRES, reason="PostgreSQL only: its connection settings")
+def test_every_postgresql_connection_talks_utc_and_a_dropped_one_is_replaced(database_url):
+    engine = make_engine(database_url)
+    with engine.connect() as connection:
+        settings = connection.execute(
+            text("SELECT current_setting('TimeZone'), current_setting('application_name'), pg_backend_pid()")
+        ).one()
+    assert settings[:2] == ("UTC", "jpal")
+    killer = create_engine(database_url)
+    with killer.connect() as other:  # as a server restart would: the pooled connection is gone
+        assert other.execute(text("SELECT pg_terminate_backend(:pid)"), {"pid": settings[2]}).scalar() is True
+    killer.dispose()
+    with engine.connect() as connection:  # the pre-ping notices and reconnects
+        assert connection.execute(text("SELECT pg_backend_pid()")).scalar() != settings[2]
+    engine.dispose()
+
+
+def test_migrators_started_together_on_a_new_database_all_succeed(data_dir_database):
+    # As several `jpal` processes starting at once would (alembic alone: the same env.py, no torch).
+    command = [
+        sys.executable,
+        "-m",
+        "alembic",
+        "-c",
+        str(PROJECT_ROOT / "alembic.ini"),
+        "-x",
+        f"url={data_dir_database}",
+    ]
+    processes = [
+        subprocess.Popen([*command, "upgrade", "head"], cwd=PROJECT_ROOT, stderr=subprocess.PIPE, text=True)
+        for _ in range(4)
+    ]
+    errors = [process.communicate(timeout=120)[1] for process in processes]
+    assert [process.returncode for process in processes] == [0] * len(processes), errors
+    engine = create_engine(data_dir_database)
+    with engine.connect() as db:
+        assert db.execute(text("SELECT version_num FROM alembic_version")).scalars().all() == ["0002"]
+    assert set(sa.inspect(engine).get_table_names()) == {"alembic_version", *Base.metadata.tables}
+    engine.dispose()

@@ -1,4 +1,5 @@
-"""End-to-end fixtures: a real `jpal serve` process on 127.0.0.1 and Debian's chromium."""
+"""End-to-end fixtures: a real `jpal serve` process on 127.0.0.1 (on its test's own database, see
+tests/databases.py) and Debian's chromium."""
 
 from __future__ import annotations
 
@@ -13,6 +14,8 @@ from pathlib import Path
 
 import httpx
 import pytest
+
+from tests.databases import jpal_env
 
 CHROMIUM = os.environ.get("JPAL_CHROMIUM", "/usr/bin/chromium")
 CHROMIUM_ARGS = [
@@ -38,12 +41,9 @@ def _free_port() -> int:
 class Server:
     base_url: str
     data_dir: Path
+    database_url: str
     env: dict[str, str]
     process: subprocess.Popen[bytes]
-
-    @property
-    def database_url(self) -> str:
-        return f"sqlite:///{(self.data_dir / 'jpal.sqlite3').resolve()}"
 
     def jpal(self, *args: str) -> str:
         done = subprocess.run(
@@ -53,10 +53,10 @@ class Server:
         return done.stdout
 
 
-def start_server(data_dir: Path, port: int | None = None) -> Server:
+def start_server(data_dir: Path, database_url: str, port: int | None = None) -> Server:
+    """`jpal serve` on ``database_url`` (the ``data_dir_database`` fixture's), once it is healthy."""
     port = port or _free_port()
-    env = {**os.environ, "JPAL_DATA_DIR": str(data_dir), "JPAL_BASE_URL": f"http://127.0.0.1:{port}"}
-    env.pop("JPAL_DATABASE_URL", None)
+    env = jpal_env(data_dir, database_url, JPAL_BASE_URL=f"http://127.0.0.1:{port}")
     log = (data_dir / "server.log").open("ab")
     process = subprocess.Popen(
         [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port", str(port)],
@@ -71,7 +71,7 @@ def start_server(data_dir: Path, port: int | None = None) -> Server:
             raise RuntimeError(f"jpal serve exited: {(data_dir / 'server.log').read_text()[-2000:]}")
         try:
             if httpx.get(f"{base_url}/health", timeout=1).status_code == 200:
-                return Server(base_url, data_dir, env, process)
+                return Server(base_url, data_dir, database_url, env, process)
         except httpx.HTTPError:
             time.sleep(0.2)
     process.kill()
@@ -79,8 +79,8 @@ def start_server(data_dir: Path, port: int | None = None) -> Server:
 
 
 @pytest.fixture
-def server(tmp_path: Path) -> Iterator[Server]:
-    running = start_server(tmp_path)
+def server(tmp_path: Path, data_dir_database: str) -> Iterator[Server]:
+    running = start_server(tmp_path, data_dir_database)
     yield running
     running.process.terminate()
     running.process.wait(timeout=10)

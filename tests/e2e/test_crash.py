@@ -1,4 +1,5 @@
-"""A real `jpal serve` killed with SIGKILL at random moments, 50 times, while bots answer.
+"""A real `jpal serve` killed with SIGKILL at random moments, 50 times (JPAL_CRASH_KILLS), while
+bots answer.
 
 Nothing acknowledged may be lost or doubled, every session still finishes, and each session's
 agent is exactly the one the same seed and answers give without any crash.
@@ -7,6 +8,7 @@ agent is exactly the one the same seed and answers give without any crash.
 from __future__ import annotations
 
 import itertools
+import os
 import random
 import signal
 import threading
@@ -31,7 +33,8 @@ from app.services.sessions import SessionManager, config_of, grid_of, hash_token
 from app.services.wire import answer_to_wire, query_from_json, query_kind
 from tests.e2e.conftest import Server, start_server
 
-KILLS = 50
+# The PostgreSQL pass (make unit-postgres) kills 25 times, to keep CI within its time budget.
+KILLS = int(os.environ.get("JPAL_CRASH_KILLS", "50"))
 KILL_PHASE_S = 480.0  # bound on the kill phase; 50 kills take ~4 min on 2 busy cores (the test fails if fewer)
 DELAY_S = (0.05, 0.6)  # uniformly random: from the restarted server's health (or first answer) to its SIGKILL
 # The first request after a restart takes ~1.5 s (lazy imports, then the replay), so a kill soon
@@ -189,7 +192,7 @@ def _kill_repeatedly(server: Server, acks: list[Ack], drivers: list[threading.Th
         log.kills += 1
         log.acks_per_life.append(len(acks) - before)
         restarting = time.monotonic()
-        server = start_server(server.data_dir, port=port)
+        server = start_server(server.data_dir, server.database_url, port=port)
         log.restart_s.append(time.monotonic() - restarting)
     return server, log
 
@@ -236,7 +239,11 @@ def _check_session(db: Session, token: str, acks: list[Ack], final: dict[str, An
     stored = {row.query_index: (row.kind, row.preference, row.warning) for row in rows}
     for _, seq, *content in (ack for ack in acks if ack[0] == token):
         assert stored[seq] == tuple(content), f"acknowledged answer {seq} of {token} differs in the database"
-    events = list(db.scalars(select(SessionEvent).where(SessionEvent.session_id == participant_session.id)))
+    events = list(
+        db.scalars(
+            select(SessionEvent).where(SessionEvent.session_id == participant_session.id).order_by(SessionEvent.seq)
+        )
+    )
     assert [e.query_index for e in events if e.event_type == "answer"] == list(range(len(rows)))
     assert [e.seq for e in events] == list(range(len(events)))
     assert sum(e.event_type == "finished" for e in events) == 1
@@ -256,8 +263,8 @@ def _check_session(db: Session, token: str, acks: list[Ack], final: dict[str, An
     }
 
 
-def test_fifty_sigkills_lose_and_double_nothing(tmp_path: Path) -> None:
-    server = start_server(tmp_path)
+def test_repeated_sigkills_lose_and_double_nothing(tmp_path: Path, data_dir_database: str) -> None:
+    server = start_server(tmp_path, data_dir_database)
     supply = SessionSupply(server, count=len(ALGORITHMS))
     acks: list[Ack] = []
     finals: dict[str, dict[str, Any]] = {}

@@ -13,8 +13,8 @@ from app.services.sessions import hash_token
 from tests.e2e.conftest import start_server
 
 
-def test_kill_9_and_restart_resumes_the_session(tmp_path):
-    server = start_server(tmp_path)
+def test_kill_9_and_restart_resumes_the_session(tmp_path, data_dir_database):
+    server = start_server(tmp_path, data_dir_database)
     try:
         url = server.jpal("link", "--algorithm", "jpal-ha", "--seed", "77").strip()
         token = url.rsplit("/", 1)[-1]
@@ -24,7 +24,7 @@ def test_kill_9_and_restart_resumes_the_session(tmp_path):
         server.process.send_signal(signal.SIGKILL)
         server.process.wait(timeout=10)
         port = int(server.base_url.rsplit(":", 1)[1])
-        server = start_server(tmp_path, port=port)
+        server = start_server(tmp_path, data_dir_database, port=port)
         after = httpx.get(f"{server.base_url}/api/sessions/{token}", timeout=60).json()
         assert after["query"] == before["query"]
         assert (after["total_steps"], after["questions_answered"]) == (

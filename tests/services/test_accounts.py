@@ -1,4 +1,3 @@
-import os
 import subprocess
 import sys
 
@@ -14,6 +13,7 @@ from app.services.accounts import (
     reset_demo_experimenter,
     set_password,
 )
+from tests.databases import DataDir
 
 PASSWORD = "correct horse battery"
 
@@ -78,25 +78,29 @@ def test_set_password_resets_an_existing_account(factory):
     assert authenticate(factory, "alice", "a new password") is not None
 
 
-def jpal(tmp_path, *args: str, stdin: str) -> subprocess.CompletedProcess:
-    env = {**os.environ, "JPAL_DATA_DIR": str(tmp_path)}
-    env.pop("JPAL_DATABASE_URL", None)
+def jpal(data_dir: DataDir, *args: str, stdin: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "app.cli", *args], input=stdin, capture_output=True, text=True, env=env, timeout=120
+        [sys.executable, "-m", "app.cli", *args],
+        input=stdin,
+        capture_output=True,
+        text=True,
+        env=data_dir.env(),
+        timeout=120,
     )
 
 
-def test_cli_create_user_reads_the_password_from_stdin_and_refuses_a_duplicate(tmp_path):
-    created = jpal(tmp_path, "admin", "create-user", "carol", stdin=PASSWORD + "\n")
+def test_cli_create_user_reads_the_password_from_stdin_and_refuses_a_duplicate(tmp_path, data_dir_database):
+    data_dir = DataDir(tmp_path, data_dir_database)
+    created = jpal(data_dir, "admin", "create-user", "carol", stdin=PASSWORD + "\n")
     assert created.returncode == 0, created.stderr
     assert "carol" in created.stdout and PASSWORD not in created.stdout
     from app.db.engine import make_engine, make_session_factory
 
-    engine = make_engine(f"sqlite:///{tmp_path / 'jpal.sqlite3'}")
+    engine = make_engine(data_dir_database)
     assert authenticate(make_session_factory(engine), "carol", PASSWORD) is not None
     engine.dispose()
 
-    again = jpal(tmp_path, "admin", "create-user", "carol", "--password-stdin", stdin="whatever123\n")
+    again = jpal(data_dir, "admin", "create-user", "carol", "--password-stdin", stdin="whatever123\n")
     assert again.returncode != 0
     assert (
         again.stderr.count("\n") == 1 and again.stderr.startswith("jpal: error: ") and "already exists" in again.stderr

@@ -1,8 +1,8 @@
 import csv
-import os
 import statistics
 import subprocess
 import sys
+from collections.abc import Iterator
 from datetime import UTC, datetime, timedelta, timezone
 from pathlib import Path
 
@@ -13,6 +13,7 @@ from app.db import exports, repository
 from app.db.models import ParticipantSession, SessionAnswer, SessionEvent
 from app.services import export
 from app.services.bot import play
+from tests.databases import DataDir, fresh_data_dir
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
 FORMULA_LABEL = '=HYPERLINK("http://evil.example","click")'
@@ -186,16 +187,20 @@ def test_docs_codebook_is_up_to_date():
     )
 
 
-def jpal(data_dir: Path, *args: str) -> subprocess.CompletedProcess:
-    env = {k: v for k, v in os.environ.items() if not k.startswith("JPAL_")} | {"JPAL_DATA_DIR": str(data_dir)}
+def jpal(data_dir: DataDir, *args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "app.cli", *args], capture_output=True, text=True, timeout=120, env=env, cwd=PROJECT_ROOT
+        [sys.executable, "-m", "app.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=data_dir.env(),
+        cwd=PROJECT_ROOT,
     )
 
 
 @pytest.fixture(scope="module")
-def data_dir(tmp_path_factory) -> Path:
-    """A data directory whose jpal.sqlite3 holds one finished session (played through the API)."""
+def data_dir(tmp_path_factory, fresh_database) -> Iterator[DataDir]:
+    """A data directory whose database holds one finished session (played through the API)."""
     from fastapi.testclient import TestClient
 
     from app.config import Settings
@@ -205,19 +210,19 @@ def data_dir(tmp_path_factory) -> Path:
     from app.web.app import create_app
 
     tmp_path = tmp_path_factory.mktemp("data")
-    url = f"sqlite:///{tmp_path / 'jpal.sqlite3'}"
-    upgrade_to_head(url)
-    engine = make_engine(url)
-    manager = SessionManager(make_session_factory(engine))
-    token, _ = manager.create_session(algorithm="jpal", seed=5, study_name="cli")
-    with TestClient(create_app(Settings(data_dir=tmp_path, base_url="http://testserver"), manager)) as client:
-        play(f"http://testserver/s/{token}", client=client)
-    engine.dispose()
-    return tmp_path
+    with fresh_data_dir(tmp_path) as data:
+        upgrade_to_head(data.database_url)
+        engine = make_engine(data.database_url)
+        manager = SessionManager(make_session_factory(engine))
+        token, _ = manager.create_session(algorithm="jpal", seed=5, study_name="cli")
+        with TestClient(create_app(Settings(data_dir=tmp_path, base_url="http://testserver"), manager)) as client:
+            play(f"http://testserver/s/{token}", client=client)
+        engine.dispose()
+        yield data
 
 
 def test_cli_export_writes_the_three_files_and_prints_row_counts(data_dir):
-    out = data_dir / "export"
+    out = data_dir.path / "export"
     result = jpal(data_dir, "export", "--out", str(out))
     assert result.returncode == 0, result.stderr
     events = read_csv(out / "events.csv")
@@ -226,5 +231,5 @@ def test_cli_export_writes_the_three_files_and_prints_row_counts(data_dir):
 
 
 def test_cli_export_of_an_unknown_study_fails_with_one_line(data_dir):
-    result = jpal(data_dir, "export", "--study", "42", "--out", str(data_dir / "x"))
+    result = jpal(data_dir, "export", "--study", "42", "--out", str(data_dir.path / "x"))
     assert result.returncode != 0 and result.stderr == "jpal: error: no study has id 42\n"

@@ -27,6 +27,7 @@ from app.services.bot import play
 from app.services.sessions import SessionManager, config_of, grid_of
 from app.services.wire import answer_to_wire, query_from_json
 from app.web.app import create_app
+from tests.databases import ON_POSTGRES
 
 
 class InjectedFault(RuntimeError):
@@ -77,8 +78,15 @@ def _commit(_monkeypatch: pytest.MonkeyPatch, manager: SessionManager, error: Ex
 
 
 def _commit_busy(monkeypatch: pytest.MonkeyPatch, manager: SessionManager) -> Once:
-    """SQLite gives up waiting for its lock at COMMIT: "database is locked"."""
-    return _commit(monkeypatch, manager, OperationalError("COMMIT", {}, sqlite3.OperationalError("database is locked")))
+    """The database gives up at COMMIT: SQLite waited too long for its lock ("database is locked"),
+    PostgreSQL found the transaction in a deadlock."""
+    if ON_POSTGRES:
+        import psycopg
+
+        busy: Exception = psycopg.errors.DeadlockDetected("deadlock detected")
+    else:
+        busy = sqlite3.OperationalError("database is locked")
+    return _commit(monkeypatch, manager, OperationalError("COMMIT", {}, busy))
 
 
 def _agent_answer(monkeypatch: pytest.MonkeyPatch, _manager: SessionManager) -> Once:
@@ -112,7 +120,7 @@ BUSY = (503, {"detail": "the database is busy; please retry in a moment"})
 FAULTS = {  # the step: (its fault, whether the answer is stored before it fails, the response)
     "storing the answer": (_add_answer, False, RETRY),
     "committing": (_commit, False, RETRY),
-    "committing, database locked": (_commit_busy, False, BUSY),
+    "committing, database busy": (_commit_busy, False, BUSY),
     "the agent's answer": (_agent_answer, False, RETRY),
     "training": (_training, False, RETRY),
     "storing the events": (_append_events, False, RETRY),

@@ -1,6 +1,6 @@
-import os
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -9,6 +9,7 @@ from app.db import repository
 from app.services import replay
 from app.services.bot import play
 from app.services.sessions import SessionNotFound, rebuild
+from tests.databases import DataDir, fresh_data_dir
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
 
@@ -106,16 +107,20 @@ def test_the_policy_is_drawn_as_arrows_on_the_map(manager, played):
     assert drawing[5][5] == "G"
 
 
-def jpal(data_dir: Path, *args: str) -> subprocess.CompletedProcess:
-    env = {k: v for k, v in os.environ.items() if not k.startswith("JPAL_")} | {"JPAL_DATA_DIR": str(data_dir)}
+def jpal(data_dir: DataDir, *args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "app.cli", *args], capture_output=True, text=True, timeout=120, env=env, cwd=PROJECT_ROOT
+        [sys.executable, "-m", "app.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=data_dir.env(),
+        cwd=PROJECT_ROOT,
     )
 
 
 @pytest.fixture(scope="module")
-def data_dir(tmp_path_factory) -> tuple[Path, int, int]:
-    """A data directory whose jpal.sqlite3 holds one finished session: (dir, session id, events)."""
+def data_dir(tmp_path_factory, fresh_database) -> Iterator[tuple[DataDir, int, int]]:
+    """A data directory whose database holds one finished session: (dir, session id, events)."""
     from fastapi.testclient import TestClient
 
     from app.config import Settings
@@ -125,22 +130,22 @@ def data_dir(tmp_path_factory) -> tuple[Path, int, int]:
     from app.web.app import create_app
 
     tmp_path = tmp_path_factory.mktemp("data")
-    url = f"sqlite:///{tmp_path / 'jpal.sqlite3'}"
-    upgrade_to_head(url)
-    engine = make_engine(url)
-    manager = SessionManager(make_session_factory(engine))
-    token, session_id = manager.create_session(algorithm="parenting", seed=5)
-    with TestClient(create_app(Settings(data_dir=tmp_path, base_url="http://testserver"), manager)) as client:
-        play(f"http://testserver/s/{token}", client=client)
-    with manager.session_factory() as db:
-        events = len(repository.events_of(db, session_id))
-    engine.dispose()
-    return tmp_path, session_id, events
+    with fresh_data_dir(tmp_path) as data:
+        upgrade_to_head(data.database_url)
+        engine = make_engine(data.database_url)
+        manager = SessionManager(make_session_factory(engine))
+        token, session_id = manager.create_session(algorithm="parenting", seed=5)
+        with TestClient(create_app(Settings(data_dir=tmp_path, base_url="http://testserver"), manager)) as client:
+            play(f"http://testserver/s/{token}", client=client)
+        with manager.session_factory() as db:
+            events = len(repository.events_of(db, session_id))
+        engine.dispose()
+        yield data, session_id, events
 
 
 def test_cli_replay_prints_one_line_per_frame_and_the_policy(data_dir):
-    path, session_id, events = data_dir
-    result = jpal(path, "replay", str(session_id), "--policy")
+    data, session_id, events = data_dir
+    result = jpal(data, "replay", str(session_id), "--policy")
     assert result.returncode == 0, result.stderr
     lines = result.stdout.splitlines()
     seq, time, *what = lines[0].split()

@@ -25,6 +25,7 @@ from app.services.simulation_runs import (
     parse_dashboard_form,
     trial_groups,
 )
+from tests.databases import jpal_env
 
 
 @pytest.fixture
@@ -193,9 +194,8 @@ def test_runs_left_unfinished_by_an_earlier_server_are_marked_failed_but_cli_run
     assert stored_run(factory, cli_running)[0].status == "running"
 
 
-def test_jpal_simulate_save_stores_the_run_in_the_data_dir(tmp_path):
-    env = {**os.environ, "JPAL_DATA_DIR": str(tmp_path)}
-    env.pop("JPAL_DATABASE_URL", None)
+def test_jpal_simulate_save_stores_the_run_in_the_data_dir(tmp_path, data_dir_database):
+    env = jpal_env(tmp_path, data_dir_database)
     args = ["simulate", "--algorithm", "parenting", "--trials", "1", "--seed", "4", "--save", "--label", "from cli"]
     completed = subprocess.run(
         [sys.executable, "-m", "app.cli", *args, "--format", "json", "--no-progress"],
@@ -206,7 +206,7 @@ def test_jpal_simulate_save_stores_the_run_in_the_data_dir(tmp_path):
     )
     assert completed.returncode == 0, completed.stderr
     report = json.loads(completed.stdout)
-    engine = make_engine(f"sqlite:///{tmp_path / 'jpal.sqlite3'}")
+    engine = make_engine(data_dir_database)
     try:
         run, trials = stored_run(make_session_factory(engine), report["run_id"])
     finally:

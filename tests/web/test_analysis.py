@@ -153,7 +153,10 @@ def test_one_run_gives_a_not_applicable_test_instead_of_an_error(client, manager
         ("/dashboard/simulations/0", 422),
         ("/dashboard/simulations/99999999999999999999", 422),
         ("/dashboard/api/simulations/12345", 404),
+        ("/dashboard/api/simulations/2147483648", 422),  # beyond a 32-bit id (PostgreSQL's INTEGER)
+        ("/dashboard/analysis?runs=2147483648", 422),
         ("/dashboard/studies/12345/analysis", 404),
+        ("/dashboard/studies/2147483648/analysis", 422),
     ],
 )
 def test_bad_requests_are_4xx_with_one_line(client, csrf, path, status):

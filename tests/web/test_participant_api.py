@@ -125,7 +125,9 @@ def test_a_bot_plays_a_session_to_the_end_and_the_log_is_complete(client, manage
     assert state["status"] == "finished" and state["optimal_found"] and state["completion_code"]
     assert state["counters"]["btfqs"] > 0 and state["query"] is None
     with manager._factory() as db:
-        served = db.scalars(select(SessionEvent).where(SessionEvent.event_type == "query_served")).all()
+        served = db.scalars(
+            select(SessionEvent).where(SessionEvent.event_type == "query_served").order_by(SessionEvent.seq)
+        ).all()
         answers = db.scalars(select(SessionAnswer).order_by(SessionAnswer.query_index)).all()
         events = db.scalars(select(SessionEvent).order_by(SessionEvent.seq)).all()
         stored = db.get(ParticipantSession, session_id)

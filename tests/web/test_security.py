@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from fastapi.routing import APIRoute
 from fastapi.testclient import TestClient
-from sqlalchemy import select
+from sqlalchemy import select, text
 
 from app.config import Settings
 from app.db.models import Study
@@ -21,6 +21,7 @@ from app.services.bot import play
 from app.services.sessions import hash_token
 from app.web.app import create_app
 from app.web.limits import MAX_BODY_BYTES, BodySizeLimit, LoginRateLimiter
+from tests.databases import ON_POSTGRES
 from tests.web.login_helpers import log_in_as
 
 APP_DIR = Path(__file__).resolve().parents[2] / "app"
@@ -276,12 +277,26 @@ def test_a_study_name_is_escaped_on_the_dashboard(client, manager):
 # --- stored secrets ------------------------------------------------------------------------
 
 
+@pytest.mark.sqlite_only("reads the SQLite file's bytes (the PostgreSQL variant reads every row)")
 def test_the_database_file_never_holds_a_participant_token(client, manager, tmp_path):
     token, _ = manager.create_session(algorithm="parenting", seed=3)
     assert play(f"http://testserver/s/{token}", client=client).state["status"] == "finished"
     stored = b"".join(path.read_bytes() for path in sorted(tmp_path.glob("test.sqlite3*")))
     assert hash_token(token).encode("ascii") in stored  # the right file: its hash is there
     assert token.encode("ascii") not in stored
+
+
+@pytest.mark.skipif(not ON_POSTGRES, reason="PostgreSQL only: reads every row of every table as text")
+def test_no_table_holds_a_participant_token(client, manager):
+    token, _ = manager.create_session(algorithm="parenting", seed=3)
+    assert play(f"http://testserver/s/{token}", client=client).state["status"] == "finished"
+    with manager.session_factory() as db:
+        tables = db.scalars(text("SELECT tablename FROM pg_tables WHERE schemaname = current_schema()")).all()
+        rows = [row for table in tables for row in db.scalars(text(f'SELECT t::text FROM "{table}" AS t'))]
+    assert {"participant_sessions", "session_events"} <= set(tables)
+    stored = "\n".join(rows)
+    assert hash_token(token) in stored  # the right database: its hash is there
+    assert token not in stored
 
 
 def unsafe_torch_loads(source: str) -> list[int]:
