@@ -3,7 +3,7 @@ PYTHON ?= python3.11
 VENV   := .venv
 BIN    := $(VENV)/bin
 
-.PHONY: run test install install-dev lint typecheck unit bench clean
+.PHONY: run test test-postgres install install-dev lint typecheck unit unit-postgres bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -31,11 +31,21 @@ lint:
 typecheck:
 	$(BIN)/mypy app
 
+# The whole suite, each test on its own SQLite file.
 unit:
 	$(BIN)/pytest -q
 
-# Browser tests need Debian's chromium at /usr/bin/chromium (.ci/run installs it).
-test: install-dev lint typecheck unit
+# The tests that touch a database (pytest -m database: unit, API, CLI, crash and browser tests)
+# again, each on its own database in a throwaway PostgreSQL cluster (scripts/with-postgres.sh;
+# needs PostgreSQL's server binaries: apt-get install postgresql). The crash test kills the
+# server 25 times here instead of 50, so that both passes fit CI's time budget.
+unit-postgres:
+	JPAL_CRASH_KILLS=25 scripts/with-postgres.sh $(BIN)/pytest -q -m database
+
+# Browser tests need Debian's chromium at /usr/bin/chromium (.ci/run installs it and PostgreSQL).
+test: install-dev lint typecheck unit unit-postgres
+
+test-postgres: install-dev unit-postgres
 
 bench: install
 	$(BIN)/python benchmarks/simulate.py
