@@ -1,10 +1,12 @@
-# Slim image of JPAL-HA Lab: `jpal serve` on port 8000, its SQLite database in the volume /data.
-#   docker build -t jpal-ha-lab . && docker run -p 8000:8000 -v jpal-data:/data jpal-ha-lab
+# Slim image of JPAL-HA Lab: `jpal serve` (which first migrates the database) on port 8000.
+#   SQLite:     docker build -t jpal-ha-lab . && docker run -p 8000:8000 -v jpal-data:/data jpal-ha-lab
+#   PostgreSQL: docker compose up --build (compose.yaml), or -e JPAL_DATABASE_URL=postgresql+psycopg://...
+# psycopg's binary wheel brings its own libpq, so the image needs no system packages.
 # PyPI's torch wheel for Linux is the large CUDA build; to get the CPU-only build, pass the index
 # that serves it: docker build --build-arg PIP_EXTRA_INDEX_URL=<cpu wheel index> .
 FROM python:3.11-slim
 ARG PIP_EXTRA_INDEX_URL=""
-ENV PIP_EXTRA_INDEX_URL=${PIP_EXTRA_INDEX_URL} PIP_NO_CACHE_DIR=1 JPAL_DATA_DIR=/data
+ENV PIP_EXTRA_INDEX_URL=${PIP_EXTRA_INDEX_URL} PIP_NO_CACHE_DIR=1 PYTHONUNBUFFERED=1 JPAL_DATA_DIR=/data
 WORKDIR /srv/jpal
 COPY pyproject.toml README.md alembic.ini ./
 COPY app ./app
@@ -14,7 +16,10 @@ COPY static ./static
 # editable: the app finds migrations/, templates/ and static/ next to its package
 RUN pip install -e . && useradd --create-home jpal && mkdir -p /data && chown jpal /data
 USER jpal
+# /data: the SQLite database (unless JPAL_DATABASE_URL names another) and the cookie-signing key
 VOLUME /data
 EXPOSE 8000
+HEALTHCHECK --interval=10s --timeout=5s --start-period=60s \
+    CMD ["python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/health', timeout=4)"]
 ENTRYPOINT ["jpal"]
 CMD ["serve", "--host", "0.0.0.0", "--port", "8000"]
