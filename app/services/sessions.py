@@ -504,7 +504,7 @@ class SessionManager:
 
     def _mark_failed(self, session_id: int) -> None:
         with self._transaction() as db:
-            stored = repository.session_by_id(db, session_id)
+            stored = repository.session_by_id(db, session_id, lock=True)
             if stored is not None:
                 stored.status = "failed"
 

@@ -1,4 +1,5 @@
-"""End-to-end fixtures: a real `jpal serve` process on 127.0.0.1 and Debian's chromium."""
+"""End-to-end fixtures: a real `jpal serve` process on 127.0.0.1 (on its test's own database, see
+tests/databases.py) and Debian's chromium."""
 
 from __future__ import annotations
 
@@ -13,6 +14,8 @@ from pathlib import Path
 
 import httpx
 import pytest
+
+from tests.databases import jpal_env
 
 CHROMIUM = os.environ.get("JPAL_CHROMIUM", "/usr/bin/chromium")
 CHROMIUM_ARGS = [
@@ -38,12 +41,9 @@ def _free_port() -> int:
 class Server:
     base_url: str
     data_dir: Path
+    database_url: str
     env: dict[str, str]
     process: subprocess.Popen[bytes]
-
-    @property
-    def database_url(self) -> str:
-        return f"sqlite:///{(self.data_dir / 'jpal.sqlite3').resolve()}"
 
     def jpal(self, *args: str) -> str:
         done = subprocess.run(
@@ -53,11 +53,11 @@ class Server:
         return done.stdout
 
 
-def start_server(data_dir: Path, port: int | None = None, workers: int = 1) -> Server:
-    """`jpal serve` (with ``workers`` processes), healthy once every worker has answered /health."""
+def start_server(data_dir: Path, database_url: str, port: int | None = None, workers: int = 1) -> Server:
+    """`jpal serve` (with ``workers`` processes) on ``database_url`` (the ``data_dir_database``
+    fixture's), healthy once every worker has answered /health."""
     port = port or _free_port()
-    env = {**os.environ, "JPAL_DATA_DIR": str(data_dir), "JPAL_BASE_URL": f"http://127.0.0.1:{port}"}
-    env.pop("JPAL_DATABASE_URL", None)
+    env = jpal_env(data_dir, database_url, JPAL_BASE_URL=f"http://127.0.0.1:{port}")
     log = (data_dir / "server.log").open("ab")
     process = subprocess.Popen(
         [
@@ -87,7 +87,7 @@ def start_server(data_dir: Path, port: int | None = None, workers: int = 1) -> S
             if response.status_code == 200:
                 answered.add(response.headers["x-jpal-worker"])
                 if len(answered) >= workers:
-                    return Server(base_url, data_dir, env, process)
+                    return Server(base_url, data_dir, database_url, env, process)
             time.sleep(0.05)
         except httpx.HTTPError:
             time.sleep(0.2)
@@ -96,9 +96,9 @@ def start_server(data_dir: Path, port: int | None = None, workers: int = 1) -> S
 
 
 @pytest.fixture
-def server(tmp_path: Path, request: pytest.FixtureRequest) -> Iterator[Server]:
+def server(tmp_path: Path, data_dir_database: str, request: pytest.FixtureRequest) -> Iterator[Server]:
     """A running `jpal serve`; ``@pytest.mark.parametrize("server", [N], indirect=True)`` gives N workers."""
-    running = start_server(tmp_path, workers=getattr(request, "param", 1))
+    running = start_server(tmp_path, data_dir_database, workers=getattr(request, "param", 1))
     yield running
     running.process.terminate()
     running.process.wait(timeout=10)

@@ -26,6 +26,7 @@ from app.services.simulation_runs import (
     parse_dashboard_form,
     trial_groups,
 )
+from tests.databases import jpal_env
 
 
 @pytest.fixture
@@ -232,9 +233,8 @@ def test_a_run_whose_server_process_stopped_beating_for_a_minute_is_marked_faile
     assert run.status == "failed" and "interrupted" in run.error
 
 
-def test_jpal_simulate_save_stores_the_run_in_the_data_dir(tmp_path):
-    env = {**os.environ, "JPAL_DATA_DIR": str(tmp_path)}
-    env.pop("JPAL_DATABASE_URL", None)
+def test_jpal_simulate_save_stores_the_run_in_the_data_dir(tmp_path, data_dir_database):
+    env = jpal_env(tmp_path, data_dir_database)
     args = ["simulate", "--algorithm", "parenting", "--trials", "1", "--seed", "4", "--save", "--label", "from cli"]
     args.append("--exact")  # stored with the run
     completed = subprocess.run(
@@ -246,7 +246,7 @@ def test_jpal_simulate_save_stores_the_run_in_the_data_dir(tmp_path):
     )
     assert completed.returncode == 0, completed.stderr
     report = json.loads(completed.stdout)
-    engine = make_engine(f"sqlite:///{tmp_path / 'jpal.sqlite3'}")
+    engine = make_engine(data_dir_database)
     try:
         run, trials = stored_run(make_session_factory(engine), report["run_id"])
     finally:
