@@ -1,14 +1,17 @@
 """Load benchmark: many simulated participants with human think times against one `jpal serve`.
 
     .venv/bin/python benchmarks/load.py [--participants 100] [--seconds 120] [--think 1,3]
-        [--workers N] [--database-url URL]
+        [--workers N] [--database-url URL] [--sessions-per-seat 3]
 
 Starts one real `jpal serve [--workers N]` on 127.0.0.1 (a SQLite file in a temporary directory,
 or the empty database at --database-url, e.g. a throwaway PostgreSQL), creates
-`--participants` JPAL-HA sessions (what `jpal link` does, in this process: a hundred CLI start-ups
-would take minutes on a small machine), and runs one thread per participant, each with its own
-httpx client, answering as the simulated human (the participant bot's logic, app/services/bot.py)
-after a think time drawn uniformly from `--think` seconds, until `--seconds` have passed. In
+`--participants` x `--sessions-per-seat` JPAL-HA sessions (what `jpal link` does, in this process:
+hundreds of CLI start-ups would take minutes on a small machine), and runs one thread per
+participant seat, each with its own httpx client, answering as the simulated human (the
+participant bot's logic, app/services/bot.py) after a think time drawn uniformly from `--think`
+seconds, until `--seconds` have passed. A session takes about 40 answers, so when one finishes
+the seat's next participant starts a new one: the load stays at `--participants` for the whole
+run instead of fading as sessions end. In
 parallel GET /health is polled every 100 ms. Prints answers/s, answer latency p50/p95/p99 (client
 round trip and the server's own time from the Server-Timing header), the errors (any non-200 or
 exception) and the /health p95 under that load, next to the targets, plus how the answers were
@@ -30,6 +33,7 @@ import time
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
+from queue import Empty, SimpleQueue
 
 import httpx
 import numpy as np
@@ -104,27 +108,44 @@ def create_tokens(database_url: str, count: int) -> list[str]:
 
 
 def participant(
-    base_url: str, token: str, deadline: float, think: tuple[float, float], seed: int, out: Samples
+    base_url: str, tokens: SimpleQueue[str], deadline: float, think: tuple[float, float], seed: int, out: Samples
 ) -> None:
-    """Answer the session's questions as the simulated human until ``deadline`` or the end."""
+    """One participant seat: play sessions from ``tokens`` as the simulated human until ``deadline``;
+    when a session finishes, a new participant takes the seat with the next token, so that the
+    load stays at one active participant per seat for the whole run."""
     rng = random.Random(seed)
     with httpx.Client(base_url=base_url, timeout=REQUEST_TIMEOUT_S) as http:
-        try:
-            state = http.get(f"/api/sessions/{token}").raise_for_status().json()
-        except (httpx.HTTPError, ValueError) as error:
-            out.errors.append(f"GET state: {error}")
-            return
-        human = SimulatedHuman(GridMap.from_ascii(state["grid"]["art"]))
-        while state["query"] is not None:
-            pause = rng.uniform(*think)
-            if time.monotonic() + pause >= deadline:
+        while time.monotonic() < deadline:
+            try:
+                token = tokens.get_nowait()
+            except Empty:
+                out.errors.append("ran out of prepared sessions: raise --sessions-per-seat")
                 return
-            time.sleep(pause)
-            next_state = answer_once(http, token, human, state["query"], round(pause * 1000), out)
-            if next_state is None:
+            if not play_session(http, token, deadline, think, rng, out):
                 return
-            state = next_state
-        out.finished_sessions += 1
+
+
+def play_session(
+    http: httpx.Client, token: str, deadline: float, think: tuple[float, float], rng: random.Random, out: Samples
+) -> bool:
+    """Answer one session until its end (True) or ``deadline`` / an error (False)."""
+    try:
+        state = http.get(f"/api/sessions/{token}").raise_for_status().json()
+    except (httpx.HTTPError, ValueError) as error:
+        out.errors.append(f"GET state: {error}")
+        return False
+    human = SimulatedHuman(GridMap.from_ascii(state["grid"]["art"]))
+    while state["query"] is not None:
+        pause = rng.uniform(*think)
+        if time.monotonic() + pause >= deadline:
+            return False
+        time.sleep(pause)
+        next_state = answer_once(http, token, human, state["query"], round(pause * 1000), out)
+        if next_state is None:
+            return False
+        state = next_state
+    out.finished_sessions += 1
+    return True
 
 
 def answer_once(
@@ -167,16 +188,21 @@ def poll_health(base_url: str, stop: threading.Event, out: Samples) -> None:
             stop.wait(max(0.0, HEALTH_INTERVAL_S - elapsed))
 
 
-def run_load(base_url: str, tokens: list[str], seconds: float, think: tuple[float, float]) -> tuple[Samples, float]:
-    """All participants plus the health poller; (samples, wall-clock seconds of the run)."""
+def run_load(
+    base_url: str, participants: int, tokens: list[str], seconds: float, think: tuple[float, float]
+) -> tuple[Samples, float]:
+    """``participants`` seats plus the health poller; (samples, wall-clock seconds of the run)."""
+    pool: SimpleQueue[str] = SimpleQueue()
+    for token in tokens:
+        pool.put(token)
     out = Samples()
     stop = threading.Event()
     started = time.monotonic()
     deadline = started + seconds
     poller = threading.Thread(target=poll_health, args=(base_url, stop, out), daemon=True)
     workers = [
-        threading.Thread(target=participant, args=(base_url, token, deadline, think, i, out), daemon=True)
-        for i, token in enumerate(tokens)
+        threading.Thread(target=participant, args=(base_url, pool, deadline, think, i, out), daemon=True)
+        for i in range(participants)
     ]
     poller.start()
     for worker in workers:
@@ -258,6 +284,14 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=120.0, help="duration of the load (at most 900)")
     parser.add_argument("--think", default="1,3", help="think time range in seconds, MIN,MAX")
     parser.add_argument("--workers", type=int, default=1, choices=range(1, 17), metavar="1..16")
+    parser.add_argument(
+        "--sessions-per-seat",
+        type=int,
+        default=3,
+        choices=range(1, 21),
+        metavar="1..20",
+        help="sessions prepared per participant seat (a seat starts the next when one finishes)",
+    )
     parser.add_argument("--database-url", help="an empty database for the server (default: SQLite in a temp dir)")
     args = parser.parse_args()
     think_min, think_max = (float(x) for x in args.think.split(","))
@@ -269,9 +303,10 @@ def main() -> None:
         server = start_server(env, port, args.workers)
         try:
             url = args.database_url or Settings(data_dir=Path(data_dir), database_url=None).sqlalchemy_url()
-            tokens = create_tokens(url, args.participants)
+            tokens = create_tokens(url, args.participants * args.sessions_per_seat)
             server_cpu, client_cpu = cpu_seconds(server.pid), time.process_time()
-            out, elapsed = run_load(f"http://127.0.0.1:{port}", tokens, args.seconds, (think_min, think_max))
+            base_url = f"http://127.0.0.1:{port}"
+            out, elapsed = run_load(base_url, args.participants, tokens, args.seconds, (think_min, think_max))
             cpu = (cpu_seconds(server.pid) - server_cpu, time.process_time() - client_cpu)
             report(out, elapsed, args.participants, cpu)
         finally:

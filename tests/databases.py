@@ -11,6 +11,8 @@ subprocess gets its test's database through ``jpal_env``.
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -21,6 +23,8 @@ from pathlib import Path
 from sqlalchemy import URL, Engine, create_engine
 from sqlalchemy.engine import make_url
 from sqlalchemy.pool import NullPool
+
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
 
 
 def _postgres_server(url: str | None) -> URL | None:
@@ -94,6 +98,18 @@ class DataDir:
 
     def env(self, **extra: str) -> dict[str, str]:
         return jpal_env(self.path, self.database_url, **extra)
+
+    def jpal(self, *args: str, stdin: str = "") -> subprocess.CompletedProcess[str]:
+        """Run ``jpal ARGS`` (as ``python -m app.cli``) on this data directory, from the project root."""
+        return subprocess.run(
+            [sys.executable, "-m", "app.cli", *args],
+            input=stdin,
+            capture_output=True,
+            text=True,
+            timeout=120,
+            env=self.env(),
+            cwd=PROJECT_ROOT,
+        )
 
 
 @contextmanager

@@ -44,21 +44,10 @@ CASES: dict[str, tuple[list[str], str]] = {
 }
 
 
-def jpal(data_dir: DataDir, args: list[str], stdin: str = "") -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "app.cli", *args],
-        input=stdin,
-        capture_output=True,
-        text=True,
-        env=data_dir.env(),
-        timeout=120,
-    )
-
-
 @pytest.fixture(scope="module")
 def results(tmp_path_factory, fresh_database) -> Iterator[dict[str, subprocess.CompletedProcess]]:
     with fresh_data_dir(tmp_path_factory.mktemp("jpal-data")) as data_dir:
-        created = jpal(data_dir, ["admin", "create-user", "alice", "--password-stdin"], "a good password\n")
+        created = data_dir.jpal("admin", "create-user", "alice", "--password-stdin", stdin="a good password\n")
         assert created.returncode == 0, created.stderr  # also migrates the database once, before the rest
         a_file = data_dir.path / "not-a-directory"
         a_file.write_text("x", encoding="utf-8")
@@ -66,7 +55,7 @@ def results(tmp_path_factory, fresh_database) -> Iterator[dict[str, subprocess.C
 
         def run(case: tuple[list[str], str]) -> subprocess.CompletedProcess:
             args, stdin = case
-            return jpal(data_dir, [paths.get(arg, arg) for arg in args], stdin)
+            return data_dir.jpal(*[paths.get(arg, arg) for arg in args], stdin=stdin)
 
         with ThreadPoolExecutor(max_workers=4) as pool:
             yield dict(zip(CASES, pool.map(run, CASES.values()), strict=True))

@@ -202,6 +202,12 @@ class SessionManager:
         self._live: OrderedDict[int, Agent] = OrderedDict()  # least recently used first
         self._locks: dict[int, threading.Lock] = {}
         self._guard = threading.Lock()
+        # One agent computes at a time in this process. Training is Python-bound (one torch
+        # thread, the GIL): threads training side by side gain nothing, and every torch call
+        # gives the GIL away and waits to win it back, which made a contended answer take ~10x
+        # its solo time. Waiting here blocks without the GIL; database work still overlaps.
+        # Several worker processes (`jpal serve --workers`) compute in parallel.
+        self._compute = threading.Lock()
 
     @property
     def session_factory(self) -> sessionmaker[Session]:
@@ -338,7 +344,8 @@ class SessionManager:
     ) -> dict[str, Any]:
         index, session_id = participant_session.answers_count, participant_session.id
         try:
-            agent.answer(answer)  # trains: outside any transaction
+            with self._compute:
+                agent.answer(answer)  # trains: outside any transaction
             events = agent.drain_events()
             with self._transaction() as db:
                 # Fresh and locked: another process may have stored this question's answer while
@@ -478,11 +485,12 @@ class SessionManager:
             with self._transaction(read_only=True) as db:
                 answers = self._answers_upto(db, participant_session)
         try:
-            if catch_up:
-                assert cached is not None
-                agent = _replay_onto(cached, answers.rows, session_id)
-            else:
-                agent = rebuild(participant_session, answers.rows)
+            with self._compute:
+                if catch_up:
+                    assert cached is not None
+                    agent = _replay_onto(cached, answers.rows, session_id)
+                else:
+                    agent = rebuild(participant_session, answers.rows)
         except (WireError, RuntimeError) as error:
             self._forget(session_id)  # a cached agent may be half moved forward
             self._mark_failed(participant_session.id)

@@ -1,6 +1,3 @@
-import subprocess
-import sys
-
 import pytest
 from sqlalchemy import select
 
@@ -78,20 +75,9 @@ def test_set_password_resets_an_existing_account(factory):
     assert authenticate(factory, "alice", "a new password") is not None
 
 
-def jpal(data_dir: DataDir, *args: str, stdin: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "app.cli", *args],
-        input=stdin,
-        capture_output=True,
-        text=True,
-        env=data_dir.env(),
-        timeout=120,
-    )
-
-
 def test_cli_create_user_reads_the_password_from_stdin_and_refuses_a_duplicate(tmp_path, data_dir_database):
     data_dir = DataDir(tmp_path, data_dir_database)
-    created = jpal(data_dir, "admin", "create-user", "carol", stdin=PASSWORD + "\n")
+    created = data_dir.jpal("admin", "create-user", "carol", stdin=PASSWORD + "\n")
     assert created.returncode == 0, created.stderr
     assert "carol" in created.stdout and PASSWORD not in created.stdout
     from app.db.engine import make_engine, make_session_factory
@@ -100,7 +86,7 @@ def test_cli_create_user_reads_the_password_from_stdin_and_refuses_a_duplicate(t
     assert authenticate(make_session_factory(engine), "carol", PASSWORD) is not None
     engine.dispose()
 
-    again = jpal(data_dir, "admin", "create-user", "carol", "--password-stdin", stdin="whatever123\n")
+    again = data_dir.jpal("admin", "create-user", "carol", "--password-stdin", stdin="whatever123\n")
     assert again.returncode != 0
     assert (
         again.stderr.count("\n") == 1 and again.stderr.startswith("jpal: error: ") and "already exists" in again.stderr

@@ -1,7 +1,5 @@
 import csv
 import statistics
-import subprocess
-import sys
 from collections.abc import Iterator
 from datetime import UTC, datetime, timedelta, timezone
 from pathlib import Path
@@ -187,17 +185,6 @@ def test_docs_codebook_is_up_to_date():
     )
 
 
-def jpal(data_dir: DataDir, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "app.cli", *args],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env=data_dir.env(),
-        cwd=PROJECT_ROOT,
-    )
-
-
 @pytest.fixture(scope="module")
 def data_dir(tmp_path_factory, fresh_database) -> Iterator[DataDir]:
     """A data directory whose database holds one finished session (played through the API)."""
@@ -223,7 +210,7 @@ def data_dir(tmp_path_factory, fresh_database) -> Iterator[DataDir]:
 
 def test_cli_export_writes_the_three_files_and_prints_row_counts(data_dir):
     out = data_dir.path / "export"
-    result = jpal(data_dir, "export", "--out", str(out))
+    result = data_dir.jpal("export", "--out", str(out))
     assert result.returncode == 0, result.stderr
     events = read_csv(out / "events.csv")
     assert "sessions.csv: 1 rows" in result.stdout and f"events.csv: {len(events)} rows" in result.stdout
@@ -231,5 +218,5 @@ def test_cli_export_writes_the_three_files_and_prints_row_counts(data_dir):
 
 
 def test_cli_export_of_an_unknown_study_fails_with_one_line(data_dir):
-    result = jpal(data_dir, "export", "--study", "42", "--out", str(data_dir.path / "x"))
+    result = data_dir.jpal("export", "--study", "42", "--out", str(data_dir.path / "x"))
     assert result.returncode != 0 and result.stderr == "jpal: error: no study has id 42\n"

@@ -1,5 +1,3 @@
-import subprocess
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -107,17 +105,6 @@ def test_the_policy_is_drawn_as_arrows_on_the_map(manager, played):
     assert drawing[5][5] == "G"
 
 
-def jpal(data_dir: DataDir, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "app.cli", *args],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env=data_dir.env(),
-        cwd=PROJECT_ROOT,
-    )
-
-
 @pytest.fixture(scope="module")
 def data_dir(tmp_path_factory, fresh_database) -> Iterator[tuple[DataDir, int, int]]:
     """A data directory whose database holds one finished session: (dir, session id, events)."""
@@ -145,7 +132,7 @@ def data_dir(tmp_path_factory, fresh_database) -> Iterator[tuple[DataDir, int, i
 
 def test_cli_replay_prints_one_line_per_frame_and_the_policy(data_dir):
     data, session_id, events = data_dir
-    result = jpal(data, "replay", str(session_id), "--policy")
+    result = data.jpal("replay", str(session_id), "--policy")
     assert result.returncode == 0, result.stderr
     lines = result.stdout.splitlines()
     seq, time, *what = lines[0].split()
@@ -155,5 +142,5 @@ def test_cli_replay_prints_one_line_per_frame_and_the_policy(data_dir):
 
 
 def test_cli_replay_of_an_unknown_session_fails_with_one_line(data_dir):
-    result = jpal(data_dir[0], "replay", "4242")
+    result = data_dir[0].jpal("replay", "4242")
     assert result.returncode != 0 and result.stderr == "jpal: error: no session has id 4242\n"

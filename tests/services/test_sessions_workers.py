@@ -198,9 +198,11 @@ def test_the_same_answer_on_two_workers_at_once_is_stored_once_and_both_get_the_
     assert first.state(token) == second.state(token) == SessionManager(first.session_factory).state(token)
 
 
-def test_different_answers_on_two_workers_at_once_store_the_first_and_refuse_the_other_with_409(workers):
+def race_a_wrong_answer_against_the_right_one(workers, answer_check: str):
+    """The first worker, held as it begins its write, submits a wrong answer while the second
+    stores the right one; returns (token, session id, the right submission, the first's outcome)."""
     first, second, first_engine, _ = workers
-    token, session_id = first.create_session(algorithm="jpal", seed=8, answer_check="accept")
+    token, session_id = first.create_session(algorithm="jpal", seed=8, answer_check=answer_check)
     submission = answer_until_a_move_question(first, token, 1)
     hold = Hold(first_engine, "begin")
     hold.armed = True
@@ -208,7 +210,13 @@ def test_different_answers_on_two_workers_at_once_store_the_first_and_refuse_the
     assert hold.reached.wait(WAIT_SECONDS)
     assert second.submit(token, submission)["accepted"]
     hold.release.set()
-    error = joined(held, first_outcome)["error"]
+    return token, session_id, submission, joined(held, first_outcome)
+
+
+def test_different_answers_on_two_workers_at_once_store_the_first_and_refuse_the_other_with_409(workers):
+    first, second, _, _ = workers
+    token, session_id, submission, outcome = race_a_wrong_answer_against_the_right_one(workers, "accept")
+    error = outcome["error"]
     assert isinstance(error, QueryOutOfOrder) and error.status_code == 409
     with first.session_factory() as db:
         answer = db.scalars(
@@ -221,16 +229,10 @@ def test_different_answers_on_two_workers_at_once_store_the_first_and_refuse_the
 
 
 def test_a_refused_answer_racing_an_accepted_one_on_the_other_worker_is_a_409_and_no_miss(workers):
-    first, second, first_engine, _ = workers
-    token, session_id = first.create_session(algorithm="jpal", seed=8)  # retry: a wrong answer is refused
-    submission = answer_until_a_move_question(first, token, 1)
-    hold = Hold(first_engine, "begin")
-    hold.armed = True
-    held, first_outcome = in_thread(lambda: first.submit(token, wrong_answer(submission)))
-    assert hold.reached.wait(WAIT_SECONDS)
-    assert second.submit(token, submission)["accepted"]
-    hold.release.set()
-    assert isinstance(joined(held, first_outcome)["error"], QueryOutOfOrder)
+    first = workers[0]
+    # retry: a wrong answer is refused (and would count a miss)
+    _, session_id, submission, outcome = race_a_wrong_answer_against_the_right_one(workers, "retry")
+    assert isinstance(outcome["error"], QueryOutOfOrder)
     indices, row = stored(first, session_id)
     assert indices == list(range(submission.seq + 1)) and row.misses == 0
 
