@@ -116,13 +116,15 @@ def simulate(
         bool,
         typer.Option(
             "--exact",
-            help="The first release's numerics, bit for bit (about 3x slower); the default differs only by "
+            help="The first release's numerics, bit for bit (2-3x slower); the default differs only by "
             "floating-point noise, which can still send single trials down other paths.",
         ),
     ] = False,
 ) -> None:
     """Run simulated-human trials and print Table 1's statistics."""
     probabilities = _probabilities(setting, p_btfq, p_rec, p_atfq)
+    if exact and algorithm is AlgorithmChoice.q_learning:
+        raise typer.BadParameter("is for the learning agents; Q-learning has no network", param_hint="'--exact'")
     agent = None
     if algorithm is not AlgorithmChoice.q_learning:
         agent = AgentConfig.for_algorithm(
@@ -144,7 +146,7 @@ def simulate(
     if out is not None:
         write_trials_csv(out, results)
     report = simulation_report(algorithm.value, setting.value, probabilities, seed, results, seconds)
-    report["numerics"] = plan.numerics
+    report["numerics"] = None if agent is None else plan.numerics  # Q-learning has no network
     if run_id is not None:
         report["run_id"] = run_id
     if output_format is OutputFormat.json:

@@ -1,6 +1,6 @@
 """Simulation speed: each optimisation against the straightforward version, then throughput.
 
-    .venv/bin/python benchmarks/simulate.py [--ladder-trials N] [--trials N] [--seed S]
+    .venv/bin/python benchmarks/simulate.py [--ladder-trials N] [--trials N] [--memory-trials N] [--seed S]
 
 Part 1 (one process, one torch thread) runs the same trials (seed S, indices 0..N-1) with the
 numerics switched on one at a time, from ``STRAIGHTFORWARD`` to ``FAST``, and prints seconds per
@@ -11,8 +11,8 @@ the first release, bit for bit. Rungs from ``matmul_convolutions`` on change res
 floating-point noise, so their trials can take other paths; hence the per-epoch column.
 
 Part 2 runs ``FAST`` trials through ``run_simulation`` with 1 and 2 worker processes and prints
-seconds per trial inside a worker, trials per second of wall time and the peak memory (RSS) of
-the largest worker.
+seconds per trial inside a worker and trials per second of wall time. Part 3 prints the peak
+resident memory of one process running trials, as a worker does.
 
 Numbers are measured, never asserted; run it on an otherwise idle machine.
 """
@@ -21,7 +21,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import resource
+import subprocess
+import sys
 import time
 from collections.abc import Callable
 
@@ -105,24 +106,47 @@ def print_throughput(trials: int, seed: int) -> None:
             wall = time.perf_counter() - started
             per_trial = sum(r.seconds for r in results) / len(results)
             print(f"{algorithm:10} {workers:>7} {per_trial:>20.3f} {trials / wall:>16.2f}", flush=True)
-    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    workers_peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
-    print(f"peak RSS: largest worker process {workers_peak:.0f} MiB; this process {own:.0f} MiB")
+
+
+# Run in a fresh interpreter: its VmHWM (peak resident memory of this process image, reset by
+# exec, unlike getrusage's ru_maxrss, which keeps the forking parent's) is one worker's peak.
+WORKER_MEMORY_PROBE = """
+import sys, torch
+torch.set_num_threads(1)
+from app.core.algorithms import AgentConfig
+from app.core.trial import run_trial
+for index in range(int(sys.argv[2])):
+    run_trial(AgentConfig.for_algorithm(sys.argv[1]), int(sys.argv[3]), index)
+status = open("/proc/self/status").read()
+print(next(line.split()[1] for line in status.splitlines() if line.startswith("VmHWM:")))
+"""
+
+
+def print_worker_memory(trials: int, seed: int) -> None:
+    """Peak resident memory of one process running ``trials`` FAST trials, per algorithm (Linux)."""
+    print(f"\nPart 3: peak resident memory (VmHWM) of one worker process running {trials} trials")
+    for algorithm in ALGORITHMS:
+        args = [sys.executable, "-c", WORKER_MEMORY_PROBE, algorithm, str(trials), str(seed)]
+        completed = subprocess.run(args, capture_output=True, text=True, check=True)
+        print(f"{algorithm:10} {int(completed.stdout.strip()) / 1024:>6.0f} MiB", flush=True)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ladder-trials", type=int, default=10, help="trials per rung in part 1 (0 skips it)")
     parser.add_argument("--trials", type=int, default=40, help="trials per line in part 2 (0 skips it)")
+    parser.add_argument("--memory-trials", type=int, default=10, help="trials per process in part 3 (0 skips it)")
     parser.add_argument("--seed", type=int, default=12345)
     args = parser.parse_args()
-    if args.ladder_trials < 0 or args.trials < 0 or args.seed < 0:
+    if min(args.ladder_trials, args.trials, args.memory_trials, args.seed) < 0:
         parser.error("trial counts and the seed must be non-negative")
     torch.set_num_threads(1)
     if args.ladder_trials:
         print_ladder(args.ladder_trials, args.seed)
     if args.trials:
         print_throughput(args.trials, args.seed)
+    if args.memory_trials:
+        print_worker_memory(args.memory_trials, args.seed)
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ CASES: dict[str, tuple[list[str], str]] = {
     "simulate-p-out-of-range": (["simulate", "--algorithm", "jpal", "--p-btfq", "1.5"], ""),
     "simulate-zero-trials": (["simulate", "--algorithm", "jpal", "--trials", "0"], ""),
     "simulate-negative-seed": (["simulate", "--algorithm", "jpal", "--seed", "-1"], ""),
+    "simulate-exact-q-learning": (["simulate", "--algorithm", "q-learning", "--exact", "--trials", "1"], ""),
     "simulate-huge-seed": (["simulate", "--algorithm", "jpal", "--seed", str(2**64)], ""),
     "link-bad-algorithm": (["link", "--algorithm", "q-learning"], ""),
     "link-bad-setting": (["link", "--setting", "reckless"], ""),

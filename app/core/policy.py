@@ -185,7 +185,10 @@ class Speedups:
 
 FAST = Speedups()
 EXACT = Speedups(matmul_convolutions=False, hand_gradients=False)
-# The numerics a session or run can be stored with, by name.
+# The numerics a session or run can be stored with, by name. Stored sessions replay with their
+# numerics' name, so a name must keep computing what it computed: a change to how FAST computes
+# (even a different summation order) needs a new name, with the old one kept.
+# tests/core/test_convolution.py pins both against results/table1.
 NUMERICS: dict[str, Speedups] = {"fast": FAST, "exact": EXACT}
 STRAIGHTFORWARD = Speedups(
     distinct_states=False, matmul_convolutions=False, fused_adam=False, direct_adam=False, hand_gradients=False

@@ -166,7 +166,10 @@ def config_of(participant_session: ParticipantSession) -> AgentConfig:
 
 def new_agent(participant_session: ParticipantSession) -> Agent:
     randomness = TrialRandomness.for_trial(participant_session.seed, 0)
-    grid, numerics = grid_of(participant_session), NUMERICS[participant_session.numerics]
+    numerics = NUMERICS.get(participant_session.numerics)
+    if numerics is None:  # stored by a version that knows numerics this one does not
+        raise SessionBroken(f"this session's numerics {participant_session.numerics!r} are unknown to this version")
+    grid = grid_of(participant_session)
     return Agent(config_of(participant_session), randomness, grid, record_events=True, speedups=numerics)
 
 
@@ -202,7 +205,8 @@ class SessionManager:
         self._live: OrderedDict[int, Agent] = OrderedDict()  # least recently used first
         self._locks: dict[int, threading.Lock] = {}
         self._guard = threading.Lock()
-        # One agent computes at a time in this process. Training is Python-bound (one torch
+        # One participant's agent computes at a time in this process (the dashboard's replays and
+        # simulation runs are not counted here). Training is Python-bound (one torch
         # thread, the GIL): threads training side by side gain nothing, and every torch call
         # gives the GIL away and waits to win it back, which made a contended answer take ~10x
         # its solo time. Waiting here blocks without the GIL; database work still overlaps.

@@ -15,10 +15,11 @@ from app.core.algorithms import AgentConfig
 from app.core.convolution import HandDifferentiatedNetwork, MatmulNetwork, selection_matrix
 from app.core.gridworld import DEFAULT_MAP
 from app.core.policy import (
-    EXACT,
     FAST,
+    NUMERICS,
     STRAIGHTFORWARD,
     DirectAdam,
+    PolicyLearner,
     PolicyNetwork,
     PreferenceBatch,
     Speedups,
@@ -28,7 +29,7 @@ from app.core.policy import (
 )
 from app.core.trial import run_trial
 
-TABLE1_EXACT = Path(__file__).resolve().parents[2] / "results" / "table1" / "exact"
+TABLE1 = Path(__file__).resolve().parents[2] / "results" / "table1"
 
 
 def float64_network(seed: int = 3) -> PolicyNetwork:
@@ -108,15 +109,29 @@ def test_inconsistent_speedups_are_refused():
 
 
 @pytest.mark.parametrize("algorithm", ["parenting", "jpal-ha"])
-def test_exact_numerics_reproduce_the_published_table1_trials(algorithm):
-    """EXACT must rebuild the first release's per-trial results (results/table1/exact) bit for bit."""
-    with (TABLE1_EXACT / f"{algorithm}-conservative.csv").open() as stored:
+@pytest.mark.parametrize(("numerics", "results"), [("exact", TABLE1 / "exact"), ("fast", TABLE1)])
+def test_each_numerics_reproduces_its_table1_trials(algorithm, numerics, results):
+    """A name in NUMERICS must keep computing what it computed: stored sessions replay with it.
+    EXACT rebuilds the first release's trials (results/table1/exact) and FAST this release's
+    Table 1 run (results/table1), bit for bit."""
+    with (results / f"{algorithm}-conservative.csv").open() as stored:
         rows = [row for _, row in zip(range(2), csv.DictReader(stored), strict=False)]
     config = AgentConfig.for_algorithm(algorithm)
     for row in rows:
-        result = run_trial(config, int(row["seed"]), int(row["trial"]), speedups=EXACT).as_row()
+        result = run_trial(config, int(row["seed"]), int(row["trial"]), speedups=NUMERICS[numerics]).as_row()
         for column in ("deaths", "btfqs", "recordings", "atfqs", "steps", "answers", "memory_size"):
             assert str(result[column]) == row[column], (row["trial"], column)
+
+
+def test_the_stale_call_boost_raises_the_rate_of_the_direct_adam():
+    config = AgentConfig.for_algorithm("jpal-ha")
+    learner = PolicyLearner(DEFAULT_MAP, config, torch.Generator().manual_seed(0), FAST)
+    assert isinstance(learner.optimizer, DirectAdam) and learner.optimizer.lr == config.learning_rate
+    for _ in range(config.stale_limit - 1):
+        assert learner.train(None, 0) == 0
+    assert learner.optimizer.lr == config.learning_rate
+    learner.train(None, 0)  # the 20th call without a new entry
+    assert learner.optimizer.lr == pytest.approx(config.learning_rate * config.lr_boost)
 
 
 @pytest.mark.parametrize("speedups", [FAST, STRAIGHTFORWARD], ids=["fast", "straightforward"])
