@@ -110,19 +110,23 @@ class MatmulNetwork:
 
     def __call__(self, first_input: torch.Tensor, local: torch.Tensor) -> torch.Tensor:
         """Logits ``(batch, 4)`` from ``first_layer_input(boards)`` and neighbours ``(batch, 4)``."""
-        batch = local.shape[0]
-        x = self.first_affine.relu_columns(first_input)
-        for selection, affine in self.convolutions:
-            x = affine.relu_columns(self._windows(selection, x, batch))
-        # (64, 4 cells, batch) viewed (256, batch): rows in torch's flatten order of (C, H, W)
-        hidden = self.hidden.relu_columns(x.view(-1, batch))
-        global_logits = torch.addmm(self.out.bias_column, self.out.matrix, hidden)
-        return (global_logits.t() + self._local_logits(local)[1]) / 2
+        return self._forward_pass(first_input, local).logits
 
-    def _local_logits(self, local: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The local branch's hidden layer and logits (no activation between, as published)."""
+    def _forward_pass(self, first_input: torch.Tensor, local: torch.Tensor) -> _Activations:
+        batch = local.shape[0]
+        inputs, outputs = [first_input], [self.first_affine.relu_columns(first_input)]
+        for selection, affine in self.convolutions:
+            inputs.append(self._windows(selection, outputs[-1], batch))
+            outputs.append(affine.relu_columns(inputs[-1]))
+        # (64, 4 cells, batch) viewed (256, batch): rows in torch's flatten order of (C, H, W)
+        hidden_in = outputs[-1].view(-1, batch)
+        hidden = self.hidden.relu_columns(hidden_in)
+        global_logits = torch.addmm(self.out.bias_column, self.out.matrix, hidden)
+        # the local branch: no activation between its two layers, as published
         local_hidden = torch.addmm(self.local_in.bias, local, self.local_in.matrix.t())
-        return local_hidden, torch.addmm(self.local_out.bias, local_hidden, self.local_out.matrix.t())
+        local_logits = torch.addmm(self.local_out.bias, local_hidden, self.local_out.matrix.t())
+        logits = (global_logits.t() + local_logits) / 2
+        return _Activations(inputs, outputs, hidden_in, hidden, local_hidden, logits)
 
     @staticmethod
     def _windows(selection: torch.Tensor, x: torch.Tensor, batch: int) -> torch.Tensor:
@@ -133,6 +137,17 @@ class MatmulNetwork:
 
 
 LossGradient = Callable[[torch.Tensor], torch.Tensor]
+
+
+class _Activations(NamedTuple):
+    """What a forward pass computed, kept for the backward pass."""
+
+    inputs: list[torch.Tensor]  # each convolution's columns (the first one's: the board windows)
+    outputs: list[torch.Tensor]  # each convolution's output after its ReLU
+    hidden_in: torch.Tensor
+    hidden: torch.Tensor
+    local_hidden: torch.Tensor
+    logits: torch.Tensor
 
 
 def _relu_backward(grad: torch.Tensor, relu_output: torch.Tensor) -> torch.Tensor:
@@ -157,15 +172,8 @@ class HandDifferentiatedNetwork(MatmulNetwork):
     def gradients(self, first_input: torch.Tensor, local: torch.Tensor, logit_gradient: LossGradient) -> None:
         """Set ``.grad`` of every parameter, given ``logit_gradient(logits)`` = d loss / d logits."""
         batch = local.shape[0]
-        inputs, outputs = [first_input], [self.first_affine.relu_columns(first_input)]
-        for selection, affine in self.convolutions:
-            inputs.append(self._windows(selection, outputs[-1], batch))
-            outputs.append(affine.relu_columns(inputs[-1]))
-        hidden_in = outputs[-1].view(-1, batch)
-        hidden = self.hidden.relu_columns(hidden_in)
-        global_logits = torch.addmm(self.out.bias_column, self.out.matrix, hidden)
-        local_hidden, local_logits = self._local_logits(local)
-        half = logit_gradient((global_logits.t() + local_logits) / 2) / 2  # each branch counts 1/2
+        inputs, outputs, hidden_in, hidden, local_hidden, logits = self._forward_pass(first_input, local)
+        half = logit_gradient(logits) / 2  # each branch counts 1/2
         self.local_out.row_gradients(half, local_hidden)
         self.local_in.row_gradients(half @ self.local_out.matrix, local)
         grad_global = half.t()
