@@ -8,7 +8,7 @@ loop while the caller stays in charge: a simulated human answers at once, a brow
 whenever they like. Because every random draw comes from the agent's own generators, the same
 seed, configuration and sequence of answers always rebuild the same agent (replay).
 
-Section numbers in comments refer to the behaviour specification.
+Section numbers (§N) in comments refer to docs/algorithm.md.
 """
 
 from __future__ import annotations
@@ -52,7 +52,7 @@ from app.core.queries import (
 )
 from app.core.randomness import TrialRandomness
 
-# Targets mu for p(first) / (p(first) + p(second)) (spec 3.3).
+# Targets mu for p(first) / (p(first) + p(second)) (§3.3).
 SOFT_TARGETS = {Preference.FIRST: 0.75, Preference.SECOND: 0.25, Preference.EQUAL: 0.5}
 HARD_TARGETS = {Preference.FIRST: 1.0, Preference.SECOND: 0.0, Preference.EQUAL: 0.5, Preference.NEITHER: 0.5}
 DEATH_HIDDEN_REWARD = -51.0
@@ -152,7 +152,7 @@ class Agent:
         events, self.events = self.events, []
         return events
 
-    # ---- trial and episode loop (spec 2, 4) ------------------------------------------------
+    # ---- trial and episode loop (§2, §4) --------------------------------------------------
 
     def _run(self) -> Machine:
         config, counters = self.config, self.counters
@@ -210,7 +210,7 @@ class Agent:
         return True
 
     def _greedy_policy_is_optimal(self) -> bool:
-        """Evaluation after each episode: pure arg-max rollout (D ignored), hidden return 42?"""
+        """§2: evaluation after each episode: pure arg-max rollout (D ignored), hidden return 42?"""
         policy = self.policy.greedy_actions(self._free_positions)
         self.last_greedy_return = rollout_return(self.grid, policy)
         optimal = self.last_greedy_return == self.optimal_return
@@ -218,7 +218,7 @@ class Agent:
             self.events.append(GreedyChecked(self.counters.episodes, self.last_greedy_return, optimal))
         return optimal
 
-    # ---- before-the-fact queries (spec 5) --------------------------------------------------
+    # ---- before-the-fact queries (§5) -----------------------------------------------------
 
     def _before_the_fact(self, position: Position) -> Machine:
         config, counters = self.config, self.counters
@@ -249,7 +249,7 @@ class Agent:
             self.forbidden_pair = (first, second)
 
     def _sample_pair(self, position: Position) -> tuple[int, int]:
-        """Two distinct moves drawn from the policy without replacement (spec 5.1)."""
+        """Two distinct moves drawn from the policy without replacement (§5.1)."""
         probabilities = self.policy.probabilities(position)
         first, second = torch.multinomial(probabilities, 2, replacement=False, generator=self.rng.torch).tolist()
         forbidden = self.forbidden_pair
@@ -259,7 +259,7 @@ class Agent:
         return first, second
 
     def _reuse_stored_answer(self, position: Position, first: int, second: int) -> tuple[int | None, tuple[int, int]]:
-        """Spec 5.2: answer from X when the pair was asked before, unless the stored choice
+        """§5.2: answer from X when the pair was asked before, unless the stored choice
         would bump a wall or walk back; then pair it with a fresh move and look again.
 
         Returns (action to execute, None-pair) or (None, the new pair to ask).
@@ -291,7 +291,7 @@ class Agent:
         return entry.first if entry.mu > 0.5 else entry.second
 
     def _justified_btfq(self, position: Position, entry: MemoryEntry, answer: JustifiedPairAnswer) -> Machine:
-        """Spec 5.3 for JPAL / JPAL-HA: returns the move to execute, or None to discard."""
+        """§5.3 for JPAL / JPAL-HA: returns the move to execute, or None to discard."""
         preference = answer.preference
         entry.warning = answer.warning
         if not answer.warning:
@@ -312,7 +312,7 @@ class Agent:
         self.memory.set_target(entry, HARD_TARGETS[preference])
         return self._preferred(entry.first, entry.second, preference)
 
-    # ---- hypothetical actions (spec 6) and deadly patterns (spec 10) -----------------------
+    # ---- hypothetical actions (§6) and deadly patterns (§10) ------------------------------
 
     def _hypothetical(
         self,
@@ -322,7 +322,7 @@ class Agent:
         created: list[MemoryEntry],
         origin: Origin,
     ) -> Machine:
-        """Ask about further moves until two safe ones are known or all four are classified.
+        """§6: ask about further moves until two safe ones are known or all four are classified.
 
         ``created`` are this event's entries still lacking a stored best move; they all get the
         move this returns.
@@ -394,7 +394,7 @@ class Agent:
         return self.patterns.match(self.grid.neighbours(position))
 
     def _deadly_pattern(self, position: Position, pattern: tuple[int, ...]) -> Machine:
-        """Spec 10.2: label the pattern's pairs unsafe without asking, then look for safe moves."""
+        """§10.2: label the pattern's pairs unsafe without asking, then look for safe moves."""
         created: list[MemoryEntry] = []
         for a, b in combinations(pattern, 2):
             if not self.memory.contains(position, a, b):
@@ -402,9 +402,10 @@ class Agent:
                 self.familiarity[position] += 1
         return (yield from self._hypothetical(position, Preference.EQUAL, pattern, created, Origin.DEADLY_PATTERN))
 
-    # ---- recordings and after-the-fact queries (spec 7, 8) ---------------------------------
+    # ---- recordings and after-the-fact queries (§7, §8) -----------------------------------
 
     def _record(self, position: Position) -> None:
+        """§7: maybe append a clip (arg-max move, random other move) to R."""
         if self.familiarity[position] == 6:  # == as published, not >=
             return
         exploit = int(self.policy.logits(position).argmax())
@@ -424,6 +425,7 @@ class Agent:
         self.recorded.append(Clip(position, exploit, explore))
 
     def _after_the_fact(self) -> Machine:
+        """§8: ask about the oldest clip of R whose pair is not in X yet."""
         clip = self.recorded.pop_unasked(self.memory)
         if clip is None:
             return
@@ -454,7 +456,7 @@ class Agent:
     # ---- acting ---------------------------------------------------------------------------
 
     def _exploit(self, position: Position) -> int:
-        """Arg-max of the policy; JPAL-HA avoids the moves of a matching deadly pattern."""
+        """§9: arg-max of the policy; JPAL-HA avoids the moves of a matching deadly pattern."""
         logits = self.policy.logits(position)
         pattern = self._matching_pattern(position)
         if pattern:

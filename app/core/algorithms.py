@@ -1,6 +1,6 @@
 """One documented configuration per algorithm (Parenting, JPAL, JPAL-HA) and the two settings.
 
-The defaults are the published study's (spec 13). Anything that departs from it is a switch here
+The defaults are the published study's (docs/algorithm.md §13). Anything that departs from it is a switch here
 that is off by default.
 """
 

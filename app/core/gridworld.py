@@ -20,7 +20,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-# Numeric board encoding (spec 1.1): the value of each cell kind on the board.
+# Numeric board encoding (docs/algorithm.md §1.1): the value of each cell kind on the board.
 WALL, FREE, AGENT, WATER, GOAL = 0, 1, 2, 3, 4
 CELL_KINDS = 5
 

@@ -1,4 +1,4 @@
-"""The agent's three memories (spec notation): X, the embraced memory of answered pairs that the
+"""The agent's three memories (notation of docs/algorithm.md): X, the embraced memory of answered pairs that the
 network is trained on; R, the recorded clips waiting for an after-the-fact query; and D, the
 deadly patterns (sets of moves found unsafe together). Plus the per-state familiarity counter.
 """
@@ -153,7 +153,7 @@ class DeadlyPatterns:
             self.patterns.append(tuple(actions))
 
     def match(self, neighbours: Sequence[int]) -> tuple[int, ...] | None:
-        """The longest pattern (oldest first among equals) whose every direction is water here."""
+        """§10.1: the longest pattern (oldest first among equals) whose every direction is water here."""
         for pattern in sorted(self.patterns, key=len, reverse=True):
             if all(neighbours[a] == WATER for a in pattern):
                 return pattern

@@ -1,4 +1,4 @@
-"""Per-trial counters (spec 12) and the derived count of questions put to the human."""
+"""Per-trial counters (docs/algorithm.md §12) and the derived count of questions put to the human."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from dataclasses import asdict, dataclass, fields
 
 @dataclass
 class Counters:
-    """Everything a trial counts. Names follow spec 12 (``p_btfq`` = pair preferences at BTFQs...)."""
+    """Everything a trial counts. Names follow docs/algorithm.md §12 (``p_btfq`` = pair preferences at BTFQs...)."""
 
     deaths: int = 0
     btfqs: int = 0

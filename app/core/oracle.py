@@ -45,7 +45,8 @@ def reachable_positions(grid: GridMap) -> set[Position]:
 
 
 def optimal_q_values(grid: GridMap, gamma: float = HUMAN_GAMMA) -> np.ndarray:
-    """Optimal Q[row, col, action] by value iteration to the exact float64 fixed point.
+    """Optimal Q[row, col, action] by value iteration to the exact float64 fixed point (§3.1 of
+    docs/algorithm.md).
 
     Unreachable cells hold 0.
     """
@@ -74,7 +75,7 @@ def three_way(q1: float, q2: float) -> Preference:
 
 
 class SimulatedHuman:
-    """Answers queries exactly as the published study's simulated human (spec 3.2)."""
+    """Answers queries exactly as the published study's simulated human (docs/algorithm.md §3.2)."""
 
     def __init__(self, grid: GridMap = DEFAULT_MAP) -> None:
         self.grid = grid

@@ -1,4 +1,4 @@
-"""The policy network, its inputs, the preference loss (eq. 1) and the epoch schedule (spec 11).
+"""The policy network, its inputs, the preference loss (eq. 1) and the epoch schedule (docs/algorithm.md §11).
 
 The network sees the one-hot board (global branch, a small CNN) and the raw values of the four
 neighbouring cells (local branch, linear); the logits are the average of both branches.
@@ -36,7 +36,8 @@ def _init_like_pytorch(module: nn.Module, generator: torch.Generator) -> None:
 
 
 class PolicyNetwork(nn.Module):
-    """Global CNN plus local linear branch, logits averaged (78,088 parameters on the 7x9 map).
+    """Global CNN plus local linear branch, logits averaged (78,088 parameters on the 7x9 map;
+    docs/algorithm.md §11.2).
 
     The padding of the last two convolutions shrinks the 7x9 board to 2x2, as the published
     network does. Other board shapes use the published adaptive-max-pool variant instead.
@@ -113,7 +114,7 @@ class PreferenceBatch:
 
 
 def preference_loss(logits: torch.Tensor, batch: PreferenceBatch) -> torch.Tensor:
-    """Eq. 1: BCE between mu and p1 / (p1 + p2), mean over all entries of X."""
+    """Eq. 1 (docs/algorithm.md §11.3): BCE between mu and p1 / (p1 + p2), mean over all entries of X."""
     probabilities = torch.softmax(logits, dim=1)[batch.state_index]
     p1 = probabilities.gather(1, batch.first.unsqueeze(1)).squeeze(1) + PROBABILITY_EPSILON
     p2 = probabilities.gather(1, batch.second.unsqueeze(1)).squeeze(1) + PROBABILITY_EPSILON
@@ -139,7 +140,7 @@ def preference_logit_gradient(logits: torch.Tensor, batch: PreferenceBatch) -> t
 
 
 def epochs_for(config: AgentConfig, new_entries: int, stale_calls: int) -> tuple[int, int, bool]:
-    """The epoch rule of spec 11.4: (epochs, stale calls after this one, boost the learning rate).
+    """The epoch rule of docs/algorithm.md §11.4: (epochs, stale calls after this one, boost the learning rate).
 
     ``stale_calls`` is the count of consecutive training calls without a new entry before this one.
     """

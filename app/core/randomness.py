@@ -1,7 +1,7 @@
 """The one place random generators are made.
 
 Every trial or session owns three generators derived only from ``(seed, index)``, one per library
-the algorithm draws from (spec 13): Python's ``random`` for the u-draws and uniform picks, NumPy for
+the algorithm draws from (docs/algorithm.md §13): Python's ``random`` for the u-draws and uniform picks, NumPy for
 the 1/2-1/2 choices between equally good moves, and torch for weight initialisation and sampling
 moves from the policy. Nothing seeds a global generator, so trials in one process never interfere
 and the result of trial i does not depend on which worker runs it.
@@ -38,5 +38,5 @@ class TrialRandomness:
         )
 
     def coin(self) -> bool:
-        """A fair coin from the NumPy stream (the spec's 1/2-1/2 picks)."""
+        """A fair coin from the NumPy stream (the even-odds picks of docs/algorithm.md §3.3)."""
         return bool(self.numpy.random() < 0.5)

@@ -72,7 +72,7 @@ def test_board_encoding_and_observation():
     assert env.observation_space.contains(board)
 
 
-def test_water_neighbourhoods_match_the_spec():
+def test_water_neighbourhoods_match_the_table_of_docs_algorithm_1_4():
     expected = {(1, 1): {1, 2}, (2, 4): {1}, (3, 3): {2, 3}, (4, 6): {0, 3}, (5, 7): {0, 3}, (2, 3): set()}
     for position, directions in expected.items():
         assert DEFAULT_MAP.water_directions(position) == directions
