@@ -24,7 +24,7 @@ services:
       context: .
       args:
         PIP_EXTRA_INDEX_URL: ${PIP_EXTRA_INDEX_URL:-}
-    # several server processes share the port; any of them serves any session (README: --workers)
+    # several server processes share the port; any of them serves any session (docs/deployment.md)
     command: ["serve", "--host", "0.0.0.0", "--port", "8000", "--workers", "${JPAL_WORKERS:-2}"]
     environment:
       JPAL_DATABASE_URL: postgresql+psycopg://jpal:${JPAL_DB_PASSWORD:-jpal}@db:5432/jpal
