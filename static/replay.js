@@ -7,14 +7,9 @@
   const root = document.getElementById("replay");
   if (!root) return;
 
-  const NS = "http://www.w3.org/2000/svg";
-  const CELL = 100;
+  // The grid's vocabulary and SVG helpers (static/grid.js, loaded first).
+  const { CELL, GOAL, DELTAS, svg, centre, kindName, clearLayer: clear } = window.JpalGrid;
   const PAD = 10;
-  const WALL = 0;
-  const WATER = 3;
-  const GOAL = 4;
-  const DELTAS = [[-1, 0], [1, 0], [0, -1], [0, 1]];
-  const WORDS = ["North", "South", "West", "East"];
   const TYPE_LABELS = {
     query_served: "question",
     answer: "answer",
@@ -35,22 +30,7 @@
   };
   const S = { frames: [], index: 0, timer: null, policies: new Map(), pending: new Set(), layers: {}, logItems: [] };
 
-  // ---- SVG helpers -----------------------------------------------------------------------------
-
-  function svg(tag, attrs, parent) {
-    const node = document.createElementNS(NS, tag);
-    for (const [key, value] of Object.entries(attrs || {})) node.setAttribute(key, String(value));
-    if (parent) parent.appendChild(node);
-    return node;
-  }
-
-  function clear(layer) {
-    while (layer.firstChild) layer.removeChild(layer.firstChild);
-  }
-
-  function centre(pos) {
-    return [pos[1] * CELL + CELL / 2, pos[0] * CELL + CELL / 2];
-  }
+  // ---- drawing the grid ------------------------------------------------------------------------
 
   /** An arrow from near the centre of `pos` towards `action`, `length` cells long. */
   function arrow(layer, pos, action, cls, length, label) {
@@ -80,8 +60,7 @@
     for (let r = 0; r < grid.rows; r++) {
       for (let c = 0; c < grid.cols; c++) {
         const kind = grid.cells[r][c];
-        const name = kind === WALL ? "wall" : kind === WATER ? "water" : kind === GOAL ? "goal" : "road";
-        svg("rect", { x: c * CELL, y: r * CELL, width: CELL, height: CELL, class: "cell cell-" + name }, terrain);
+        svg("rect", { x: c * CELL, y: r * CELL, width: CELL, height: CELL, class: "cell cell-" + kindName(kind) }, terrain);
         if (kind === GOAL) {
           const t = svg("text", { x: c * CELL + CELL / 2, y: r * CELL + CELL * 0.66, class: "goal-text" }, terrain);
           t.textContent = "G";

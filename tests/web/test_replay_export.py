@@ -123,6 +123,13 @@ def test_the_replay_page_loads_its_own_script_and_styles(client, manager, played
     assert client.get("/dashboard/sessions/999/replay").status_code == 404
 
 
+def test_the_replay_page_loads_the_shared_grid_drawing_before_its_own_script(client, manager, played):
+    log_in_client(client, manager)
+    page = client.get(f"/dashboard/sessions/{played[1]}/replay").text
+    assert -1 < page.find('src="/static/grid.js"') < page.find('src="/static/replay.js"')
+    assert client.get("/static/grid.js").status_code == 200
+
+
 def test_timeline_and_policy_endpoints(client, manager, played):
     session = played[1]
     log_in_client(client, manager)
