@@ -31,20 +31,28 @@ import torch
 from app.core.agent import Agent
 from app.core.algorithms import AgentConfig
 from app.core.gridworld import DEFAULT_MAP
-from app.core.policy import STRAIGHTFORWARD, PreferenceBatch, Speedups
+from app.core.numerics import FAST, Speedups
+from app.core.policy import PreferenceBatch
 from app.core.randomness import TrialRandomness
 from app.core.trial import simulated_human_for
 from app.services.simulation import SimulationPlan, run_simulation
 
 ALGORITHMS = ("parenting", "jpal", "jpal-ha")
+# The ladder's first rung: every switch off (one forward pass per entry, autograd, torch's own
+# Adam loop). Only the benchmark and the tests compute this way; no session or run is stored with it.
+STRAIGHTFORWARD = Speedups(
+    distinct_states=False, matmul_convolutions=False, fused_adam=False, direct_adam=False, hand_gradients=False
+)
 # Each rung switches one more optimisation on; the last one is FAST.
 LADDER = ("fused_adam", "distinct_states", "direct_adam", "matmul_convolutions", "hand_gradients")
 
 
 def ladder() -> list[tuple[str, Speedups]]:
+    """(name, numerics) of each rung, from STRAIGHTFORWARD to FAST."""
     rungs = [("straightforward", STRAIGHTFORWARD)]
     for switch in LADDER:
         rungs.append((f"+ {switch}", dataclasses.replace(rungs[-1][1], **{switch: True})))
+    assert rungs[-1][1] == FAST, "the ladder must end at FAST"
     return rungs
 
 

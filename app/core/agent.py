@@ -33,7 +33,8 @@ from app.core.gridworld import (
 )
 from app.core.memory import Clip, DeadlyPatterns, EmbracedMemory, MemoryEntry, RecordedClips
 from app.core.metrics import Counters
-from app.core.policy import FAST, PolicyLearner, Speedups
+from app.core.numerics import FAST, Speedups
+from app.core.policy import PolicyLearner
 from app.core.queries import (
     Answer,
     EpisodeGate,

@@ -12,7 +12,8 @@ computes the same function as ``PolicyNetwork.forward`` up to floating-point sum
 Activations are laid out ``(channels, cells, batch)`` and the selection's rows ``(tap, cell)``,
 so the windows come out as ``(channels * 9, cells * batch)`` and no layer copies or permutes.
 Only the published 7x9 network (fixed paddings) is laid out this way; other board shapes use the
-module's own forward.
+module's own forward. The layers, their paddings and their names come from
+``app.core.network_plan``, as ``PolicyNetwork``'s do.
 """
 
 from __future__ import annotations
@@ -21,14 +22,25 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, NamedTuple
 
 import torch
-from torch import nn
 
 from app.core.gridworld import CELL_KINDS
+from app.core.network_plan import (
+    CONVOLUTIONS,
+    GLOBAL_HEAD,
+    GLOBAL_OUT,
+    KERNEL,
+    LOCAL_IN,
+    LOCAL_OUT,
+    Convolution,
+    Linear,
+    Padding,
+    fixed_input_sizes,
+)
+from app.core.torch_kernels import relu_backward
 
 if TYPE_CHECKING:
     from app.core.policy import PolicyNetwork
 
-KERNEL = 3
 TAPS = KERNEL * KERNEL
 
 
@@ -49,6 +61,10 @@ def selection_matrix(height: int, width: int, top: int, bottom: int, left: int, 
     return selection.reshape(TAPS * out_height * out_width, height * width)
 
 
+def _padded_selection(size: tuple[int, int], padding: Padding) -> torch.Tensor:
+    return selection_matrix(*size, padding.top, padding.bottom, padding.left, padding.right)
+
+
 class _Affine(NamedTuple):
     """A layer's parameters and the matrix views the products use (views stay valid: the
     optimiser updates parameters in place)."""
@@ -59,7 +75,8 @@ class _Affine(NamedTuple):
     bias_column: torch.Tensor  # bias as (out, 1)
 
     @classmethod
-    def of(cls, layer: nn.Conv2d | nn.Linear) -> _Affine:
+    def of(cls, network: PolicyNetwork, planned: Convolution | Linear) -> _Affine:
+        layer = network.layer(planned)
         weight, bias = layer.weight, layer.bias
         assert bias is not None  # every layer of the network has one
         return cls(weight, bias, weight.view(weight.shape[0], -1), bias.unsqueeze(1))
@@ -87,20 +104,19 @@ class MatmulNetwork:
 
     def __init__(self, network: PolicyNetwork) -> None:
         self.network = network
-        dtype = network.conv1.weight.dtype
-        # Board 7x9 -> conv1 5x7 -> conv2 3x5 -> pad bottom, conv3 2x3 -> pad top/bottom/right,
-        # conv4 2x2: the paddings of PolicyNetwork.forward's fixed variant.
-        self.first = selection_matrix(7, 9, 0, 0, 0, 0).to(dtype)
-        self.first_affine = _Affine.of(network.conv1)
-        self.convolutions = [
-            (selection_matrix(5, 7, 0, 0, 0, 0).to(dtype), _Affine.of(network.conv2)),
-            (selection_matrix(3, 5, 0, 1, 0, 0).to(dtype), _Affine.of(network.conv3)),
-            (selection_matrix(2, 3, 1, 1, 0, 1).to(dtype), _Affine.of(network.conv4)),
+        dtype = network.layer(CONVOLUTIONS[0]).weight.dtype
+        # each convolution's input size and fixed padding on the 7x9 board, from the plan
+        selections = [
+            _padded_selection(size, planned.fixed_padding).to(dtype)
+            for size, planned in zip(fixed_input_sizes(), CONVOLUTIONS, strict=True)
         ]
-        self.hidden = _Affine.of(network.hidden)
-        self.out = _Affine.of(network.out)
-        self.local_in = _Affine.of(network.local_in)
-        self.local_out = _Affine.of(network.local_out)
+        affines = [_Affine.of(network, planned) for planned in CONVOLUTIONS]
+        self.first, self.first_affine = selections[0], affines[0]
+        self.convolutions = list(zip(selections[1:], affines[1:], strict=True))
+        self.hidden = _Affine.of(network, GLOBAL_HEAD)
+        self.out = _Affine.of(network, GLOBAL_OUT)
+        self.local_in = _Affine.of(network, LOCAL_IN)
+        self.local_out = _Affine.of(network, LOCAL_OUT)
 
     def first_layer_input(self, boards: torch.Tensor) -> torch.Tensor:
         """conv1's windows ``(5 * 9, cells * batch)`` of one-hot boards ``(batch, 5, 7, 9)``."""
@@ -150,10 +166,6 @@ class _Activations(NamedTuple):
     logits: torch.Tensor
 
 
-def _relu_backward(grad: torch.Tensor, relu_output: torch.Tensor) -> torch.Tensor:
-    return torch.ops.aten.threshold_backward(grad, relu_output, 0)
-
-
 class HandDifferentiatedNetwork(MatmulNetwork):
     """``MatmulNetwork`` with its gradients written out by hand.
 
@@ -178,14 +190,14 @@ class HandDifferentiatedNetwork(MatmulNetwork):
         self.local_in.row_gradients(half @ self.local_out.matrix, local)
         grad_global = half.t()
         self.out.column_gradients(grad_global, hidden)
-        grad_hidden = _relu_backward(self.out.matrix.t() @ grad_global, hidden)
+        grad_hidden = relu_backward(self.out.matrix.t() @ grad_global, hidden)
         self.hidden.column_gradients(grad_hidden, hidden_in)
         grad = (self.hidden.matrix.t() @ grad_hidden).view_as(outputs[-1])
         for layer in range(len(self.convolutions) - 1, -1, -1):
             _, affine = self.convolutions[layer]
-            grad_pre = _relu_backward(grad, outputs[layer + 1])
+            grad_pre = relu_backward(grad, outputs[layer + 1])
             affine.column_gradients(grad_pre, inputs[layer + 1])
             channels = affine.weight.shape[1]
             grad_windows = (affine.matrix.t() @ grad_pre).view(channels, -1, batch)
             grad = torch.bmm(self.selections_t[layer].expand(channels, -1, -1), grad_windows).view_as(outputs[layer])
-        self.first_affine.column_gradients(_relu_backward(grad, outputs[0]), first_input)  # boards need none
+        self.first_affine.column_gradients(relu_backward(grad, outputs[0]), first_input)  # boards need none

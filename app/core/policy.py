@@ -9,19 +9,32 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import cast
 
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from app.core.algorithms import AgentConfig
-from app.core.convolution import HandDifferentiatedNetwork, MatmulNetwork
 from app.core.gridworld import ACTIONS, CELL_KINDS, GridMap, Position
+from app.core.network_plan import (
+    ADAPTIVE_PADDING,
+    CONVOLUTIONS,
+    DEFAULT_SHAPE,
+    GLOBAL_HEAD,
+    GLOBAL_OUT,
+    KERNEL,
+    LINEARS,
+    LOCAL_IN,
+    LOCAL_OUT,
+    NO_PADDING,
+    POOLED_CELLS,
+    Convolution,
+    Linear,
+)
+from app.core.numerics import FAST, Optimiser, Speedups
 
 PROBABILITY_EPSILON = 1e-7  # added to both probabilities before their ratio, as published
 PAIR_SIGNS = torch.tensor([[1.0, -1.0]])  # d rho / d p1 is positive, d rho / d p2 negative
-DEFAULT_SHAPE = (7, 9)
 
 
 def _init_like_pytorch(module: nn.Module, generator: torch.Generator) -> None:
@@ -38,37 +51,46 @@ def _init_like_pytorch(module: nn.Module, generator: torch.Generator) -> None:
 class PolicyNetwork(nn.Module):
     """Global CNN plus local linear branch, logits averaged (78,088 parameters on the 7x9 map).
 
-    The padding of the last two convolutions shrinks the 7x9 board to 2x2, as the published
-    network does. Other board shapes use the published adaptive-max-pool variant instead.
+    The layers are those of ``app.core.network_plan``, registered under the plan's names. The
+    padding of the last two convolutions shrinks the 7x9 board to 2x2, as the published network
+    does. Other board shapes use the published adaptive-max-pool variant instead.
     """
 
     def __init__(self, shape: tuple[int, int] = DEFAULT_SHAPE, generator: torch.Generator | None = None) -> None:
         super().__init__()
         self.fixed_padding = tuple(shape) == DEFAULT_SHAPE
-        padding = 0 if self.fixed_padding else 1
-        self.conv1 = nn.Conv2d(CELL_KINDS, 16, 3, padding=padding)
-        self.conv2 = nn.Conv2d(16, 32, 3, padding=padding)
-        self.conv3 = nn.Conv2d(32, 64, 3, padding=padding)
-        self.conv4 = nn.Conv2d(64, 64, 3, padding=padding)
-        self.hidden = nn.Linear(256, 64)
-        self.out = nn.Linear(64, len(ACTIONS))
-        self.local_in = nn.Linear(4, 64)
-        self.local_out = nn.Linear(64, len(ACTIONS))
+        padding = 0 if self.fixed_padding else ADAPTIVE_PADDING
+        self._convolutions: list[tuple[tuple[int, int, int, int] | None, nn.Conv2d]] = []
+        for planned in CONVOLUTIONS:
+            convolution = nn.Conv2d(planned.in_channels, planned.out_channels, KERNEL, padding=padding)
+            self.add_module(planned.name, convolution)
+            explicit = planned.fixed_padding if self.fixed_padding and planned.fixed_padding != NO_PADDING else None
+            self._convolutions.append((None if explicit is None else explicit.for_f_pad(), convolution))
+        for linear in LINEARS:
+            self.add_module(linear.name, nn.Linear(linear.in_features, linear.out_features))
+        # a plain tuple, not module attributes: those would register each layer twice
+        self._linears = tuple(self.layer(linear) for linear in (GLOBAL_HEAD, GLOBAL_OUT, LOCAL_IN, LOCAL_OUT))
         if generator is not None:
             _init_like_pytorch(self, generator)
 
+    def layer(self, planned: Convolution | Linear) -> nn.Conv2d | nn.Linear:
+        """The module of a layer of the plan."""
+        module = self.get_submodule(planned.name)
+        assert isinstance(module, nn.Conv2d | nn.Linear)
+        return module
+
     def forward(self, boards: torch.Tensor, local: torch.Tensor) -> torch.Tensor:
         """Logits (batch, 4) from one-hot boards (batch, 5, H, W) and neighbours (batch, 4)."""
-        x = F.relu(self.conv1(boards))
-        x = F.relu(self.conv2(x))
-        if self.fixed_padding:
-            x = F.relu(self.conv3(F.pad(x, (0, 0, 0, 1))))  # one row at the bottom
-            x = F.relu(self.conv4(F.pad(x, (0, 1, 1, 1))))  # one column right, a row top and bottom
-        else:
-            x = F.relu(self.conv3(x))
-            x = F.adaptive_max_pool2d(F.relu(self.conv4(x)), (2, 2))
-        global_logits = self.out(F.relu(self.hidden(x.flatten(1))))
-        local_logits = self.local_out(self.local_in(local))  # no activation between, as published
+        x = boards
+        for explicit_padding, convolution in self._convolutions:
+            if explicit_padding is not None:
+                x = F.pad(x, explicit_padding)
+            x = F.relu(convolution(x))
+        if not self.fixed_padding:
+            x = F.adaptive_max_pool2d(x, POOLED_CELLS)
+        global_head, global_out, local_in, local_out = self._linears
+        global_logits = global_out(F.relu(global_head(x.flatten(1))))
+        local_logits = local_out(local_in(local))  # no activation between, as published
         return (global_logits + local_logits) / 2
 
 
@@ -138,6 +160,19 @@ def preference_logit_gradient(logits: torch.Tensor, batch: PreferenceBatch) -> t
     return probabilities * (grad - (grad * probabilities).sum(1, keepdim=True))
 
 
+@dataclass(frozen=True)
+class PreferenceObjective:
+    """Eq. 1 on one batch, as the numerics' ``Objective``: the loss and its logit gradient."""
+
+    batch: PreferenceBatch
+
+    def loss(self, logits: torch.Tensor) -> torch.Tensor:
+        return preference_loss(logits, self.batch)
+
+    def logit_gradient(self, logits: torch.Tensor) -> torch.Tensor:
+        return preference_logit_gradient(logits, self.batch)
+
+
 def epochs_for(config: AgentConfig, new_entries: int, stale_calls: int) -> tuple[int, int, bool]:
     """The epoch rule of spec 11.4: (epochs, stale calls after this one, boost the learning rate).
 
@@ -151,95 +186,12 @@ def epochs_for(config: AgentConfig, new_entries: int, stale_calls: int) -> tuple
     return config.default_epochs, stale_calls, False
 
 
-@dataclass(frozen=True)
-class Speedups:
-    """How the learner computes, never what: switches kept so benchmarks/simulate.py can measure
-    each one against the straightforward version.
-
-    distinct_states: one forward pass per distinct state of X (up to six entries share a state)
-        instead of one per entry.
-    matmul_convolutions: the 7x9 network's convolutions as selections and matrix products
-        (``app.core.convolution``); the same function, different floating-point summation order.
-    fused_adam: Adam's update in one fused kernel rather than torch's multi-tensor loop.
-    direct_adam: call that fused kernel directly, without ``torch.optim.Optimizer``'s per-step
-        Python overhead (hooks, grouping, profiling); bit-identical to ``fused_adam``.
-    hand_gradients: with matmul_convolutions, the gradients written out by hand instead of
-        recorded and replayed by autograd (``HandDifferentiatedNetwork``).
-
-    ``EXACT`` reproduces the numerics of the first release (and of sessions stored by it)
-    bit for bit; ``FAST`` differs from it only by floating-point noise.
-    """
-
-    distinct_states: bool = True
-    matmul_convolutions: bool = True
-    fused_adam: bool = True
-    direct_adam: bool = True
-    hand_gradients: bool = True
-
-    def __post_init__(self) -> None:
-        if self.direct_adam and not self.fused_adam:
-            raise ValueError("direct_adam calls the fused kernel, so it needs fused_adam")
-        if self.hand_gradients and not self.matmul_convolutions:
-            raise ValueError("hand_gradients differentiates the matmul network, so it needs matmul_convolutions")
-
-
-FAST = Speedups()
-EXACT = Speedups(matmul_convolutions=False, hand_gradients=False)
-# The numerics a session or run can be stored with, by name. Stored sessions replay with their
-# numerics' name, so a name must keep computing what it computed: a change to how FAST computes
-# (even a different summation order) needs a new name, with the old one kept.
-# tests/core/test_convolution.py pins both against results/table1.
-NUMERICS: dict[str, Speedups] = {"fast": FAST, "exact": EXACT}
-STRAIGHTFORWARD = Speedups(
-    distinct_states=False, matmul_convolutions=False, fused_adam=False, direct_adam=False, hand_gradients=False
-)
-
-
-class DirectAdam:
-    """``torch.optim.Adam(fused=True)``'s update (defaults: betas 0.9/0.999, eps 1e-8, no weight
-    decay), calling the same kernel the same way, minus the optimizer's per-step bookkeeping.
-    """
-
-    BETAS = (0.9, 0.999)
-    EPS = 1e-8
-
-    def __init__(self, parameters: Sequence[torch.Tensor], lr: float) -> None:
-        self.parameters = list(parameters)
-        self.lr = lr
-        self.exp_avgs = [torch.zeros_like(p) for p in self.parameters]
-        self.exp_avg_sqs = [torch.zeros_like(p) for p in self.parameters]
-        # Every parameter has taken the same number of steps: one shared counter, one increment.
-        self.step_count = torch.zeros((), dtype=torch.float32)
-
-    def zero_grad(self) -> None:
-        for parameter in self.parameters:
-            parameter.grad = None
-
-    @torch.no_grad()
-    def step(self) -> None:
-        grads = cast(list[torch.Tensor], [p.grad for p in self.parameters])  # every parameter is used
-        self.step_count += 1
-        torch._fused_adam_(
-            self.parameters,
-            grads,
-            self.exp_avgs,
-            self.exp_avg_sqs,
-            [],
-            [self.step_count] * len(self.parameters),
-            amsgrad=False,
-            lr=self.lr,
-            beta1=self.BETAS[0],
-            beta2=self.BETAS[1],
-            weight_decay=0.0,
-            eps=self.EPS,
-            maximize=False,
-            grad_scale=None,
-            found_inf=None,
-        )
-
-
 class PolicyLearner:
-    """The network, its Adam optimiser and the training schedule of one trial or session."""
+    """The network, its Adam optimiser and the training schedule of one trial or session.
+
+    How it computes is its numerics' ``Computation`` (``app.core.numerics``); what it computes
+    is eq. 1's loss on X with the epoch rule of spec 11.4.
+    """
 
     def __init__(
         self, grid: GridMap, config: AgentConfig, generator: torch.Generator, speedups: Speedups = FAST
@@ -248,17 +200,7 @@ class PolicyLearner:
         self.speedups = speedups
         self.encoder = StateEncoder(grid)
         self.network = PolicyNetwork(grid.shape, generator)
-        self.optimizer: DirectAdam | torch.optim.Adam
-        if speedups.direct_adam:
-            self.optimizer = DirectAdam(list(self.network.parameters()), config.learning_rate)
-        else:
-            self.optimizer = torch.optim.Adam(
-                self.network.parameters(), lr=config.learning_rate, fused=speedups.fused_adam
-            )
-        self._matmul: MatmulNetwork | None = None
-        if speedups.matmul_convolutions and self.network.fixed_padding:
-            network_class = HandDifferentiatedNetwork if speedups.hand_gradients else MatmulNetwork
-            self._matmul = network_class(self.network)
+        self.computation = speedups.computation(self.network, config.learning_rate)
         self._inputs: dict[object, tuple[torch.Tensor, torch.Tensor]] = {}  # per position / position set
         self._prepared: tuple[PreferenceBatch, PreferenceBatch, torch.Tensor] | None = None
         self.stale_calls = 0
@@ -266,25 +208,20 @@ class PolicyLearner:
         self.training_calls = 0
         self.epochs_run = 0
 
-    def _forward(self, first: torch.Tensor, local: torch.Tensor) -> torch.Tensor:
-        """Logits from ``_network_input``'s first tensor and the neighbours."""
-        if self._matmul is not None:
-            return self._matmul(first, local)
-        return self.network(first, local)
-
-    def _network_input(self, boards: torch.Tensor) -> torch.Tensor:
-        return self._matmul.first_layer_input(boards) if self._matmul is not None else boards
+    @property
+    def optimizer(self) -> Optimiser:
+        return self.computation.optimizer
 
     def _inputs_at(self, key: object, positions: Sequence[Position]) -> tuple[torch.Tensor, torch.Tensor]:
         cached = self._inputs.get(key)
         if cached is None:
             boards, local = self.encoder.batch(positions)
-            cached = self._inputs[key] = (self._network_input(boards), local)
+            cached = self._inputs[key] = (self.computation.network_input(boards), local)
         return cached
 
     @torch.no_grad()
     def logits(self, position: Position) -> torch.Tensor:
-        return self._forward(*self._inputs_at(position, [position]))[0]
+        return self.computation.forward(*self._inputs_at(position, [position]))[0]
 
     def probabilities(self, position: Position) -> torch.Tensor:
         return torch.softmax(self.logits(position), dim=0)
@@ -292,7 +229,7 @@ class PolicyLearner:
     @torch.no_grad()
     def greedy_actions(self, positions: Sequence[Position]) -> dict[Position, int]:
         """Arg-max action at each position, in one batch."""
-        best = self._forward(*self._inputs_at(tuple(positions), positions)).argmax(dim=1).tolist()
+        best = self.computation.forward(*self._inputs_at(tuple(positions), positions)).argmax(dim=1).tolist()
         return dict(zip(positions, best, strict=True))
 
     def _training_batch(self, batch: PreferenceBatch) -> tuple[PreferenceBatch, torch.Tensor]:
@@ -310,7 +247,7 @@ class PolicyLearner:
                     second=batch.second,
                     mu=batch.mu,
                 )
-            self._prepared = (batch, trained, self._network_input(trained.boards))
+            self._prepared = (batch, trained, self.computation.network_input(trained.boards))
         return self._prepared[1], self._prepared[2]
 
     def train(self, batch: PreferenceBatch | None, size: int) -> int:
@@ -319,28 +256,13 @@ class PolicyLearner:
         self.trained_size = size
         self.training_calls += 1
         if boost:
-            self._boost_learning_rate()
+            self.computation.set_learning_rate(self.config.learning_rate * self.config.lr_boost)
         if batch is None:
             return 0
-        trained, first = self._training_batch(batch)
+        trained, inputs = self._training_batch(batch)
+        objective = PreferenceObjective(trained)
         for _ in range(epochs):
-            self._set_gradients(first, trained)
-            self.optimizer.step()
+            self.computation.set_gradients(inputs, trained.local, objective)
+            self.computation.step()
         self.epochs_run += epochs
         return epochs
-
-    def _set_gradients(self, first: torch.Tensor, batch: PreferenceBatch) -> None:
-        """The gradients of eq. 1's loss for one epoch."""
-        if isinstance(self._matmul, HandDifferentiatedNetwork):
-            self._matmul.gradients(first, batch.local, lambda logits: preference_logit_gradient(logits, batch))
-            return
-        self.optimizer.zero_grad()
-        preference_loss(self._forward(first, batch.local), batch).backward()
-
-    def _boost_learning_rate(self) -> None:
-        boosted = self.config.learning_rate * self.config.lr_boost
-        if isinstance(self.optimizer, DirectAdam):
-            self.optimizer.lr = boosted
-        else:
-            for group in self.optimizer.param_groups:
-                group["lr"] = boosted

@@ -92,7 +92,7 @@ class ParticipantSession(Base):
     map_art: Mapped[str] = mapped_column(Text)
     seed: Mapped[int] = mapped_column(BigInteger)
     answer_check: Mapped[str] = mapped_column(String(16))
-    # how the agent computes (app.core.policy.NUMERICS); replay must use the session's own
+    # how the agent computes (app.core.numerics.NUMERICS); replay must use the session's own
     numerics: Mapped[str] = mapped_column(String(16), default="fast", server_default="fast")
     status: Mapped[str] = mapped_column(String(16), default="created")
     completion_code: Mapped[str] = mapped_column(String(32))

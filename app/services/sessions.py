@@ -37,7 +37,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.core.agent import Agent, AgentEvent, EpisodeEnded, GreedyChecked, StepTaken
 from app.core.algorithms import AgentConfig, Algorithm, Setting
 from app.core.gridworld import DEFAULT_MAP, GridMap
-from app.core.policy import NUMERICS
+from app.core.numerics import NUMERICS
 from app.core.queries import Answer, EpisodeGate, Query
 from app.core.randomness import TrialRandomness
 from app.core.trial import simulated_human_for

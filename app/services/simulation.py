@@ -17,7 +17,7 @@ import torch
 
 from app.core.algorithms import AgentConfig
 from app.core.gridworld import DEFAULT_MAP, GridMap
-from app.core.policy import NUMERICS
+from app.core.numerics import NUMERICS
 from app.core.qlearning import QLearningConfig, run_q_learning_trial
 from app.core.trial import TrialResult, run_trial
 
@@ -34,7 +34,7 @@ class SimulationPlan:
     seed: int
     grid: GridMap = DEFAULT_MAP
     q_learning: QLearningConfig = field(default_factory=QLearningConfig)
-    numerics: str = "fast"  # app.core.policy.NUMERICS: "exact" reproduces the first release bit for bit
+    numerics: str = "fast"  # app.core.numerics.NUMERICS: "exact" reproduces the first release bit for bit
 
     def __post_init__(self) -> None:
         if self.trials < 1:

@@ -34,7 +34,7 @@ from typing import Any
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, Algorithm, Setting
-from app.core.policy import NUMERICS
+from app.core.numerics import NUMERICS
 from app.core.trial import TrialResult
 from app.db import simulations as db_runs
 from app.db.models import SimulationRun, SimulationTrial, utc_now

@@ -14,15 +14,11 @@ import torch
 from app.core.algorithms import AgentConfig
 from app.core.convolution import HandDifferentiatedNetwork, MatmulNetwork, selection_matrix
 from app.core.gridworld import DEFAULT_MAP
+from app.core.numerics import FAST, NUMERICS, DirectAdam, Speedups
 from app.core.policy import (
-    FAST,
-    NUMERICS,
-    STRAIGHTFORWARD,
-    DirectAdam,
     PolicyLearner,
     PolicyNetwork,
     PreferenceBatch,
-    Speedups,
     StateEncoder,
     preference_logit_gradient,
     preference_loss,
@@ -30,6 +26,11 @@ from app.core.policy import (
 from app.core.trial import run_trial
 
 TABLE1 = Path(__file__).resolve().parents[2] / "results" / "table1"
+# The textbook version every speed-up is measured against (the benchmark's first rung): one
+# forward pass per entry, autograd, torch's own Adam loop.
+STRAIGHTFORWARD = Speedups(
+    distinct_states=False, matmul_convolutions=False, fused_adam=False, direct_adam=False, hand_gradients=False
+)
 
 
 def float64_network(seed: int = 3) -> PolicyNetwork:

@@ -1,0 +1,194 @@
+"""How the learner computes, never what: the named numerics and the one interface they share.
+
+A numerics is a recipe (``Speedups``) that builds, for one learner's network and learning rate,
+a ``Computation``: the only thing the learner calls to compute. It has three jobs: the forward
+pass (``network_input`` once per batch of states, then ``forward``), the gradients of a loss
+(``set_gradients``) and the optimiser's step (``step``, ``set_learning_rate``). The recipes
+differ in how they do these jobs, never in the function they compute; results differ by
+floating-point summation order at most.
+
+Stored sessions and runs name their numerics (``NUMERICS``): ``"exact"`` reproduces the first
+release bit for bit, ``"fast"`` this release's Table 1 run. A name must keep computing what it
+computed; a change to how one computes (even another summation order) gets a new name, with the
+old one kept. tests/core/test_convolution.py pins both against results/table1. The
+step-by-step recipes between the straightforward version and ``FAST`` are the benchmark's
+(benchmarks/simulate.py), not the core's.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol, cast
+
+import torch
+
+from app.core import torch_kernels
+from app.core.convolution import HandDifferentiatedNetwork, MatmulNetwork
+
+if TYPE_CHECKING:
+    from app.core.policy import PolicyNetwork
+
+
+class Objective(Protocol):
+    """A loss over the network's logits, with its gradient with respect to them."""
+
+    def loss(self, logits: torch.Tensor) -> torch.Tensor: ...
+
+    def logit_gradient(self, logits: torch.Tensor) -> torch.Tensor: ...
+
+
+class DirectAdam:
+    """``torch.optim.Adam(fused=True)``'s update (defaults: betas 0.9/0.999, eps 1e-8, no weight
+    decay), calling the same kernel the same way, minus the optimizer's per-step bookkeeping.
+
+    The kernel is private to torch (``app.core.torch_kernels``); where it is missing,
+    ``Speedups.computation`` builds ``torch.optim.Adam(fused=True)`` instead, with the same bits.
+    """
+
+    BETAS = (0.9, 0.999)
+    EPS = 1e-8
+
+    def __init__(self, parameters: Sequence[torch.Tensor], lr: float) -> None:
+        self.parameters = list(parameters)
+        self.lr = lr
+        self.exp_avgs = [torch.zeros_like(p) for p in self.parameters]
+        self.exp_avg_sqs = [torch.zeros_like(p) for p in self.parameters]
+        # Every parameter has taken the same number of steps: one shared counter, one increment.
+        self.step_count = torch.zeros((), dtype=torch.float32)
+
+    def zero_grad(self) -> None:
+        for parameter in self.parameters:
+            parameter.grad = None
+
+    @torch.no_grad()
+    def step(self) -> None:
+        grads = cast(list[torch.Tensor], [p.grad for p in self.parameters])  # every parameter is used
+        self.step_count += 1
+        torch_kernels.fused_adam_step(
+            self.parameters,
+            grads,
+            self.exp_avgs,
+            self.exp_avg_sqs,
+            [self.step_count] * len(self.parameters),
+            lr=self.lr,
+            betas=self.BETAS,
+            eps=self.EPS,
+        )
+
+
+Optimiser = DirectAdam | torch.optim.Adam
+
+
+class Computation:
+    """One learner's way to compute: the module's own forward pass, autograd, a torch optimiser.
+
+    Subclasses replace the forward pass (``MatmulComputation``) or the gradients as well
+    (``HandGradientComputation``); the learner sees only these five methods.
+    """
+
+    def __init__(self, network: PolicyNetwork, optimizer: Optimiser) -> None:
+        self.network = network
+        self.optimizer = optimizer
+
+    def network_input(self, boards: torch.Tensor) -> torch.Tensor:
+        """What ``forward`` takes for these one-hot boards; computed once per batch of states."""
+        return boards
+
+    def forward(self, inputs: torch.Tensor, local: torch.Tensor) -> torch.Tensor:
+        """Logits from ``network_input(boards)`` and the neighbours."""
+        return self.network(inputs, local)
+
+    def set_gradients(self, inputs: torch.Tensor, local: torch.Tensor, objective: Objective) -> None:
+        """Set every parameter's ``.grad`` to the objective's gradient at these inputs."""
+        self.optimizer.zero_grad()
+        objective.loss(self.forward(inputs, local)).backward()
+
+    def step(self) -> None:
+        """One optimiser update from the gradients set."""
+        self.optimizer.step()
+
+    def set_learning_rate(self, lr: float) -> None:
+        if isinstance(self.optimizer, DirectAdam):
+            self.optimizer.lr = lr
+        else:
+            for group in self.optimizer.param_groups:
+                group["lr"] = lr
+
+
+class MatmulComputation(Computation):
+    """The forward pass as selections and matrix products (``MatmulNetwork``), under autograd."""
+
+    def __init__(self, network: PolicyNetwork, optimizer: Optimiser, matmul: MatmulNetwork | None = None) -> None:
+        super().__init__(network, optimizer)
+        self.matmul = matmul if matmul is not None else MatmulNetwork(network)
+
+    def network_input(self, boards: torch.Tensor) -> torch.Tensor:
+        return self.matmul.first_layer_input(boards)
+
+    def forward(self, inputs: torch.Tensor, local: torch.Tensor) -> torch.Tensor:
+        return self.matmul(inputs, local)
+
+
+class HandGradientComputation(MatmulComputation):
+    """``MatmulComputation`` with the gradients written out by hand (``HandDifferentiatedNetwork``)."""
+
+    def __init__(self, network: PolicyNetwork, optimizer: Optimiser) -> None:
+        self.hand = HandDifferentiatedNetwork(network)
+        super().__init__(network, optimizer, self.hand)
+
+    def set_gradients(self, inputs: torch.Tensor, local: torch.Tensor, objective: Objective) -> None:
+        self.hand.gradients(inputs, local, objective.logit_gradient)  # writes .grad: nothing to zero
+
+
+@dataclass(frozen=True)
+class Speedups:
+    """A numerics, as the switches it is made of.
+
+    distinct_states: one forward pass per distinct state of X (up to six entries share a state)
+        instead of one per entry.
+    matmul_convolutions: the 7x9 network's convolutions as selections and matrix products
+        (``app.core.convolution``); the same function, different floating-point summation order.
+    fused_adam: Adam's update in one fused kernel rather than torch's multi-tensor loop.
+    direct_adam: call that fused kernel directly, without ``torch.optim.Optimizer``'s per-step
+        Python overhead (hooks, grouping, profiling); bit-identical to ``fused_adam``.
+    hand_gradients: with matmul_convolutions, the gradients written out by hand instead of
+        recorded and replayed by autograd (``HandDifferentiatedNetwork``).
+    """
+
+    distinct_states: bool = True
+    matmul_convolutions: bool = True
+    fused_adam: bool = True
+    direct_adam: bool = True
+    hand_gradients: bool = True
+
+    def __post_init__(self) -> None:
+        if self.direct_adam and not self.fused_adam:
+            raise ValueError("direct_adam calls the fused kernel, so it needs fused_adam")
+        if self.hand_gradients and not self.matmul_convolutions:
+            raise ValueError("hand_gradients differentiates the matmul network, so it needs matmul_convolutions")
+
+    def computation(self, network: PolicyNetwork, learning_rate: float) -> Computation:
+        """This numerics' ``Computation`` for ``network``, with a fresh Adam at ``learning_rate``.
+
+        Only the 7x9 network (fixed paddings) has a matmul layout; others keep the module's own
+        forward pass and autograd.
+        """
+        optimizer = self._adam(network.parameters(), learning_rate)
+        if not (self.matmul_convolutions and network.fixed_padding):
+            return Computation(network, optimizer)
+        if self.hand_gradients:
+            return HandGradientComputation(network, optimizer)
+        return MatmulComputation(network, optimizer)
+
+    def _adam(self, parameters: Iterable[torch.nn.Parameter], learning_rate: float) -> Optimiser:
+        if self.direct_adam and torch_kernels.has_fused_adam():
+            return DirectAdam(list(parameters), learning_rate)
+        # the public API; with direct_adam but no private kernel, the same update, only slower
+        return torch.optim.Adam(parameters, lr=learning_rate, fused=self.fused_adam)
+
+
+FAST = Speedups()
+EXACT = Speedups(matmul_convolutions=False, hand_gradients=False)
+# The numerics a session or run can be stored with, by name (see the module's docstring).
+NUMERICS: dict[str, Speedups] = {"fast": FAST, "exact": EXACT}
