@@ -10,8 +10,8 @@ from app.core.agent import Agent
 from app.core.algorithms import AgentConfig
 from app.core.gridworld import DEFAULT_MAP, GridMap
 from app.core.metrics import Counters
-from app.core.oracle import SimulatedHuman
 from app.core.numerics import FAST, Speedups
+from app.core.oracle import SimulatedHuman
 from app.core.randomness import TrialRandomness
 
 

@@ -2,8 +2,8 @@ import pytest
 import torch
 from sqlalchemy import func, select
 
-from app.core.oracle import SimulatedHuman
 from app.core.numerics import NUMERICS
+from app.core.oracle import SimulatedHuman
 from app.db.engine import make_engine, make_session_factory
 from app.db.models import ParticipantSession, SessionAnswer, SessionEvent
 from app.services.bot import play
