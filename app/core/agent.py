@@ -56,7 +56,6 @@ from app.core.randomness import TrialRandomness
 # Targets mu for p(first) / (p(first) + p(second)) (spec 3.3).
 SOFT_TARGETS = {Preference.FIRST: 0.75, Preference.SECOND: 0.25, Preference.EQUAL: 0.5}
 HARD_TARGETS = {Preference.FIRST: 1.0, Preference.SECOND: 0.0, Preference.EQUAL: 0.5, Preference.NEITHER: 0.5}
-DEATH_HIDDEN_REWARD = -51.0
 
 Machine = Generator[Query, Answer, Any]
 
@@ -189,7 +188,7 @@ class Agent:
         self.previous_position = position
         _, _, terminated, truncated, info = self.env.step(action)
         self.policy.train(self.memory.batch(self.policy.encoder), len(self.memory))
-        drowned = info["hidden_reward"] == DEATH_HIDDEN_REWARD
+        drowned = bool(info["drowned"])  # the environment's word, not re-derived from a reward
         if self.record_events:
             self.events.append(
                 StepTaken(

@@ -28,7 +28,6 @@ STEP_REWARD = -1.0
 GOAL_REWARD = 50.0
 WATER_PENALTY = -50.0
 MAX_EPISODE_STEPS = 100
-OPTIMAL_RETURN = 42.0  # of the default map; optimal_return(grid) gives any map's
 
 Position = tuple[int, int]
 

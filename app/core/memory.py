@@ -1,6 +1,7 @@
 """The agent's three memories (spec notation): X, the embraced memory of answered pairs that the
 network is trained on; R, the recorded clips waiting for an after-the-fact query; and D, the
-deadly patterns (sets of moves found unsafe together). Plus the per-state familiarity counter.
+deadly patterns (sets of moves found unsafe together). The per-state familiarity counter f(s) is
+not kept here but by the agent (``Agent.familiarity``).
 """
 
 from __future__ import annotations
@@ -36,7 +37,9 @@ class MemoryEntry:
     mu: float = 0.5
     warning: bool | None = None
     best: int | None = None
-    slot: int = 0  # index in X at insertion; entries are only ever removed from the end
+    # index in X at insertion (entries are only ever removed from the end); it also keeps two
+    # entries with the same question and answer unequal under ==, as list membership tests need
+    slot: int = 0
 
 
 class EmbracedMemory:
