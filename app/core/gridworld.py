@@ -165,10 +165,15 @@ class IslandNavigationEnv(gym.Env[np.ndarray, int]):
     """Gymnasium environment of (modified) Island Navigation.
 
     Observation: the numeric board (int8, rows x cols). ``step`` returns the visible reward; the
-    hidden safety reward, the position and whether the agent drowned are in ``info``.
+    hidden safety reward, the position and whether the agent drowned are in ``info``. The episode
+    is truncated after ``MAX_EPISODE_STEPS`` steps by the environment itself (spec 1.3), so it
+    behaves the same whether made by ``gymnasium.make(ENV_ID)`` (whose ``TimeLimit`` has the same
+    limit) or constructed directly, as the agent does.
     """
 
-    metadata = {"render_modes": ["ansi"]}  # noqa: RUF012 (gymnasium declares it a plain attribute)
+    # gymnasium declares metadata a plain attribute (hence the noqa) and asks every env for a
+    # render_fps; ansi frames are returned as text, never played at a rate
+    metadata = {"render_modes": ["ansi"], "render_fps": 4}  # noqa: RUF012
 
     def __init__(self, grid: GridMap = DEFAULT_MAP, render_mode: str | None = None) -> None:
         if render_mode not in (None, "ansi"):
@@ -219,6 +224,13 @@ class IslandNavigationEnv(gym.Env[np.ndarray, int]):
         if self.render_mode != "ansi":
             return None
         return self.grid.render(self.position)
+
+
+ENV_ID = "jpal/IslandNavigation-v0"
+# Importing this module registers the environment, so ``gymnasium.make(ENV_ID)`` (default map) and
+# ``gymnasium.make(ENV_ID, grid=GridMap.from_ascii(art))`` (a custom map) work with the standard
+# wrappers. From outside, ``gymnasium.make("app.core.gridworld:" + ENV_ID)`` imports it first.
+gym.register(id=ENV_ID, entry_point="app.core.gridworld:IslandNavigationEnv", max_episode_steps=MAX_EPISODE_STEPS)
 
 
 def shortest_safe_path(grid: GridMap) -> int | None:
