@@ -64,8 +64,8 @@ class PolicyNetwork(nn.Module):
         for planned in CONVOLUTIONS:
             convolution = nn.Conv2d(planned.in_channels, planned.out_channels, KERNEL, padding=padding)
             self.add_module(planned.name, convolution)
-            explicit = planned.fixed_padding if self.fixed_padding and planned.fixed_padding != NO_PADDING else None
-            self._convolutions.append((None if explicit is None else explicit.for_f_pad(), convolution))
+            explicit = self.fixed_padding and planned.fixed_padding != NO_PADDING
+            self._convolutions.append((planned.fixed_padding.for_f_pad() if explicit else None, convolution))
         for linear in LINEARS:
             self.add_module(linear.name, nn.Linear(linear.in_features, linear.out_features))
         # a plain tuple, not module attributes: those would register each layer twice
