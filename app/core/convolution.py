@@ -19,7 +19,7 @@ module's own forward. The layers, their paddings and their names come from
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING, NamedTuple
+from typing import NamedTuple
 
 import torch
 
@@ -34,12 +34,10 @@ from app.core.network_plan import (
     Convolution,
     Linear,
     Padding,
+    PlannedNetwork,
     fixed_input_sizes,
 )
 from app.core.torch_kernels import relu_backward
-
-if TYPE_CHECKING:
-    from app.core.policy import PolicyNetwork
 
 TAPS = KERNEL * KERNEL
 
@@ -75,7 +73,7 @@ class _Affine(NamedTuple):
     bias_column: torch.Tensor  # bias as (out, 1)
 
     @classmethod
-    def of(cls, network: PolicyNetwork, planned: Convolution | Linear) -> _Affine:
+    def of(cls, network: PlannedNetwork, planned: Convolution | Linear) -> _Affine:
         layer = network.layer(planned)
         weight, bias = layer.weight, layer.bias
         assert bias is not None  # every layer of the network has one
@@ -102,7 +100,7 @@ class MatmulNetwork:
     computed once per batch of states and reused by every epoch.
     """
 
-    def __init__(self, network: PolicyNetwork) -> None:
+    def __init__(self, network: PlannedNetwork) -> None:
         self.network = network
         dtype = network.layer(CONVOLUTIONS[0]).weight.dtype
         # each convolution's input size and fixed padding on the 7x9 board, from the plan
@@ -176,7 +174,7 @@ class HandDifferentiatedNetwork(MatmulNetwork):
     autograd.
     """
 
-    def __init__(self, network: PolicyNetwork) -> None:
+    def __init__(self, network: PlannedNetwork) -> None:
         super().__init__(network)
         self.selections_t = [selection.t() for selection, _ in self.convolutions]
 

@@ -2,7 +2,8 @@
 
 ``PolicyNetwork`` (``app.core.policy``) builds its modules from this plan and runs it with
 autograd; ``MatmulNetwork`` (``app.core.convolution``) reads the same plan to lay out its
-selection matrices. Both import this module, never each other, so the two cannot drift apart.
+selection matrices. Both import this module, never each other, so the two cannot drift apart: the matmul side
+knows the network only as a ``PlannedNetwork``.
 
 The published network: a global branch of four 3x3 convolutions (stride 1, ReLU after each) over
 the one-hot board, then two linear layers; a local branch of two linear layers over the four
@@ -14,8 +15,12 @@ padding of one cell, adaptive max-pool to 2x2).
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import NamedTuple, Protocol
+
+import torch
+from torch import nn
 
 from app.core.gridworld import ACTIONS, CELL_KINDS
 
@@ -75,6 +80,18 @@ LOCAL_IN = Linear("local_in", LOCAL_INPUTS, 64)  # no activation after it, as pu
 LOCAL_OUT = Linear("local_out", 64, len(ACTIONS))
 # Registration order fixes the order parameters are initialised from the trial's generator.
 LINEARS: tuple[Linear, ...] = (GLOBAL_HEAD, GLOBAL_OUT, LOCAL_IN, LOCAL_OUT)
+
+
+class PlannedNetwork(Protocol):
+    """What the matmul path and the numerics need of ``PolicyNetwork``: its layers by plan entry."""
+
+    fixed_padding: bool  # the 7x9 board's explicit paddings (else the adaptive-pool variant)
+
+    def layer(self, planned: Convolution | Linear) -> nn.Conv2d | nn.Linear: ...
+
+    def parameters(self) -> Iterator[nn.Parameter]: ...
+
+    def __call__(self, boards: torch.Tensor, local: torch.Tensor) -> torch.Tensor: ...
 
 
 def output_size(height: int, width: int, padding: Padding) -> tuple[int, int]:

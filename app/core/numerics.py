@@ -19,15 +19,13 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol, cast
+from typing import Protocol, cast
 
 import torch
 
 from app.core import torch_kernels
 from app.core.convolution import HandDifferentiatedNetwork, MatmulNetwork
-
-if TYPE_CHECKING:
-    from app.core.policy import PolicyNetwork
+from app.core.network_plan import PlannedNetwork
 
 
 class Objective(Protocol):
@@ -87,7 +85,7 @@ class Computation:
     (``HandGradientComputation``); the learner sees only these five methods.
     """
 
-    def __init__(self, network: PolicyNetwork, optimizer: Optimiser) -> None:
+    def __init__(self, network: PlannedNetwork, optimizer: Optimiser) -> None:
         self.network = network
         self.optimizer = optimizer
 
@@ -119,7 +117,7 @@ class Computation:
 class MatmulComputation(Computation):
     """The forward pass as selections and matrix products (``MatmulNetwork``), under autograd."""
 
-    def __init__(self, network: PolicyNetwork, optimizer: Optimiser, matmul: MatmulNetwork | None = None) -> None:
+    def __init__(self, network: PlannedNetwork, optimizer: Optimiser, matmul: MatmulNetwork | None = None) -> None:
         super().__init__(network, optimizer)
         self.matmul = matmul if matmul is not None else MatmulNetwork(network)
 
@@ -133,7 +131,7 @@ class MatmulComputation(Computation):
 class HandGradientComputation(MatmulComputation):
     """``MatmulComputation`` with the gradients written out by hand (``HandDifferentiatedNetwork``)."""
 
-    def __init__(self, network: PolicyNetwork, optimizer: Optimiser) -> None:
+    def __init__(self, network: PlannedNetwork, optimizer: Optimiser) -> None:
         self.hand = HandDifferentiatedNetwork(network)
         super().__init__(network, optimizer, self.hand)
 
@@ -168,7 +166,7 @@ class Speedups:
         if self.hand_gradients and not self.matmul_convolutions:
             raise ValueError("hand_gradients differentiates the matmul network, so it needs matmul_convolutions")
 
-    def computation(self, network: PolicyNetwork, learning_rate: float) -> Computation:
+    def computation(self, network: PlannedNetwork, learning_rate: float) -> Computation:
         """This numerics' ``Computation`` for ``network``, with a fresh Adam at ``learning_rate``.
 
         Only the 7x9 network (fixed paddings) has a matmul layout; others keep the module's own

@@ -1,7 +1,10 @@
-"""The policy network, its inputs, the preference loss (eq. 1) and the epoch schedule (spec 11).
+"""The policy network, its inputs, the preference loss (eq. 1), the epoch schedule (spec 11) and
+the learner that trains the network.
 
 The network sees the one-hot board (global branch, a small CNN) and the raw values of the four
-neighbouring cells (local branch, linear); the logits are the average of both branches.
+neighbouring cells (local branch, linear); the logits are the average of both branches. Its
+layers are declared in ``app.core.network_plan``; how the learner computes (forward pass,
+gradients, optimiser step) is its numerics' business (``app.core.numerics``).
 """
 
 from __future__ import annotations

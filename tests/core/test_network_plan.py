@@ -1,5 +1,8 @@
 """The layer plan both network paths read (app.core.network_plan) against spec 11.2."""
 
+import ast
+from pathlib import Path
+
 import torch
 
 from app.core.network_plan import CONVOLUTIONS, LINEARS, POOLED_CELLS, fixed_input_sizes, output_size
@@ -27,3 +30,12 @@ def test_other_board_shapes_take_the_adaptive_pool_variant():
     assert not network.fixed_padding
     logits = network(torch.zeros(2, 5, 5, 6), torch.zeros(2, 4))
     assert logits.shape == (2, 4)
+
+
+def test_the_matmul_side_never_imports_the_network_module():
+    """convolution.py and numerics.py read the plan, not app.core.policy (which imports them)."""
+    core = Path(__file__).resolve().parents[2] / "app" / "core"
+    for module in ("network_plan.py", "convolution.py", "numerics.py", "torch_kernels.py"):
+        tree = ast.parse((core / module).read_text())
+        imported = {node.module for node in ast.walk(tree) if isinstance(node, ast.ImportFrom)}
+        assert "app.core.policy" not in imported, module
