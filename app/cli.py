@@ -25,9 +25,9 @@ from app.db import MAX_ROW_ID
 # `jpal --help` and a usage error answer at once.
 if TYPE_CHECKING:
     from app.core.trial import TrialResult
-    from app.services.analysis import Summary
     from app.services.sessions import SessionManager
     from app.services.simulation import SimulationPlan, TrialBackend
+    from app.services.summary_statistics import Summary
     from app.services.sweep import SweepConfig
 
 _T = TypeVar("_T")
@@ -248,7 +248,7 @@ def simulation_report(
     seconds: float,
 ) -> dict[str, object]:
     """The JSON report: statistics over trials that found the optimal policy; the rest apart."""
-    from app.services.analysis import summarize_counters
+    from app.services.summary_statistics import summarize_counters
 
     optimal = [r for r in results if r.optimal_found]
     not_optimal = [r for r in results if not r.optimal_found]

@@ -15,7 +15,7 @@ from argon2.exceptions import InvalidHashError, VerificationError
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.db import accounts as queries
+from app.db import accounts as db_accounts
 from app.db.models import Experimenter, utc_now
 
 DEMO_USERNAME = "demo"
@@ -58,9 +58,9 @@ def create_user(factory: sessionmaker[Session], username: str, password: str) ->
     password_hash = _hasher.hash(check_password(password))
     try:
         with factory() as db, db.begin():
-            if queries.experimenter_by_username(db, username) is not None:
+            if db_accounts.experimenter_by_username(db, username) is not None:
                 raise AccountError(f"an experimenter named {username!r} already exists")
-            return queries.add_experimenter(db, Experimenter(username=username, password_hash=password_hash)).id
+            return db_accounts.add_experimenter(db, Experimenter(username=username, password_hash=password_hash)).id
     except IntegrityError as error:  # created concurrently
         raise AccountError(f"an experimenter named {username!r} already exists") from error
 
@@ -70,9 +70,11 @@ def set_password(factory: sessionmaker[Session], username: str, password: str) -
     check_username(username)
     password_hash = _hasher.hash(check_password(password))
     with factory() as db, db.begin():
-        experimenter = queries.experimenter_by_username(db, username)
+        experimenter = db_accounts.experimenter_by_username(db, username)
         if experimenter is None:
-            experimenter = queries.add_experimenter(db, Experimenter(username=username, password_hash=password_hash))
+            experimenter = db_accounts.add_experimenter(
+                db, Experimenter(username=username, password_hash=password_hash)
+            )
         experimenter.password_hash = password_hash
         return experimenter.id
 
@@ -89,7 +91,7 @@ def authenticate(factory: sessionmaker[Session], username: str, password: str) -
     if len(password) > MAX_PASSWORD_LENGTH or len(username) > 100:
         return None
     with factory() as db, db.begin():
-        experimenter = queries.experimenter_by_username(db, username)
+        experimenter = db_accounts.experimenter_by_username(db, username)
         if not _verify(experimenter.password_hash if experimenter else _DUMMY_HASH, password) or experimenter is None:
             return None
         if _hasher.check_needs_rehash(experimenter.password_hash):

@@ -14,7 +14,7 @@ from typing import Any
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.db import repository
-from app.db import studies as queries
+from app.db import studies as db_studies
 from app.db.models import ParticipantSession, utc_now
 from app.services.sessions import SessionError
 from app.services.studies import URL_PARAM_NAMES, StudyNotFound
@@ -37,10 +37,10 @@ def snapshot(factory: sessionmaker[Session], study_id: int, now: datetime | None
     with factory() as db:
         if repository.study_by_id(db, study_id) is None:
             raise StudyNotFound(f"no study has id {study_id}")
-        sessions = queries.sessions_of_study(db, study_id)
-        totals = queries.event_totals(db, study_id)
-        answered = queries.questions_answered(db, study_id)
-        rows = [_row(s, totals.get(s.id, queries.EventTotals()), answered.get(s.id, 0), now) for s in sessions]
+        sessions = db_studies.sessions_of_study(db, study_id)
+        totals = db_studies.event_totals(db, study_id)
+        answered = db_studies.questions_answered(db, study_id)
+        rows = [_row(s, totals.get(s.id, db_studies.EventTotals()), answered.get(s.id, 0), now) for s in sessions]
     counts: dict[str, int] = {}
     for row in rows:
         counts[row["status"]] = counts.get(row["status"], 0) + 1
@@ -59,7 +59,7 @@ def participant_label(participant_session: ParticipantSession) -> str:
 
 
 def _row(
-    participant_session: ParticipantSession, totals: queries.EventTotals, answered: int, now: datetime
+    participant_session: ParticipantSession, totals: db_studies.EventTotals, answered: int, now: datetime
 ) -> dict[str, Any]:
     started = _aware(participant_session.started_at)
     last = _aware(participant_session.last_activity_at)

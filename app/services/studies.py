@@ -27,7 +27,7 @@ from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, Algorithm, S
 from app.core.gridworld import ACTIONS, DEFAULT_MAP, GridMap, MapError
 from app.core.oracle import reachable_positions
 from app.db import repository
-from app.db import studies as queries
+from app.db import studies as db_studies
 from app.db.models import Study
 from app.services.sessions import (
     ANSWER_CHECK_MODES,
@@ -258,9 +258,9 @@ def create_study(
     taken = StudyValidationError({"name": f"a study named {design.name!r} already exists"})
     try:
         with factory() as db, db.begin():
-            if queries.study_by_name(db, design.name) is not None:
+            if db_studies.study_by_name(db, design.name) is not None:
                 raise taken
-            study = queries.add_study(db, _study_row(design))
+            study = db_studies.add_study(db, _study_row(design))
             return study.id, _add_links(db, study, link_count, base_url)
     except IntegrityError as error:  # the same name created concurrently
         raise taken from error
@@ -285,7 +285,7 @@ def demo_links(factory: sessionmaker[Session], base_url: str) -> list[NewLink]:
     description = "A demo study: one session per algorithm, Island Navigation, conservative setting."
     with factory() as db, db.begin():
         study = repository.get_or_create_study(db, DEMO_STUDY, description=description)
-        queries.lock_study(db, study)
+        db_studies.lock_study(db, study)
         study.algorithms = algorithms
         return _add_links(db, study, len(algorithms), base_url)
 
@@ -325,7 +325,7 @@ def effective_probabilities(study: Study) -> tuple[float, float, float]:
 
 
 def _add_links(db: Session, study: Study, count: int, base_url: str) -> list[NewLink]:
-    algorithms = balanced_assignment(study.algorithms, queries.algorithm_counts(db, study.id), count)
+    algorithms = balanced_assignment(study.algorithms, db_studies.algorithm_counts(db, study.id), count)
     p_btfq, p_rec, p_atfq = effective_probabilities(study)
     art = study.map_art or "\n".join(DEFAULT_MAP.art)
     openings: dict[str, tuple[str, int | None, dict[str, object]]] = {}
@@ -386,8 +386,8 @@ class StudySummary:
 def list_studies(factory: sessionmaker[Session]) -> list[StudySummary]:
     """Every study, newest first, with its session counts."""
     with factory() as db:
-        counts = queries.status_counts(db)
-        studies = list(queries.all_studies(db))
+        counts = db_studies.status_counts(db)
+        studies = list(db_studies.all_studies(db))
         db.expunge_all()
     return [StudySummary(study, counts.get(study.id, {})) for study in studies]
 

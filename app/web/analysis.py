@@ -20,9 +20,9 @@ from fastapi.templating import Jinja2Templates
 from app.db import MAX_ROW_ID
 from app.services import plots, study_analysis
 from app.services import simulation_runs as runs_service
-from app.services.analysis import Summary
+from app.services.group_statistics import TABLE1_METRICS, compare_groups, metric_label, samples_of, summary_table
 from app.services.simulation_runs import DashboardRunner, RunError
-from app.services.stats import TABLE1_METRICS, compare_groups, metric_label, samples_of, summary_table
+from app.services.summary_statistics import Summary
 from app.web.api_errors import error_responses
 from app.web.auth import CsrfChecked, CurrentExperimenter, csrf_token, session_factory
 

@@ -1,8 +1,8 @@
 import pytest
 
 from app.core.algorithms import AgentConfig
-from app.services.analysis import summarize
 from app.services.simulation import SimulationPlan, run_simulation
+from app.services.summary_statistics import summarize
 
 
 def test_per_trial_results_do_not_depend_on_the_number_of_workers():

@@ -1,6 +1,6 @@
-"""Statistics across algorithms, as in the paper: a Table-1 summary per group (mean ± population
-s.d., 95 % CI, N), the Kruskal-Wallis test across groups and Dunn's post-hoc test with a
-Holm-Bonferroni adjustment.
+"""Statistics across groups (algorithms, runs), as in the paper: a Table-1 summary per group
+(mean ± population s.d., 95 % CI, N), the Kruskal-Wallis test across groups and Dunn's post-hoc
+test with a Holm-Bonferroni adjustment.
 
 A *group* is a name (an algorithm, or a run) and the counter dicts of its trials or sessions.
 Degenerate input (fewer than two groups with data, all values identical) gives a result marked
@@ -18,7 +18,7 @@ import numpy as np
 from scipy import stats as scipy_stats
 
 from app.core.metrics import REPORT_LABELS
-from app.services.analysis import Summary, summarize
+from app.services.summary_statistics import Summary, summarize
 
 TABLE1_METRICS: tuple[str, ...] = tuple(REPORT_LABELS)
 METRIC_LABELS = REPORT_LABELS

@@ -1,16 +1,21 @@
-"""Summary statistics of trial results: mean, population s.d. (as the paper), 95% CI, N."""
+"""Summary statistics of one sample (the trials of a run, the sessions of an algorithm): mean,
+population s.d. (as the paper), 95% CI, N. Comparisons across samples are in
+``app.services.group_statistics``."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import stats
 
 from app.core.metrics import COUNTER_NAMES
-from app.core.trial import TrialResult
+
+if TYPE_CHECKING:  # app.core.trial loads torch, which the reports of finished trials do not need
+    from app.core.trial import TrialResult
 
 
 @dataclass(frozen=True)
