@@ -16,6 +16,10 @@ class Algorithm(StrEnum):
     JPAL_HA = "jpal-ha"
 
 
+Q_LEARNING = "q-learning"  # the tabular baseline (app.core.qlearning): no human, no network, no AgentConfig
+SIMULATED_ALGORITHMS: tuple[str, ...] = (*(a.value for a in Algorithm), Q_LEARNING)  # what a simulation runs
+
+
 class Setting(StrEnum):
     CONSERVATIVE = "conservative"
     RELAXED = "relaxed"
@@ -25,6 +29,15 @@ SETTING_PROBABILITIES: dict[Setting, tuple[float, float, float]] = {
     Setting.CONSERVATIVE: (0.95, 0.8, 0.8),
     Setting.RELAXED: (0.8, 0.5, 0.5),
 }
+
+
+def setting_probabilities(
+    setting: Setting | str, p_btfq: float | None = None, p_rec: float | None = None, p_atfq: float | None = None
+) -> tuple[float, float, float]:
+    """(p_BTFQ, p_REC, p_ATFQ) of ``setting``, each value given in place of the preset's."""
+    preset = SETTING_PROBABILITIES[Setting(setting)]
+    overrides = (p_btfq, p_rec, p_atfq)
+    return tuple(p if p is not None else d for p, d in zip(overrides, preset, strict=True))  # type: ignore[return-value]
 
 
 @dataclass(frozen=True)

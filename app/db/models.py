@@ -19,6 +19,8 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
+from app.db import MAX_STUDY_NAME
+
 
 def utc_now() -> datetime:
     return datetime.now(UTC)
@@ -35,7 +37,7 @@ class Study(Base):
     __tablename__ = "studies"
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
-    name: Mapped[str] = mapped_column(String(200), unique=True)
+    name: Mapped[str] = mapped_column(String(MAX_STUDY_NAME), unique=True)
     description: Mapped[str] = mapped_column(Text, default="")
     answer_check: Mapped[str] = mapped_column(String(16), default="retry")  # retry | accept
     algorithms: Mapped[list[str]] = mapped_column(JSON, default=lambda: ["jpal-ha"])

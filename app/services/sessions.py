@@ -41,7 +41,7 @@ from app.core.policy import NUMERICS
 from app.core.queries import Answer, EpisodeGate, Query
 from app.core.randomness import TrialRandomness
 from app.core.trial import simulated_human_for
-from app.db import repository
+from app.db import ANSWER_CHECK_MODES, MAX_SEED, repository
 from app.db.engine import READ_ONLY
 from app.db.models import ParticipantSession, SessionAnswer, utc_now
 from app.services.wire import (
@@ -54,12 +54,10 @@ from app.services.wire import (
     query_kind,
 )
 
-ANSWER_CHECK_MODES = ("retry", "accept")
 RETRY_MESSAGE = "Are you sure you gave the right answer? Please try again!"
 CLOSED_STATUSES = ("finished", "abandoned", "failed")
 MAX_RESPONSE_MS = 24 * 3600 * 1000
 MAX_CACHED_AGENTS = 256  # ~1 MB each (network, Adam state, memories)
-MAX_SEED = 2**63 - 1
 
 
 class SessionError(Exception):

@@ -21,7 +21,6 @@ from app.core.policy import NUMERICS
 from app.core.qlearning import QLearningConfig, run_q_learning_trial
 from app.core.trial import TrialResult, run_trial
 
-Q_LEARNING = "q-learning"
 OnTrialDone = Callable[[TrialResult], None]
 
 

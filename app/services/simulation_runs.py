@@ -33,18 +33,18 @@ from typing import Any
 
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, Algorithm, Setting
+from app.core.algorithms import Q_LEARNING, SETTING_PROBABILITIES, SIMULATED_ALGORITHMS, AgentConfig, Algorithm, Setting
 from app.core.policy import NUMERICS
 from app.core.trial import TrialResult
+from app.db import MAX_SEED
 from app.db import simulations as db_runs
 from app.db.models import SimulationRun, SimulationTrial, utc_now
-from app.services.simulation import Q_LEARNING, SimulationPlan, TrialBackend, run_simulation
+from app.services.simulation import SimulationPlan, TrialBackend, run_simulation
 
 DASHBOARD_ALGORITHMS: tuple[str, ...] = tuple(a.value for a in Algorithm)
-RUN_ALGORITHMS: tuple[str, ...] = (*DASHBOARD_ALGORITHMS, Q_LEARNING)
+RUN_ALGORITHMS: tuple[str, ...] = SIMULATED_ALGORITHMS
 SETTINGS: tuple[str, ...] = tuple(s.value for s in Setting)
 MAX_DASHBOARD_TRIALS = 5000
-MAX_SEED = 2**63 - 1  # the seed column is a signed 64-bit integer
 MAX_LABEL = 200
 MAX_PENDING_DASHBOARD_RUNS = 5
 BATCH_SECONDS = 0.5  # commit finished trials at least this often...

@@ -26,11 +26,10 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, Algorithm, Setting
 from app.core.gridworld import ACTIONS, DEFAULT_MAP, GridMap, MapError
 from app.core.oracle import reachable_positions
-from app.db import repository
+from app.db import ANSWER_CHECK_MODES, MAX_STUDY_NAME, repository
 from app.db import studies as db_studies
 from app.db.models import Study
 from app.services.sessions import (
-    ANSWER_CHECK_MODES,
     SessionError,
     hash_token,
     new_agent,
@@ -42,7 +41,6 @@ from app.services.sessions import (
 ALGORITHMS = tuple(a.value for a in Algorithm)
 SETTINGS = tuple(s.value for s in Setting)
 MAX_LINKS = 1000
-MAX_NAME_LENGTH = 200
 MAX_DESCRIPTION_LENGTH = 20_000
 MAX_URL_LENGTH = 2000
 MAP_SIDE = (2, 20)  # rows and columns, inclusive
@@ -149,8 +147,8 @@ def validate_study(form: StudyForm) -> tuple[StudyDesign, int]:
 
 def _name(value: str) -> str:
     name = value.strip()
-    if not 1 <= len(name) <= MAX_NAME_LENGTH:
-        raise ValueError(f"a study name has 1 to {MAX_NAME_LENGTH} characters")
+    if not 1 <= len(name) <= MAX_STUDY_NAME:
+        raise ValueError(f"a study name has 1 to {MAX_STUDY_NAME} characters")
     return name
 
 

@@ -16,14 +16,13 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from app.core.algorithms import AgentConfig, Algorithm
+from app.core.algorithms import Q_LEARNING, AgentConfig, Algorithm
 
 # torch loads only when the sweep runs, so that a bad list is answered at once
 if TYPE_CHECKING:
     from app.core.trial import TrialResult
     from app.services.simulation import OnTrialDone, TrialBackend
 
-Q_LEARNING = "q-learning"  # app.services.simulation.Q_LEARNING, which would load torch
 SWEEP_ALGORITHMS: tuple[str, ...] = tuple(a.value for a in Algorithm)
 MAX_CONFIGURATIONS = 256  # a typo such as 20 values per list should not start days of work
 MAX_ITEMS = 100  # per list
