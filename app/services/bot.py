@@ -37,6 +37,17 @@ class BotResult:
     refused: int
     state: dict[str, Any]
 
+    def summary(self) -> dict[str, Any]:
+        """What ``jpal bot`` prints: the session's status, how many answers were given and
+        refused, its completion code and counters."""
+        return {
+            "status": self.state["status"],
+            "answers": self.answers,
+            "refused": self.refused,
+            "completion_code": self.state["completion_code"],
+            "counters": self.state["counters"],
+        }
+
 
 def _wrong_answer(body: dict[str, Any], correct: dict[str, Any], rng: random.Random) -> dict[str, Any]:
     """Some other valid answer of the same kind."""

@@ -7,7 +7,6 @@ further launches wait in a queue (see ``app.services.simulation_runs``).
 
 from __future__ import annotations
 
-import math
 import threading
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -18,11 +17,10 @@ from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from fastapi.templating import Jinja2Templates
 
 from app.db import MAX_ROW_ID
-from app.services import plots, study_analysis
+from app.services import plots, reports, study_analysis
 from app.services import simulation_runs as runs_service
 from app.services.group_statistics import TABLE1_METRICS, compare_groups, metric_label, samples_of, summary_table
 from app.services.simulation_runs import DashboardRunner, RunError
-from app.services.summary_statistics import Summary
 from app.web.api_errors import error_responses
 from app.web.auth import CsrfChecked, CurrentExperimenter, csrf_token, session_factory
 
@@ -42,25 +40,12 @@ RunsParam = Annotated[list[str] | None, Query()]
 _runner_lock = threading.Lock()
 
 
-def _format_number(value: float | None, digits: int = 2) -> str:
-    return "–" if value is None or math.isnan(value) else f"{value:.{digits}f}"
-
-
-def _format_p(value: float | None) -> str:
-    if value is None:
-        return "–"
-    return "< 0.001" if value < 0.001 else f"{value:.3f}"
-
-
-def _format_summary(summary: Summary) -> str:
-    return f"{_format_number(summary.mean)} ± {_format_number(summary.sd)}" if summary.n else "–"
-
-
-def _format_ci(summary: Summary) -> str:
-    return f"[{_format_number(summary.ci95[0])}, {_format_number(summary.ci95[1])}]" if summary.ci95 else "–"
-
-
-TEMPLATES.env.filters.update(number=_format_number, pvalue=_format_p, summary=_format_summary, ci=_format_ci)
+TEMPLATES.env.filters.update(
+    number=reports.format_number,
+    pvalue=reports.format_p_value,
+    summary=reports.format_summary,
+    ci=reports.format_summary_interval,
+)
 TEMPLATES.env.globals["metric_label"] = metric_label
 
 
