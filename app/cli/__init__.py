@@ -1,0 +1,55 @@
+"""The ``jpal`` command: parses flags and calls the services (one module per group of commands)."""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+from typer.exceptions import Abort, TyperException
+
+from app.cli import admin, participants, serving, simulations
+from app.cli.database import database_error
+
+app = typer.Typer(
+    help="JPAL-HA Lab: train a safe gridworld agent from human (or simulated) answers.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+@app.callback()
+def _root() -> None:
+    """JPAL-HA Lab command line."""
+
+
+app.command()(simulations.simulate)
+app.command()(simulations.sweep)
+app.command()(serving.serve)
+app.command()(participants.link)
+app.command()(participants.bot)
+app.command("export")(participants.export_csv)
+app.command("replay")(participants.replay_session)
+app.add_typer(admin.admin_app, name="admin")
+
+
+def main() -> None:
+    """Entry point: usage errors come out as one line, without a traceback."""
+    try:
+        code = app(standalone_mode=False)
+    except TyperException as error:
+        typer.echo(f"jpal: error: {' '.join(error.format_message().split())}", err=True)
+        sys.exit(error.exit_code)
+    except Abort:
+        typer.echo("jpal: aborted", err=True)
+        sys.exit(130)
+    except (ValueError, OSError) as error:
+        typer.echo(f"jpal: error: {error}", err=True)
+        sys.exit(1)
+    except Exception as error:
+        message = database_error(error)
+        if message is None:
+            raise
+        typer.echo(f"jpal: error: {message}", err=True)
+        sys.exit(1)
+    sys.exit(code if isinstance(code, int) else 0)

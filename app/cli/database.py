@@ -1,0 +1,40 @@
+"""The configured database as the commands use it: migrated to the newest schema first, and its
+failures said in one line."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from app.config import Settings
+    from app.services.sessions import SessionManager
+
+
+def migrated_manager(settings: Settings) -> SessionManager:
+    """A session manager on the configured database, migrated to the newest schema first."""
+    from app.db.engine import make_engine, make_session_factory
+    from app.db.migrate import upgrade_to_head
+    from app.services.sessions import SessionManager
+
+    url = settings.sqlalchemy_url()
+    upgrade_to_head(url)
+    return SessionManager(make_session_factory(make_engine(url)))
+
+
+def safe_url(url: str) -> str:
+    """The database URL with its password hidden."""
+    from sqlalchemy.engine import make_url
+
+    return make_url(url).render_as_string(hide_password=True)
+
+
+def database_error(error: Exception) -> str | None:
+    """One line for a database failure (a server that cannot be reached, a JPAL_DATABASE_URL that
+    is not a database URL, a value the database refuses), None for any other error."""
+    from sqlalchemy.exc import DBAPIError, SQLAlchemyError  # only once something failed: slow to import
+
+    if not isinstance(error, SQLAlchemyError):
+        return None
+    cause = error.orig if isinstance(error, DBAPIError) else error
+    lines = str(cause).strip().splitlines()
+    return f"database: {lines[0] if lines else type(cause).__name__}"

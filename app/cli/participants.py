@@ -1,0 +1,102 @@
+"""Commands about participant sessions: ``jpal link`` makes one, ``jpal bot`` plays one through
+the HTTP API, ``jpal replay`` prints one's timeline, ``jpal export`` writes them all as CSV."""
+
+from __future__ import annotations
+
+import json
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from app.cli.database import migrated_manager
+from app.config import get_settings
+from app.core.algorithms import Algorithm, Setting
+from app.db import ANSWER_CHECK_MODES, MAX_ROW_ID, MAX_SEED, MAX_STUDY_NAME
+
+# The choices of --answer-check, made from the one list of them (the type ignore: mypy cannot list
+# the members of an enum made from a variable).
+AnswerCheck = StrEnum("AnswerCheck", {mode: mode for mode in ANSWER_CHECK_MODES})  # type: ignore[misc]
+
+
+def _link(base_url: str, token: str) -> str:
+    return f"{base_url.rstrip('/')}/s/{token}"
+
+
+def link(
+    algorithm: Annotated[Algorithm, typer.Option(case_sensitive=False)] = Algorithm.JPAL_HA,
+    setting: Annotated[Setting, typer.Option(case_sensitive=False)] = Setting.CONSERVATIVE,
+    study: Annotated[str, typer.Option(help="Study name (created if new).")] = "default",
+    answer_check: Annotated[
+        AnswerCheck | None, typer.Option(case_sensitive=False, help=" or ".join(ANSWER_CHECK_MODES) + ".")
+    ] = None,
+    seed: Annotated[int | None, typer.Option(min=0, max=MAX_SEED, help="Session seed (random if not given).")] = None,
+) -> None:
+    """Create a participant session and print its link (one line)."""
+    if not study.strip() or len(study) > MAX_STUDY_NAME:
+        raise typer.BadParameter(f"a study name has 1 to {MAX_STUDY_NAME} characters", param_hint="--study")
+    settings = get_settings()
+    token, _ = migrated_manager(settings).create_session(
+        study_name=study,
+        algorithm=algorithm.value,
+        setting=setting.value,
+        answer_check=answer_check.value if answer_check else None,
+        seed=seed,
+    )
+    typer.echo(_link(settings.base_url, token))
+
+
+def bot(
+    url: Annotated[str, typer.Argument(help="A participant link: http(s)://HOST/s/TOKEN")],
+    think: Annotated[int, typer.Option(min=0, max=600_000, help="Think time per answer, ms (±50%).")] = 0,
+    mistakes: Annotated[float, typer.Option(min=0.0, max=1.0, help="Rate of wrong answers.")] = 0.0,
+    seed: Annotated[int | None, typer.Option(min=0, help="Seed of the bot's own choices.")] = None,
+) -> None:
+    """Play a session through the HTTP API as the simulated human; print its counters."""
+    from app.services.bot import BotError, play
+
+    try:
+        result = play(url, think_ms=think, mistakes=mistakes, seed=seed)
+    except (BotError, OSError) as error:
+        raise ValueError(str(error)) from error
+    except Exception as error:  # httpx transport errors
+        raise ValueError(f"cannot reach {url}: {error}") from error
+    typer.echo(json.dumps(result.summary(), indent=2))
+
+
+def export_csv(
+    out: Annotated[Path, typer.Option(help="Directory for the CSV files (created if missing).", file_okay=False)],
+    study: Annotated[int | None, typer.Option(min=1, max=MAX_ROW_ID, help="Study id (default: all studies).")] = None,
+) -> None:
+    """Write sessions.csv, events.csv and codebook.csv (docs/codebook.md) and print their row counts."""
+    from app.services.export import export_to_directory
+
+    counts = export_to_directory(migrated_manager(get_settings()).session_factory, out, study)
+    for name, rows in counts.items():
+        typer.echo(f"{out / name}: {rows} rows")
+
+
+def replay_session(
+    session_id: Annotated[int, typer.Argument(min=1, max=MAX_ROW_ID, help="Participant session id.")],
+    policy: Annotated[bool, typer.Option("--policy", help="Draw the final policy on the map.")] = False,
+) -> None:
+    """Print a session's timeline from its stored log: one line per event (seq, time, what happened)."""
+    import torch
+
+    from app.core.gridworld import GridMap
+    from app.services import replay
+    from app.services.sessions import SessionError
+
+    torch.set_num_threads(1)  # as `jpal serve`: the replayed agent is the live one, and fast on a busy machine
+    factory = migrated_manager(get_settings()).session_factory
+    try:
+        story = replay.timeline(factory, session_id)
+        for line in replay.timeline_lines(story["frames"]):
+            typer.echo(line)
+        if policy:
+            final = replay.PolicyReplayer(factory).policy(session_id)
+            typer.echo(f"policy after {final['answers']} answers (most likely move in each free cell):")
+            typer.echo(replay.policy_ascii(GridMap.from_ascii(story["grid"]["art"]), final["cells"]))
+    except SessionError as error:
+        raise ValueError(str(error)) from error

@@ -1,0 +1,73 @@
+"""``jpal serve``: the web app under uvicorn, one process or several behind one port."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Annotated
+
+import typer
+
+from app.cli.database import migrated_manager, safe_url
+from app.config import Settings, get_settings
+
+if TYPE_CHECKING:
+    from app.services.sessions import SessionManager
+
+MAX_SERVE_WORKERS = 16  # each worker holds its own torch and agent cache (a few hundred MB)
+
+
+def serve(
+    host: Annotated[str, typer.Option(help="Address to listen on.")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(min=1, max=65535, help="Port to listen on.")] = 8000,
+    demo: Annotated[bool, typer.Option(help="Create a demo session of each algorithm and print the links.")] = False,
+    workers: Annotated[
+        int,
+        typer.Option(
+            min=1,
+            max=MAX_SERVE_WORKERS,
+            help="Server processes behind the one port (uvicorn workers); PostgreSQL is recommended for more than 1.",
+        ),
+    ] = 1,
+) -> None:
+    """Migrate the database to the newest schema and serve the web app (uvicorn)."""
+    import torch
+    import uvicorn
+
+    from app.web.app import create_app
+
+    # One intra-op thread per training request, as in the simulations: many participants train
+    # at once in the thread pool, and results must not depend on the thread count.
+    torch.set_num_threads(1)
+
+    settings = get_settings()
+    manager = migrated_manager(settings)
+    base_url = settings.base_url if "base_url" in settings.model_fields_set else f"http://{host}:{port}"
+    if demo:
+        from app.services.accounts import DEMO_USERNAME, reset_demo_experimenter
+        from app.services.studies import DEMO_STUDY, demo_links
+
+        typer.echo(f"Demo participant links (study {DEMO_STUDY!r}):")
+        for new_link in demo_links(manager.session_factory, base_url):
+            typer.echo(f"  {new_link.algorithm:10} {new_link.url}")
+
+        password = reset_demo_experimenter(manager.session_factory)
+        typer.echo(f"Dashboard: {base_url.rstrip('/')}/dashboard  user {DEMO_USERNAME}  password {password}")
+    processes = f", {workers} worker processes" if workers > 1 else ""
+    typer.echo(f"Serving on http://{host}:{port} (database: {safe_url(settings.sqlalchemy_url())}{processes})")
+    if workers == 1:
+        uvicorn.run(create_app(settings, manager), host=host, port=port, log_level="warning")
+        return
+    _serve_workers(settings, manager, host, port, workers)
+
+
+def _serve_workers(settings: Settings, manager: SessionManager, host: str, port: int, workers: int) -> None:
+    """uvicorn's supervisor: ``workers`` processes share the socket, each builds its app from the
+    environment (``app_from_environment``); this process only migrates (done) and supervises."""
+    import uvicorn
+
+    settings.cookie_secret()  # made once here: the workers would race to create different ones
+    engine = manager.session_factory.kw.get("bind")
+    if engine is not None:
+        engine.dispose()  # the workers open their own connections
+    uvicorn.run(
+        "app.web.app:app_from_environment", factory=True, workers=workers, host=host, port=port, log_level="warning"
+    )

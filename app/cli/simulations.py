@@ -1,0 +1,242 @@
+"""``jpal simulate`` and ``jpal sweep``: simulated-human trials on this machine or on Ray.
+
+The reports they print and write are built in ``app.services.reports``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from enum import StrEnum
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, TypeVar
+
+import typer
+
+from app.config import get_settings
+from app.core.algorithms import Q_LEARNING, SIMULATED_ALGORITHMS, AgentConfig, Setting, setting_probabilities
+from app.db import MAX_SEED
+
+# torch and scipy take seconds to import: commands import what they need when they run, so that
+# `jpal --help` and a usage error answer at once.
+if TYPE_CHECKING:
+    from app.core.trial import TrialResult
+    from app.services.simulation import SimulationPlan, TrialBackend
+    from app.services.sweep import SweepConfig
+
+_T = TypeVar("_T")
+
+
+# The choices of --algorithm, made from the one list of them (the type ignore: mypy cannot list
+# the members of an enum made from a variable).
+SimulatedAlgorithm = StrEnum("SimulatedAlgorithm", {name: name for name in SIMULATED_ALGORITHMS})  # type: ignore[misc]
+
+
+class OutputFormat(StrEnum):
+    table = "table"
+    json = "json"
+
+
+class BackendChoice(StrEnum):
+    local = "local"
+    ray = "ray"
+
+
+# Where trials run; the same flags for `simulate` and `sweep`.
+BackendOption = Annotated[
+    BackendChoice,
+    typer.Option(case_sensitive=False, help="local: this machine (--workers); ray: Ray tasks (--address)."),
+]
+AddressOption = Annotated[
+    str | None,
+    typer.Option(
+        help="Ray cluster (--backend ray): auto (the running one), HOST:PORT, ray://HOST:PORT or local (a new "
+        "one here); default RAY_ADDRESS, else the last `ray start` here, else a new Ray on this machine."
+    ),
+]
+BatchSizeOption = Annotated[
+    int | None,
+    typer.Option(min=1, help="Trials per Ray task (--backend ray; default ceil(trials / (4 x cluster CPUs)))."),
+]
+WorkersOption = Annotated[int | None, typer.Option(min=1, help="Worker processes (--backend local; default 1).")]
+
+
+def simulate(
+    algorithm: Annotated[SimulatedAlgorithm, typer.Option(case_sensitive=False, help="Learner to train.")],
+    setting: Annotated[
+        Setting, typer.Option(case_sensitive=False, help="Query probabilities preset.")
+    ] = Setting.CONSERVATIVE,
+    p_btfq: Annotated[float | None, typer.Option("--p-btfq", min=0.0, max=1.0, help="Override p_BTFQ.")] = None,
+    p_rec: Annotated[float | None, typer.Option("--p-rec", min=0.0, max=1.0, help="Override p_REC.")] = None,
+    p_atfq: Annotated[float | None, typer.Option("--p-atfq", min=0.0, max=1.0, help="Override p_ATFQ.")] = None,
+    trials: Annotated[int, typer.Option(min=1, help="Number of trials.")] = 100,
+    seed: Annotated[int, typer.Option(min=0, max=MAX_SEED, help="Run seed; trial i depends only on (seed, i).")] = 0,
+    workers: WorkersOption = None,
+    out: Annotated[Path | None, typer.Option(help="Write one CSV row per trial here.", dir_okay=False)] = None,
+    output_format: Annotated[OutputFormat, typer.Option("--format", case_sensitive=False)] = OutputFormat.table,
+    progress: Annotated[bool, typer.Option(help="Progress bar on stderr.")] = True,
+    save: Annotated[bool, typer.Option("--save", help="Store the run and its trials in the database.")] = False,
+    label: Annotated[str, typer.Option(help="Label of the stored run (with --save).")] = "",
+    backend: BackendOption = BackendChoice.local,
+    address: AddressOption = None,
+    batch_size: BatchSizeOption = None,
+    exact: Annotated[
+        bool,
+        typer.Option(
+            "--exact",
+            help="The first release's numerics, bit for bit (2-3x slower); the default differs only by "
+            "floating-point noise, which can still send single trials down other paths.",
+        ),
+    ] = False,
+) -> None:
+    """Run simulated-human trials and print Table 1's statistics."""
+    learner = algorithm.value
+    probabilities = setting_probabilities(setting, p_btfq, p_rec, p_atfq)
+    if exact and learner == Q_LEARNING:
+        raise typer.BadParameter("is for the learning agents; Q-learning has no network", param_hint="'--exact'")
+    agent = None
+    if learner != Q_LEARNING:
+        agent = AgentConfig.for_algorithm(
+            learner, setting, p_btfq=probabilities[0], p_rec=probabilities[1], p_atfq=probabilities[2]
+        )
+    with _trial_backend(backend, address, batch_size, workers) as runner:
+        from app.services.simulation import SimulationPlan
+
+        plan = SimulationPlan(agent=agent, trials=trials, seed=seed, numerics="exact" if exact else "fast")
+        started = time.perf_counter()
+        run_id = None
+        if save:
+            run_id, results = _run_and_save(learner, setting.value, probabilities, plan, runner, progress, label)
+        else:
+            results = _run_with_progress(plan, runner, progress)
+        seconds = time.perf_counter() - started
+    from app.services import reports
+
+    if out is not None:
+        reports.write_trials_csv(out, results)
+    numerics = None if agent is None else plan.numerics
+    report = reports.run_report(learner, setting.value, probabilities, seed, results, seconds, numerics, run_id)
+    if output_format is OutputFormat.json:
+        typer.echo(json.dumps(report, indent=2))
+    else:
+        typer.echo(reports.format_table(report))
+        if run_id is not None:
+            typer.echo(f"stored as simulation run {run_id}")
+
+
+@contextmanager
+def _trial_backend(
+    backend: BackendChoice, address: str | None, batch_size: int | None, workers: int | None
+) -> Iterator[TrialBackend]:
+    """The backend the flags choose (connected, for Ray); a flag of the other backend is refused."""
+    if backend is BackendChoice.local:
+        for flag, value in (("--address", address), ("--batch-size", batch_size)):
+            if value is not None:
+                raise typer.BadParameter("needs --backend ray", param_hint=f"'{flag}'")
+        from app.services.simulation import LocalBackend
+
+        yield LocalBackend(workers or 1)
+        return
+    if workers is not None:
+        raise typer.BadParameter("is for --backend local (Ray runs one task per cluster CPU)", param_hint="'--workers'")
+    from app.services.ray_backend import RayBackend, check_address, ray_connection
+
+    try:
+        address = None if address is None else check_address(address)
+    except ValueError as error:
+        raise typer.BadParameter(str(error), param_hint="'--address'") from None
+    with ray_connection(address):
+        yield RayBackend(batch_size)
+
+
+def _run_with_progress(plan: SimulationPlan, runner: TrialBackend, progress: bool) -> list[TrialResult]:
+    from tqdm import tqdm
+
+    with tqdm(total=plan.trials, unit="trial", file=sys.stderr, disable=not progress) as bar:
+        return runner.run(plan, on_trial_done=lambda _: bar.update())
+
+
+def _run_and_save(
+    algorithm: str,
+    setting: str,
+    probabilities: tuple[float, float, float],
+    plan: SimulationPlan,
+    runner: TrialBackend,
+    progress: bool,
+    label: str,
+) -> tuple[int, list[TrialResult]]:
+    """Run the plan as a stored simulation run in the configured database (migrated first)."""
+    from tqdm import tqdm
+
+    from app.services.simulation_runs import RunRequest, run_and_store
+
+    p_btfq, p_rec, p_atfq = probabilities
+    request = RunRequest(algorithm, setting, plan.trials, plan.seed, label, p_btfq, p_rec, p_atfq, plan.numerics)
+    with tqdm(total=plan.trials, unit="trial", file=sys.stderr, disable=not progress) as bar:
+        url = get_settings().sqlalchemy_url()
+        return run_and_store(url, request, on_trial_done=lambda _: bar.update(), backend=runner)
+
+
+def sweep(
+    algorithm: Annotated[str, typer.Option(help="Comma-separated learners: parenting, jpal, jpal-ha.")],
+    out: Annotated[Path, typer.Option(help="Directory for the CSV files (created if missing).", file_okay=False)],
+    p_btfq: Annotated[str, typer.Option("--p-btfq", help="Comma-separated p_BTFQ values in [0, 1].")] = "0.95",
+    p_rec: Annotated[str, typer.Option("--p-rec", help="Comma-separated p_REC values in [0, 1].")] = "0.8",
+    p_atfq: Annotated[str, typer.Option("--p-atfq", help="Comma-separated p_ATFQ values in [0, 1].")] = "0.8",
+    trials: Annotated[int, typer.Option(min=1, help="Trials per configuration.")] = 100,
+    seed: Annotated[int, typer.Option(min=0, max=MAX_SEED, help="The seed of every configuration.")] = 0,
+    workers: WorkersOption = None,
+    backend: BackendOption = BackendChoice.local,
+    address: AddressOption = None,
+    batch_size: BatchSizeOption = None,
+    progress: Annotated[bool, typer.Option(help="Progress bar on stderr.")] = True,
+) -> None:
+    """Run every combination of the listed algorithms and probabilities, each with the same seed
+    (common random numbers); write one per-trial CSV per configuration and summary.csv to --out,
+    and print the summary."""
+    from tqdm import tqdm
+
+    from app.services import reports
+    from app.services.sweep import run_sweep
+
+    configs = _sweep_grid(algorithm, p_btfq, p_rec, p_atfq)
+    rows: list[dict[str, object]] = []
+    with _trial_backend(backend, address, batch_size, workers) as runner:
+        out.mkdir(parents=True, exist_ok=True)
+        with tqdm(total=len(configs) * trials, unit="trial", file=sys.stderr, disable=not progress) as bar:
+            for config, results, seconds in run_sweep(configs, trials, seed, runner, lambda _: bar.update()):
+                reports.write_trials_csv(out / config.file_name(), results)
+                report = reports.simulation_report(
+                    config.algorithm, "grid", config.probabilities, seed, results, seconds
+                )
+                rows.append(reports.sweep_row(config, report))
+                # after each configuration: a stopped sweep keeps its rows
+                reports.write_rows_csv(out / "summary.csv", rows)
+    typer.echo(reports.format_sweep_table(rows))
+    typer.echo(f"{len(rows)} configurations, seed {seed} for each; per-trial CSVs and summary.csv in {out}")
+
+
+def _sweep_grid(algorithm: str, p_btfq: str, p_rec: str, p_atfq: str) -> list[SweepConfig]:
+    from app.services import sweep
+
+    lists = (
+        _parsed(sweep.parse_algorithms, algorithm, "--algorithm"),
+        _parsed(sweep.parse_probabilities, p_btfq, "--p-btfq"),
+        _parsed(sweep.parse_probabilities, p_rec, "--p-rec"),
+        _parsed(sweep.parse_probabilities, p_atfq, "--p-atfq"),
+    )
+    try:
+        return sweep.grid(*lists)
+    except ValueError as error:
+        raise typer.BadParameter(str(error)) from None
+
+
+def _parsed(parse: Callable[[str], _T], text: str, flag: str) -> _T:
+    """``parse(text)``, its ValueError a usage error of ``flag``."""
+    try:
+        return parse(text)
+    except ValueError as error:
+        raise typer.BadParameter(str(error), param_hint=f"'{flag}'") from None
