@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -431,6 +432,14 @@ def serve(
             help="Server processes behind the one port (uvicorn workers); PostgreSQL is recommended for more than 1.",
         ),
     ] = 1,
+    forwarded_allow_ips: Annotated[
+        str,
+        typer.Option(
+            help="Comma-separated addresses of reverse proxies whose X-Forwarded-For/-Proto to trust "
+            "(default: none, not even loopback; '*' trusts every client, only behind a proxy that "
+            "sets the header itself)."
+        ),
+    ] = "",
 ) -> None:
     """Migrate the database to the newest schema and serve the web app (uvicorn)."""
     import torch
@@ -445,6 +454,10 @@ def serve(
     settings = get_settings()
     manager = _manager(settings)
     base_url = settings.base_url if "base_url" in settings.model_fields_set else f"http://{host}:{port}"
+    # Links point at the configured address, else at the one we serve on: never at a Host header.
+    settings = settings.model_copy(update={"base_url": base_url})
+    os.environ["JPAL_BASE_URL"] = base_url  # for the worker processes' own settings
+    proxy = proxy_options(forwarded_allow_ips)
     if demo:
         from app.services.accounts import DEMO_USERNAME, reset_demo_experimenter
         from app.services.studies import DEMO_STUDY, demo_links
@@ -458,12 +471,28 @@ def serve(
     processes = f", {workers} worker processes" if workers > 1 else ""
     typer.echo(f"Serving on http://{host}:{port} (database: {_safe_url(settings.sqlalchemy_url())}{processes})")
     if workers == 1:
-        uvicorn.run(create_app(settings, manager), host=host, port=port, log_level="warning")
+        uvicorn.run(
+            create_app(settings, manager),
+            host=host,
+            port=port,
+            log_level="warning",
+            proxy_headers=bool(proxy),
+            forwarded_allow_ips=proxy,
+        )
         return
-    _serve_workers(settings, manager, host, port, workers)
+    _serve_workers(settings, manager, host, port, workers, proxy)
 
 
-def _serve_workers(settings: Settings, manager: SessionManager, host: str, port: int, workers: int) -> None:
+def proxy_options(forwarded_allow_ips: str) -> list[str]:
+    """uvicorn's proxy settings: forwarded headers only from the named proxies (uvicorn's own
+    default trusts 127.0.0.1, so any local proxy that passes a client's header on would let each
+    request claim a new address)."""
+    return [part.strip() for part in forwarded_allow_ips.split(",") if part.strip()]
+
+
+def _serve_workers(
+    settings: Settings, manager: SessionManager, host: str, port: int, workers: int, proxy: list[str]
+) -> None:
     """uvicorn's supervisor: ``workers`` processes share the socket, each builds its app from the
     environment (``app_from_environment``); this process only migrates (done) and supervises."""
     import uvicorn
@@ -473,7 +502,14 @@ def _serve_workers(settings: Settings, manager: SessionManager, host: str, port:
     if engine is not None:
         engine.dispose()  # the workers open their own connections
     uvicorn.run(
-        "app.web.app:app_from_environment", factory=True, workers=workers, host=host, port=port, log_level="warning"
+        "app.web.app:app_from_environment",
+        factory=True,
+        workers=workers,
+        host=host,
+        port=port,
+        log_level="warning",
+        proxy_headers=bool(proxy),
+        forwarded_allow_ips=proxy,
     )
 
 

@@ -6,12 +6,16 @@ import secrets
 from functools import lru_cache
 from pathlib import Path
 
+from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from app.services.answer_limits import DEFAULT_ANSWER_BURST, DEFAULT_ANSWERS_PER_SECOND
 
 
 class Settings(BaseSettings):
     """``JPAL_DATABASE_URL`` selects any SQLAlchemy URL (e.g. PostgreSQL); by default a SQLite
-    file in ``JPAL_DATA_DIR``. ``JPAL_BASE_URL`` is the public address printed in links."""
+    file in ``JPAL_DATA_DIR``. ``JPAL_BASE_URL`` is the public address printed in links (`jpal
+    serve` without it uses the address it serves on; links never follow a request's Host)."""
 
     model_config = SettingsConfigDict(env_prefix="JPAL_")
 
@@ -19,6 +23,9 @@ class Settings(BaseSettings):
     data_dir: Path = Path("data")
     base_url: str = "http://127.0.0.1:8000"
     secret_key: str | None = None  # signs dashboard cookies; kept in DATA_DIR/secret_key if unset
+    # answers one participant session may send per second, and in a burst (app.services.answer_limits)
+    answer_rate: float = Field(default=DEFAULT_ANSWERS_PER_SECOND, gt=0)
+    answer_burst: int = Field(default=DEFAULT_ANSWER_BURST, ge=1)
 
     def sqlalchemy_url(self) -> str:
         if self.database_url:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from sqlalchemy import select
+from sqlalchemy import exists, select
 from sqlalchemy.orm import Session
 
 from app.db.models import Experimenter
@@ -18,3 +18,11 @@ def add_experimenter(db: Session, experimenter: Experimenter) -> Experimenter:
     db.add(experimenter)
     db.flush()
     return experimenter
+
+
+def has_accounts(db: Session) -> bool:
+    return bool(db.scalar(select(exists().where(Experimenter.id.is_not(None)))))
+
+
+def all_experimenters(db: Session) -> list[Experimenter]:
+    return list(db.scalars(select(Experimenter).order_by(Experimenter.username)))

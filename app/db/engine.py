@@ -12,6 +12,7 @@ constraints catch doubled rows. Its connections come from a bounded pool, are pi
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
@@ -60,9 +61,22 @@ def make_engine(url: str) -> Engine:
         raise ValueError(f"no database driver for {parsed.drivername}: {error}") from error
 
 
+def create_private_sqlite_file(url: str | URL) -> None:
+    """Create a SQLite database file (and its directory) readable by its owner only, before
+    SQLite would create it with the umask's mode (often 0644). SQLite gives its -wal and -shm
+    files the database file's mode."""
+    parsed = make_url(url) if isinstance(url, str) else url
+    if parsed.get_backend_name() != "sqlite" or not parsed.database or parsed.database == ":memory:":
+        return
+    path = Path(parsed.database)
+    if not path.parent.exists():
+        path.parent.mkdir(parents=True, mode=0o700)
+    if not path.exists():
+        os.close(os.open(path, os.O_CREAT | os.O_WRONLY, 0o600))
+
+
 def _sqlite_engine(url: URL) -> Engine:
-    if url.database and url.database != ":memory:":
-        Path(url.database).parent.mkdir(parents=True, exist_ok=True)
+    create_private_sqlite_file(url)
     engine = create_engine(url, connect_args={"check_same_thread": False, "timeout": SQLITE_BUSY_TIMEOUT_MS / 1000})
     event.listen(engine, "connect", _sqlite_pragmas)
     event.listen(engine, "begin", _begin_immediate)

@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections.abc import Collection, Sequence
 from datetime import datetime
 
-from sqlalchemy import delete, select, text
+from sqlalchemy import delete, func, select, text
 from sqlalchemy.orm import Session
 
 from app.db.models import LoginFailure
@@ -48,3 +48,15 @@ def add_failures(db: Session, key_hashes: Collection[str], when: datetime) -> li
 
 def delete_failures(db: Session, ids: Collection[int]) -> None:
     db.execute(delete(LoginFailure).where(LoginFailure.id.in_(ids)))
+
+
+def count_failures(db: Session, key_hash: str, since: datetime) -> int:
+    """How many failures the key has after ``since``."""
+    return int(
+        db.scalar(
+            select(func.count())
+            .select_from(LoginFailure)
+            .where(LoginFailure.key_hash == key_hash, LoginFailure.failed_at > since)
+        )
+        or 0
+    )

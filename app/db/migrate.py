@@ -7,6 +7,8 @@ from pathlib import Path
 from alembic import command
 from alembic.config import Config
 
+from app.db.engine import create_private_sqlite_file
+
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -18,4 +20,5 @@ def alembic_config(url: str) -> Config:
 
 
 def upgrade_to_head(url: str) -> None:
+    create_private_sqlite_file(url)  # before Alembic's own engine creates it world-readable
     command.upgrade(alembic_config(url), "head")

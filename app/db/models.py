@@ -46,10 +46,19 @@ class Study(Base):
     map_art: Mapped[str | None] = mapped_column(Text, nullable=True)  # None: Island Navigation
     completion_redirect_url: Mapped[str | None] = mapped_column(String(2000), nullable=True)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
+    # After this many refused answers to one question, further refusals are counted (misses) but
+    # not logged row by row: a client cannot grow the database without bound.
+    max_refusals_per_question: Mapped[int] = mapped_column(Integer, default=20, server_default="20")
+    # The experimenter who created it (None: made by the CLI or before accounts owned studies;
+    # then only admins see it). Others see it if it is shared with them (StudyShare). Accounts
+    # are disabled, never deleted, so an owner stays.
+    owner_id: Mapped[int | None] = mapped_column(ForeignKey("experimenters.id"), nullable=True, index=True)
 
 
 class Experimenter(Base):
-    """A dashboard account. Only an argon2 hash of the password is stored."""
+    """A dashboard account. Only an argon2 hash of the password is stored. ``role`` is admin
+    (accounts and every study), experimenter (own and shared studies) or viewer (read-only,
+    shared studies); a disabled account can neither log in nor use a session it had."""
 
     __tablename__ = "experimenters"
 
@@ -58,6 +67,33 @@ class Experimenter(Base):
     password_hash: Mapped[str] = mapped_column(String(255))
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
     last_login_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    role: Mapped[str] = mapped_column(String(16), default="experimenter", server_default="experimenter")
+    disabled_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+
+
+class StudyShare(Base):
+    """A study shared with an account besides its owner (what it may do follows its role)."""
+
+    __tablename__ = "study_shares"
+
+    study_id: Mapped[int] = mapped_column(ForeignKey("studies.id", ondelete="CASCADE"), primary_key=True)
+    experimenter_id: Mapped[int] = mapped_column(
+        ForeignKey("experimenters.id", ondelete="CASCADE"), primary_key=True, index=True
+    )
+
+
+class DashboardSession(Base):
+    """One dashboard login. The cookie holds a random id; only its SHA-256 is stored. Deleting
+    the row ends the login at once, in every server process (logout, password change, disabling
+    the account, `jpal admin sessions --revoke`)."""
+
+    __tablename__ = "dashboard_sessions"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    id_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    experimenter_id: Mapped[int] = mapped_column(ForeignKey("experimenters.id", ondelete="CASCADE"), index=True)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
+    last_seen_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
 
 
 class LoginFailure(Base):

@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from datetime import datetime
 
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -100,3 +100,24 @@ def events_of(db: Session, session_id: int, event_type: str | None = None) -> Se
 
 def touch(participant_session: ParticipantSession, when: datetime | None = None) -> None:
     participant_session.last_activity_at = when or utc_now()
+
+
+def refusals_at(db: Session, session_id: int, query_index: int) -> int:
+    """How many refused answers to question ``query_index`` the session's log holds."""
+    return int(
+        db.scalar(
+            select(func.count())
+            .select_from(SessionEvent)
+            .where(
+                SessionEvent.session_id == session_id,
+                SessionEvent.query_index == query_index,
+                SessionEvent.event_type == "answer_refused",
+            )
+        )
+        or 0
+    )
+
+
+def refusal_cap(db: Session, study_id: int) -> int:
+    """The study's cap on logged refusals per question (``Study.max_refusals_per_question``)."""
+    return int(db.scalar(select(Study.max_refusals_per_question).where(Study.id == study_id)) or 0)

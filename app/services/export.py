@@ -12,6 +12,7 @@ import csv
 import io
 import json
 import math
+import os
 import re
 import statistics
 import sys
@@ -440,15 +441,23 @@ def export_files(factory: Factory, study_id: int | None = None) -> dict[str, Exp
     }
 
 
+def open_private(path: Path) -> TextIO:
+    """``path`` opened for writing text (CSV), created or truncated, with mode 0600 whatever the
+    umask (an existing file is narrowed to it as well)."""
+    descriptor = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    os.fchmod(descriptor, 0o600)
+    return os.fdopen(descriptor, "w", newline="", encoding="utf-8")
+
+
 def export_to_directory(factory: Factory, out_dir: Path, study_id: int | None = None) -> dict[str, int]:
     """Write sessions.csv, events.csv and codebook.csv into ``out_dir`` (created if missing);
     return the number of data rows of each."""
     if study_id is not None:
         study_label(factory, study_id)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    out_dir.mkdir(parents=True, exist_ok=True, mode=0o700)
     counts = {}
     for name, (columns, source) in export_files(factory, study_id).items():
-        with (out_dir / name).open("w", newline="", encoding="utf-8") as handle:
+        with open_private(out_dir / name) as handle:  # participant data: owner-only
             counts[name] = write_csv(handle, columns, source())
     return counts
 

@@ -44,6 +44,7 @@ from app.core.trial import simulated_human_for
 from app.db import repository
 from app.db.engine import READ_ONLY
 from app.db.models import ParticipantSession, SessionAnswer, utc_now
+from app.services.answer_limits import RateLimitedAnswers
 from app.services.wire import (
     WireError,
     answer_from_wire,
@@ -56,6 +57,7 @@ from app.services.wire import (
 
 ANSWER_CHECK_MODES = ("retry", "accept")
 RETRY_MESSAGE = "Are you sure you gave the right answer? Please try again!"
+CAPPED_MESSAGE = "This question has been answered wrongly many times. Please contact the experimenter of this study."
 CLOSED_STATUSES = ("finished", "abandoned", "failed")
 MAX_RESPONSE_MS = 24 * 3600 * 1000
 MAX_CACHED_AGENTS = 256  # ~1 MB each (network, Adam state, memories)
@@ -212,6 +214,7 @@ class SessionManager:
         # its solo time. Waiting here blocks without the GIL; database work still overlaps.
         # Several worker processes (`jpal serve --workers`) compute in parallel.
         self._compute = threading.Lock()
+        self.rate_limit = RateLimitedAnswers()  # answers per session and second (app.services.answer_limits)
 
     @property
     def session_factory(self) -> sessionmaker[Session]:
@@ -302,7 +305,9 @@ class SessionManager:
     def submit(self, token: str, submission: AnswerSubmission) -> dict[str, Any]:
         if not 0 <= submission.response_ms <= MAX_RESPONSE_MS:
             raise InvalidAnswer("response_ms must be between 0 and 86400000")
-        with self._lock_for(self._session_id(token)):
+        session_id = self._session_id(token)
+        self.rate_limit.take(session_id)
+        with self._lock_for(session_id):
             participant_session, answers = self._load(token)
             agent = self._live_agent(participant_session, answers)
             pending_index = participant_session.answers_count
@@ -412,11 +417,16 @@ class SessionManager:
                     raise SessionClosed(f"this session is {stored.status}; it takes no more answers")
                 stored.misses += 1
                 repository.touch(stored)
-                repository.append_events(db, stored, [_answer_event(query, index, submission, False, accepted=False)])
+                # Past the study's cap a refusal is only counted (misses), not logged row by row.
+                capped = repository.refusals_at(db, stored.id, index) >= repository.refusal_cap(db, stored.study_id)
+                if not capped:
+                    event = _answer_event(query, index, submission, False, accepted=False)
+                    repository.append_events(db, stored, [event])
                 db.flush()
         except IntegrityError as error:  # the unique (session, seq) of the log: another writer came first
             raise _AnsweredMeanwhile from error
-        return {"accepted": False, "message": RETRY_MESSAGE, "moves": [], "state": session_state(stored, agent)}
+        message = CAPPED_MESSAGE if capped else RETRY_MESSAGE
+        return {"accepted": False, "message": message, "moves": [], "state": session_state(stored, agent)}
 
     def _repeat(
         self, participant_session: ParticipantSession, agent: Agent, submission: AnswerSubmission

@@ -252,15 +252,18 @@ def parse_link_count(value: str | int) -> int:
 
 
 def create_study(
-    factory: sessionmaker[Session], design: StudyDesign, link_count: int, base_url: str
+    factory: sessionmaker[Session], design: StudyDesign, link_count: int, base_url: str, owner_id: int | None = None
 ) -> tuple[int, list[NewLink]]:
-    """Create the study and its first ``link_count`` links in one transaction."""
+    """Create the study (owned by account ``owner_id``) and its first ``link_count`` links in one
+    transaction."""
     taken = StudyValidationError({"name": f"a study named {design.name!r} already exists"})
     try:
         with factory() as db, db.begin():
             if queries.study_by_name(db, design.name) is not None:
                 raise taken
-            study = queries.add_study(db, _study_row(design))
+            row = _study_row(design)
+            row.owner_id = owner_id
+            study = queries.add_study(db, row)
             return study.id, _add_links(db, study, link_count, base_url)
     except IntegrityError as error:  # the same name created concurrently
         raise taken from error

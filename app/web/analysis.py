@@ -23,6 +23,7 @@ from app.services import simulation_runs as runs_service
 from app.services.analysis import Summary
 from app.services.simulation_runs import DashboardRunner, RunError
 from app.services.stats import TABLE1_METRICS, compare_groups, metric_label, samples_of, summary_table
+from app.web.access import check_study, check_writer
 from app.web.api_errors import error_responses
 from app.web.auth import CsrfChecked, CurrentExperimenter, csrf_token, session_factory
 
@@ -127,6 +128,7 @@ def launch_simulation(
     label: Annotated[str, Form(max_length=1000)] = "",
 ) -> Response:
     """Launch a run in the background (queued behind a running one) and show its page."""
+    check_writer(experimenter)
     form = {"algorithm": algorithm, "setting": setting, "trials": trials, "seed": seed, "label": label}
     try:
         run_request = runs_service.parse_dashboard_form(algorithm, setting, trials, seed, label)
@@ -242,6 +244,7 @@ def analysis_plot(
 @router.get("/dashboard/studies/{study_id}/analysis", response_class=HTMLResponse)
 def study_analysis_page(request: Request, study_id: StudyId, experimenter: CurrentExperimenter) -> HTMLResponse:
     """A study's finished sessions per algorithm, response times, query heat map, progress."""
+    check_study(request, experimenter, study_id)
     factory = session_factory(request)
     try:
         summary = study_analysis.overview(factory, study_id)
@@ -282,8 +285,9 @@ def _study_plot(request: Request, study_id: int, name: str) -> str:
 
 
 @router.get("/dashboard/studies/{study_id}/analysis/plots/{name}.svg")
-def study_analysis_plot(request: Request, study_id: StudyId, name: PlotName, _e: CurrentExperimenter) -> Response:
+def study_analysis_plot(request: Request, study_id: StudyId, name: PlotName, e: CurrentExperimenter) -> Response:
     """One plot of the study's analysis page."""
+    check_study(request, e, study_id)
     try:
         study_analysis.overview(session_factory(request), study_id)
     except study_analysis.StudyNotFound as error:

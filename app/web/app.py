@@ -13,14 +13,16 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, RedirectResponse
 from fastapi.staticfiles import StaticFiles
 from sqlalchemy.exc import OperationalError
+from starlette.datastructures import MutableHeaders
 from starlette.exceptions import HTTPException as StarletteHTTPException
-from starlette.middleware.base import BaseHTTPMiddleware, RequestResponseEndpoint
 from starlette.middleware.sessions import SessionMiddleware
 from starlette.responses import Response
-from starlette.types import ASGIApp
+from starlette.routing import Match
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from app.config import Settings, get_settings
 from app.db.engine import make_engine, make_session_factory
+from app.services.answer_limits import RateLimitedAnswers, TooManyAnswers
 from app.services.login_limits import LoginRateLimiter
 from app.services.sessions import SessionError, SessionManager
 from app.web import analysis, dashboard, export, login, participant, replay
@@ -46,24 +48,50 @@ SECURITY_HEADERS = {
 WORKER_HEADER = "X-Jpal-Worker"
 
 
-class ResponseHeaders(BaseHTTPMiddleware):
-    """Security headers on every response, the server's own time as ``Server-Timing`` (what
-    benchmarks/answer_latency.py reads), and which server process answered as ``X-Jpal-Worker``:
-    a random name per process (no pid, nothing about the host), for tests and logs of
-    ``jpal serve --workers N``."""
+# Pages and JSON that hold tokens, completion codes, CSRF tokens or participant data: no cache
+# (browser, proxy) may keep them.
+NO_STORE_PREFIXES = ("/s/", "/api/sessions/", "/dashboard", "/login", "/logout")
+
+
+class ResponseHeaders:
+    """Pure ASGI middleware around the whole app (outside even Starlette's error middleware, see
+    ``_App``), so every response gets them, a 413 or a 500 included: the security headers,
+    ``Cache-Control: no-store`` on the sensitive paths, the server's own time as
+    ``Server-Timing`` (what benchmarks/answer_latency.py reads), and which server process
+    answered as ``X-Jpal-Worker``: a random name per process (no pid, nothing about the host),
+    for tests and logs of ``jpal serve --workers N``."""
 
     def __init__(self, app: ASGIApp, worker: str) -> None:
-        super().__init__(app)
+        self.app = app
         self.worker = worker
 
-    async def dispatch(self, request: Request, call_next: RequestResponseEndpoint) -> Response:
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
         started = time.perf_counter()
-        response = await call_next(request)
-        for name, value in SECURITY_HEADERS.items():
-            response.headers.setdefault(name, value)
-        response.headers["Server-Timing"] = f"app;dur={(time.perf_counter() - started) * 1000:.2f}"
-        response.headers[WORKER_HEADER] = self.worker
-        return response
+        no_store = str(scope.get("path", "")).startswith(NO_STORE_PREFIXES)
+
+        async def send_with_headers(message: Message) -> None:
+            if message["type"] == "http.response.start":
+                headers = MutableHeaders(scope=message)
+                for name, value in SECURITY_HEADERS.items():
+                    headers.setdefault(name, value)
+                if no_store:
+                    headers["Cache-Control"] = "no-store"
+                headers["Server-Timing"] = f"app;dur={(time.perf_counter() - started) * 1000:.2f}"
+                headers[WORKER_HEADER] = self.worker
+            await send(message)
+
+        await self.app(scope, receive, send_with_headers)
+
+
+class _App(FastAPI):
+    """FastAPI with ``ResponseHeaders`` outermost: user middleware sits inside Starlette's
+    ``ServerErrorMiddleware``, whose 500 replies would otherwise go out without the headers."""
+
+    def build_middleware_stack(self) -> ASGIApp:
+        return ResponseHeaders(super().build_middleware_stack(), self.state.worker)
 
 
 def _one_line_validation_error(_request: Request, error: Exception) -> JSONResponse:
@@ -79,9 +107,33 @@ async def _http_error(request: Request, error: Exception) -> Response:
     """FastAPI's own answer, except for a body that is not UTF-8 JSON at all: 422, as any other
     malformed body (FastAPI says 400 "There was an error parsing the body")."""
     assert isinstance(error, StarletteHTTPException)
+    if error.status_code == 400 and isinstance(error.__cause__, RecursionError):
+        return JSONResponse(status_code=422, content={"detail": "body: JSON nested too deep"})
     if error.status_code == 400 and isinstance(error.__cause__, ValueError):
         return JSONResponse(status_code=422, content={"detail": "body: not valid JSON (UTF-8)"})
+    if error.status_code == 404 and (target := _without_trailing_slash(request)) is not None:
+        return RedirectResponse(target, status_code=307)
     return await http_exception_handler(request, error)
+
+
+def _without_trailing_slash(request: Request) -> str | None:
+    """The relative URL of ``/path`` for a request to ``/path/`` if a route serves it (Starlette's
+    own slash redirect is off: it builds an absolute URL from the Host header)."""
+    path = request.url.path
+    if path == "/" or not path.endswith("/") or path.startswith("//"):
+        return None
+    stripped = path.rstrip("/")
+    scope = {**request.scope, "path": stripped}
+    if not any(route.matches(scope)[0] is not Match.NONE for route in request.app.router.routes):
+        return None
+    return stripped + (f"?{request.url.query}" if request.url.query else "")
+
+
+def _too_many_answers(_request: Request, error: Exception) -> JSONResponse:
+    assert isinstance(error, TooManyAnswers)
+    return JSONResponse(
+        status_code=429, content={"detail": str(error)}, headers={"Retry-After": str(error.retry_after)}
+    )
 
 
 def _domain_error(_request: Request, error: Exception) -> JSONResponse:
@@ -115,8 +167,10 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     settings = settings or get_settings()
     if manager is None:
         manager = SessionManager(make_session_factory(make_engine(settings.sqlalchemy_url())))
-    app = FastAPI(title="JPAL-HA Lab", version="0.1.0")
+    app = _App(title="JPAL-HA Lab", version="0.1.0", redirect_slashes=False)
+    app.state.worker = secrets.token_hex(4)
     app.state.settings = settings
+    manager.rate_limit = RateLimitedAnswers(settings.answer_rate, settings.answer_burst)
     app.state.manager = manager
     app.state.session_factory = manager.session_factory
     app.state.login_limiter = LoginRateLimiter(manager.session_factory)
@@ -128,12 +182,11 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
         https_only=settings.base_url.startswith("https://"),
         max_age=12 * 3600,
     )
-    app.state.worker = secrets.token_hex(4)
-    app.add_middleware(ResponseHeaders, worker=app.state.worker)
-    app.add_middleware(BodySizeLimit)  # outermost: nothing reads a body before it
+    app.add_middleware(BodySizeLimit)  # outermost but for ResponseHeaders: nothing reads a body before it
     app.add_exception_handler(RequestValidationError, _one_line_validation_error)
     app.add_exception_handler(StarletteHTTPException, _http_error)
     app.add_exception_handler(SessionError, _domain_error)
+    app.add_exception_handler(TooManyAnswers, _too_many_answers)
     app.add_exception_handler(LoginRequired, _login_redirect)
     app.add_exception_handler(OperationalError, _database_busy)
     app.add_exception_handler(Exception, _internal_error)

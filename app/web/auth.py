@@ -1,4 +1,6 @@
-"""Experimenter authentication for the dashboard: a signed session cookie and CSRF tokens.
+"""Experimenter authentication for the dashboard: a signed cookie holding a session id that
+maps to a stored login (app.services.dashboard_sessions, so logout and revocation really end
+it), and CSRF tokens.
 
 Dashboard pages call ``CurrentExperimenter`` (an ``Annotated`` dependency): without a login, an
 HTML page redirects to ``/login?next=...`` and a JSON endpoint under ``/dashboard/api/`` answers
@@ -16,8 +18,9 @@ from fastapi import Depends, HTTPException, Request
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.db.models import Experimenter
+from app.services import dashboard_sessions
 
-SESSION_USER_KEY = "experimenter_id"
+SESSION_ID_KEY = "sid"
 SESSION_CSRF_KEY = "csrf"
 API_PREFIX = "/dashboard/api/"
 
@@ -36,12 +39,12 @@ def session_factory(request: Request) -> sessionmaker[Session]:
 
 
 def require_experimenter(request: Request) -> Experimenter:
-    experimenter_id = request.session.get(SESSION_USER_KEY)
+    session_id = request.session.get(SESSION_ID_KEY)
     experimenter = None
-    if isinstance(experimenter_id, int):
-        with session_factory(request)() as db:
-            experimenter = db.get(Experimenter, experimenter_id)
+    if isinstance(session_id, str):
+        experimenter = dashboard_sessions.resolve(session_factory(request), session_id)
     if experimenter is None:
+        request.session.pop(SESSION_ID_KEY, None)
         if request.url.path.startswith(API_PREFIX):
             raise HTTPException(status_code=401, detail="log in first")
         raise LoginRequired(request.url.path + (f"?{request.url.query}" if request.url.query else ""))
@@ -52,11 +55,15 @@ CurrentExperimenter = Annotated[Experimenter, Depends(require_experimenter)]
 
 
 def log_in(request: Request, experimenter: Experimenter) -> None:
-    request.session.clear()  # a fresh session (and CSRF token) at every login
-    request.session[SESSION_USER_KEY] = experimenter.id
+    log_out(request)  # a fresh session (and CSRF token) at every login
+    request.session[SESSION_ID_KEY] = dashboard_sessions.start(session_factory(request), experimenter.id)
 
 
 def log_out(request: Request) -> None:
+    """End the stored login (a copy of the cookie opens nothing any more) and clear the cookie."""
+    session_id = request.session.get(SESSION_ID_KEY)
+    if isinstance(session_id, str):
+        dashboard_sessions.end(session_factory(request), session_id)
     request.session.clear()
 
 

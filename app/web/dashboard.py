@@ -1,8 +1,9 @@
 """Experimenter dashboard: studies, participant links and the live monitor.
 
-Every route needs a logged-in experimenter (``CurrentExperimenter``); every state-changing one
-checks the CSRF token. Links are listed only in the response that creates them (their tokens are
-stored as hashes only). The monitor streams a snapshot every 2 s as Server-Sent Events, with a
+Every route needs a logged-in account (``CurrentExperimenter``) with access to what it names
+(app.web.access: role, owner, share list); every state-changing one checks the CSRF token.
+Links are listed only in the response that creates them (their tokens are stored as hashes
+only). The monitor streams a snapshot every 2 s as Server-Sent Events, with a
 JSON endpoint for polling.
 """
 
@@ -22,8 +23,9 @@ from starlette.responses import Response
 
 from app.db import MAX_ROW_ID
 from app.db.models import Study
-from app.services import monitor, studies
+from app.services import access, monitor, studies
 from app.services.studies import NewLink, StudyForm, StudyValidationError
+from app.web.access import check_session, check_study, check_writer
 from app.web.api_errors import error_responses
 from app.web.auth import CsrfChecked, CurrentExperimenter, csrf_token, session_factory
 from app.web.participant import TEMPLATES
@@ -58,9 +60,9 @@ def _page(request: Request, name: str, experimenter: Any, status_code: int = 200
 
 
 def _base_url(request: Request) -> str:
-    """Where participant links point: JPAL_BASE_URL if set, else the address this page was served on."""
-    settings = request.app.state.settings
-    return str(settings.base_url if "base_url" in settings.model_fields_set else request.base_url)
+    """Where participant links point: JPAL_BASE_URL if set, else the address `jpal serve` was told
+    to serve on (never the request's Host header, which any client can set)."""
+    return str(request.app.state.settings.base_url)
 
 
 # ---- studies ------------------------------------------------------------------------------------
@@ -68,15 +70,16 @@ def _base_url(request: Request) -> str:
 
 @router.get("", response_class=HTMLResponse)
 def index(request: Request, experimenter: CurrentExperimenter) -> Response:
-    """The studies with their session counts."""
-    return _page(
-        request, "dashboard/index.html", experimenter, summaries=studies.list_studies(session_factory(request))
-    )
+    """The studies the account may read, with their session counts."""
+    visible = access.visible_study_ids(session_factory(request), experimenter)
+    summaries = [s for s in studies.list_studies(session_factory(request)) if visible is None or s.study.id in visible]
+    return _page(request, "dashboard/index.html", experimenter, summaries=summaries)
 
 
 @router.get("/studies/new", response_class=HTMLResponse)
 def new_study(request: Request, experimenter: CurrentExperimenter) -> Response:
     """The study form."""
+    check_writer(experimenter)
     return _study_form(request, experimenter, StudyForm(), {})
 
 
@@ -114,7 +117,9 @@ def create_study(
     completion_redirect_url: Text = "",
     links: Text = "",
 ) -> Response:
-    """Create the study and its first links; invalid input gives the form again (422)."""
+    """Create the study (owned by the account) and its first links; invalid input gives the form
+    again (422)."""
+    check_writer(experimenter)
     form = StudyForm(
         name=name,
         description=description,
@@ -130,7 +135,9 @@ def create_study(
     )
     try:
         design, count = studies.validate_study(form)
-        study_id, new_links = studies.create_study(session_factory(request), design, count, _base_url(request))
+        study_id, new_links = studies.create_study(
+            session_factory(request), design, count, _base_url(request), owner_id=experimenter.id
+        )
     except StudyValidationError as error:
         return _study_form(request, experimenter, form, error.errors, status_code=422)
     study = studies.get_study(session_factory(request), study_id)
@@ -140,6 +147,7 @@ def create_study(
 @router.get("/studies/{study_id}", response_class=HTMLResponse)
 def study_page(request: Request, experimenter: CurrentExperimenter, study_id: Id) -> Response:
     """The study's settings, the form for more links and the live monitor."""
+    check_study(request, experimenter, study_id)
     return _study_page(request, experimenter, studies.get_study(session_factory(request), study_id))
 
 
@@ -169,6 +177,7 @@ def _study_page(
 @router.post("/studies/{study_id}/links", response_class=HTMLResponse, dependencies=[CsrfChecked])
 def create_links(request: Request, experimenter: CurrentExperimenter, study_id: Id, count: Text = "") -> Response:
     """Create more links and show them (once)."""
+    check_study(request, experimenter, study_id, change=True)
     factory = session_factory(request)
     study = studies.get_study(factory, study_id)
     try:
@@ -201,14 +210,16 @@ def _links_page(
 
 
 @router.get("/api/studies/{study_id}/monitor", responses=error_responses(401, 404, 422))
-def monitor_json(request: Request, _experimenter: CurrentExperimenter, study_id: Id) -> dict[str, Any]:
+def monitor_json(request: Request, experimenter: CurrentExperimenter, study_id: Id) -> dict[str, Any]:
     """The monitor's snapshot as JSON (the polling fallback)."""
+    check_study(request, experimenter, study_id)
     return monitor.snapshot(session_factory(request), study_id)
 
 
 @router.get("/api/studies/{study_id}/monitor/stream")
-async def monitor_stream(request: Request, _experimenter: CurrentExperimenter, study_id: Id) -> StreamingResponse:
+async def monitor_stream(request: Request, experimenter: CurrentExperimenter, study_id: Id) -> StreamingResponse:
     """Server-Sent Events: a snapshot now and every 2 s while the client stays connected."""
+    await run_in_threadpool(check_study, request, experimenter, study_id)
     first = await run_in_threadpool(monitor.snapshot, session_factory(request), study_id)  # 404 before streaming
     headers = {"Cache-Control": "no-cache", "X-Accel-Buffering": "no"}
     return StreamingResponse(_snapshots(request, study_id, first), media_type="text/event-stream", headers=headers)
@@ -230,20 +241,23 @@ async def _snapshots(request: Request, study_id: int, first: dict[str, Any]) -> 
 
 
 @router.post("/sessions/{session_id}/exclude", dependencies=[CsrfChecked])
-def exclude_session(request: Request, _experimenter: CurrentExperimenter, session_id: Id) -> Response:
+def exclude_session(request: Request, experimenter: CurrentExperimenter, session_id: Id) -> Response:
     """Flag the session as excluded from the analysis."""
+    check_session(request, experimenter, session_id, change=True)
     return _action_reply(request, monitor.set_excluded(session_factory(request), session_id, True))
 
 
 @router.post("/sessions/{session_id}/include", dependencies=[CsrfChecked])
-def include_session(request: Request, _experimenter: CurrentExperimenter, session_id: Id) -> Response:
+def include_session(request: Request, experimenter: CurrentExperimenter, session_id: Id) -> Response:
     """Undo an exclusion."""
+    check_session(request, experimenter, session_id, change=True)
     return _action_reply(request, monitor.set_excluded(session_factory(request), session_id, False))
 
 
 @router.post("/sessions/{session_id}/abandon", dependencies=[CsrfChecked])
-def abandon_session(request: Request, _experimenter: CurrentExperimenter, session_id: Id) -> Response:
+def abandon_session(request: Request, experimenter: CurrentExperimenter, session_id: Id) -> Response:
     """Close the session: its participant can answer no more (409 if it is finished)."""
+    check_session(request, experimenter, session_id, change=True)
     return _action_reply(request, monitor.abandon(session_factory(request), session_id))
 
 

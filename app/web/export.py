@@ -14,6 +14,7 @@ from fastapi.responses import StreamingResponse
 
 from app.db import MAX_ROW_ID
 from app.services import export
+from app.web.access import check_admin, check_study
 from app.web.auth import CurrentExperimenter, session_factory
 
 router = APIRouter(prefix="/dashboard", tags=["dashboard"])
@@ -40,8 +41,11 @@ def csv_download(request: Request, name: ExportFile, study_id: int | None) -> St
 
 
 @router.get("/studies/{study_id}/export/{name}.csv")
-def study_export(request: Request, study_id: Id, name: ExportFile, _: CurrentExperimenter) -> StreamingResponse:
-    """sessions.csv, events.csv or codebook.csv of one study."""
+def study_export(
+    request: Request, study_id: Id, name: ExportFile, experimenter: CurrentExperimenter
+) -> StreamingResponse:
+    """sessions.csv, events.csv or codebook.csv of one study (any role that may read it)."""
+    check_study(request, experimenter, study_id)
     try:
         export.study_label(session_factory(request), study_id)
     except export.UnknownStudy as error:
@@ -50,6 +54,7 @@ def study_export(request: Request, study_id: Id, name: ExportFile, _: CurrentExp
 
 
 @router.get("/export/{name}.csv")
-def all_studies_export(request: Request, name: ExportFile, _: CurrentExperimenter) -> StreamingResponse:
-    """sessions.csv, events.csv or codebook.csv of every study."""
+def all_studies_export(request: Request, name: ExportFile, experimenter: CurrentExperimenter) -> StreamingResponse:
+    """sessions.csv, events.csv or codebook.csv of every study (admins only)."""
+    check_admin(experimenter)
     return csv_download(request, name, None)

@@ -5,10 +5,10 @@ failed dashboard logins.
 parses it): a body over ``MAX_BODY_BYTES``, announced by ``Content-Length`` or found while it
 streams without one, gets ``413`` with a one-line JSON message, for the JSON API and forms alike.
 
-Failed logins are counted per account name and per client address by
-``app.services.login_limits.LoginRateLimiter``, in the database (so the limit holds across server
+Failed logins are counted per (account name, client address) pair and per account name by
+``app.services.login_limits.LoginRateLimiter``, in the database (so the limits hold across server
 workers); this module names the keys. Behind a reverse proxy the client address is the proxy's
-unless uvicorn is told to trust its forwarded headers.
+unless `jpal serve --forwarded-allow-ips` names the proxy (no address is trusted by default).
 """
 
 from __future__ import annotations
@@ -98,9 +98,11 @@ class BodySizeLimit:
 
 
 def login_keys(request: Request, username: str) -> tuple[str, str]:
-    """The rate-limit keys of a login attempt: its account name and its client address."""
+    """The rate-limit keys of a login attempt: its (account name, client address) pair, limited
+    with a short back-off, and its account name, slowed down past a ceiling."""
     address = request.client.host if request.client else "unknown"
-    return (f"user:{username.casefold()}", f"address:{address}")
+    name = username.casefold()
+    return (f"pair:{name}\n{address}", f"user:{name}")
 
 
 def login_limiter(request: Request) -> LoginRateLimiter:

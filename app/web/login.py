@@ -11,6 +11,7 @@ from urllib.parse import urlsplit
 
 from fastapi import APIRouter, Form, Query, Request
 from fastapi.responses import HTMLResponse, RedirectResponse
+from starlette.concurrency import run_in_threadpool
 from starlette.responses import Response
 
 from app.services.accounts import authenticate
@@ -55,27 +56,31 @@ def login_page(request: Request, next_path: Annotated[str, Query(alias="next", m
 
 
 @router.post("/login", response_class=HTMLResponse, dependencies=[CsrfChecked])
-def login(  # nosec B107 # the empty default stands for a missing form field, not a password
+async def login(  # nosec B107 # the empty default stands for a missing form field, not a password
     request: Request,
     username: Annotated[str, Form(max_length=200)] = "",
     password: Annotated[str, Form(max_length=2000)] = "",
     next_path: Annotated[str, Form(alias="next", max_length=2000)] = "",
 ) -> Response:
     """Check the password; on success start a fresh session and go to ``next``. After too many
-    failed logins for the name or from the address, refuse (429) without checking."""
+    failed logins for the name from this address, refuse (429) without checking; an account
+    under attack from many addresses is answered more slowly, never refused."""
     limiter = login_limiter(request)
-    attempt = limiter.start(login_keys(request, username.strip()))  # counted as failed until it succeeds
+    pair, name = login_keys(request, username.strip())
+    attempt = await run_in_threadpool(limiter.start, [pair], slowed=name)  # counted as failed until it succeeds
     if attempt.retry_after is not None:
         refused = _login_page(
             request, next_path, too_many_logins(attempt.retry_after), username.strip(), status_code=429
         )
         refused.headers["Retry-After"] = str(attempt.retry_after)
         return refused
-    experimenter = authenticate(session_factory(request), username.strip(), password)
+    if attempt.delay:
+        await limiter.sleep(attempt.delay)  # on the event loop: a slowed attacker holds no thread
+    experimenter = await run_in_threadpool(authenticate, session_factory(request), username.strip(), password)
     if experimenter is None:
         return _login_page(request, next_path, LOGIN_FAILED, username.strip())
-    limiter.succeeded(attempt)
-    log_in(request, experimenter)
+    await run_in_threadpool(limiter.succeeded, attempt)
+    await run_in_threadpool(log_in, request, experimenter)
     return RedirectResponse(safe_next(next_path), status_code=303)
 
 

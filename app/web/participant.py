@@ -33,7 +33,8 @@ Manager = Annotated[SessionManager, Depends(get_manager)]
 class AnswerBody(BaseModel):
     """An answer to the pending question (see the API document for which fields each kind needs)."""
 
-    model_config = ConfigDict(extra="forbid")
+    # strict: no "0" or true for a number, no "yes" for a boolean (the API document's types)
+    model_config = ConfigDict(extra="forbid", strict=True)
 
     seq: int = Field(ge=0, le=1_000_000, description="the number of the question being answered")
     kind: Literal["episode_gate", "pair", "justified_pair", "hypothetical", "extra_preference"]

@@ -12,6 +12,7 @@ from fastapi.responses import HTMLResponse
 from app.db import MAX_ROW_ID, exports
 from app.services import replay
 from app.services.replay import PolicyReplayer
+from app.web.access import check_session
 from app.web.api_errors import error_responses
 from app.web.auth import CurrentExperimenter, csrf_token, session_factory
 from app.web.participant import TEMPLATES
@@ -35,6 +36,7 @@ def get_replayer(request: Request) -> PolicyReplayer:
 @router.get("/sessions/{session_id}/replay", response_class=HTMLResponse)
 def replay_page(request: Request, session_id: Id, experimenter: CurrentExperimenter) -> HTMLResponse:
     """The grid, the timeline and the policy of one session, frame by frame."""
+    check_session(request, experimenter, session_id)
     factory = session_factory(request)
     participant_session = replay.load_session(factory, session_id)
     with factory() as db:
@@ -48,8 +50,9 @@ def replay_page(request: Request, session_id: Id, experimenter: CurrentExperimen
 
 
 @router.get("/api/sessions/{session_id}/timeline", responses=error_responses(401, 404, 422))
-def timeline(request: Request, session_id: Id, _: CurrentExperimenter) -> dict[str, Any]:
+def timeline(request: Request, session_id: Id, experimenter: CurrentExperimenter) -> dict[str, Any]:
     """The session, its map and one frame per logged event."""
+    check_session(request, experimenter, session_id)
     return replay.timeline(session_factory(request), session_id)
 
 
@@ -57,8 +60,9 @@ def timeline(request: Request, session_id: Id, _: CurrentExperimenter) -> dict[s
 def policy(
     request: Request,
     session_id: Id,
-    _: CurrentExperimenter,
+    experimenter: CurrentExperimenter,
     answers: Annotated[int | None, Query(ge=0, le=1_000_000, description="answers replayed (default: all)")] = None,
 ) -> dict[str, Any]:
     """The probabilities of the four moves in every free cell after ``answers`` stored answers."""
+    check_session(request, experimenter, session_id)
     return get_replayer(request).policy(session_id, answers)

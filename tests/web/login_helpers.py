@@ -31,22 +31,23 @@ def mount_test_login(app: FastAPI) -> None:
         app.add_api_route(TEST_LOGIN_PATH, _test_login, methods=["GET"])
 
 
-def create_experimenter(app: FastAPI, username: str = "experimenter") -> Experimenter:
-    """An experimenter row (its password hash is a placeholder: this account cannot use /login)."""
+def create_experimenter(app: FastAPI, username: str = "experimenter", role: str = "admin") -> Experimenter:
+    """An account row with ``role`` (default admin: it sees every study); its password hash is a
+    placeholder, so this account cannot use /login."""
     with app.state.session_factory() as db, db.begin():
-        experimenter = Experimenter(username=username, password_hash="test-only, not a hash")
+        experimenter = Experimenter(username=username, password_hash="test-only, not a hash", role=role)
         db.add(experimenter)
         db.flush()
         db.expunge(experimenter)
     return experimenter
 
 
-def log_in_as(client: TestClient, username: str = "experimenter") -> str:
-    """Log ``client`` in as a new experimenter ``username``; returns the session's CSRF token."""
+def log_in_as(client: TestClient, username: str = "experimenter", role: str = "admin") -> str:
+    """Log ``client`` in as a new account ``username`` with ``role``; returns the session's CSRF token."""
     app = client.app
     assert isinstance(app, FastAPI)
     mount_test_login(app)
-    experimenter = create_experimenter(app, username)
+    experimenter = create_experimenter(app, username, role)
     response = client.get(TEST_LOGIN_PATH, params={"experimenter_id": experimenter.id})
     assert response.status_code == 200, response.text
     token: str = response.json()["csrf"]

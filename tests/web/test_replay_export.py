@@ -26,7 +26,7 @@ def log_in_client(client, manager) -> None:
     """Log ``client`` in as a fresh experimenter: through POST /login if the app has it, else
     through a test-only route that calls app.web.auth.log_in."""
     with manager.session_factory() as db, db.begin():
-        experimenter = Experimenter(username="alice", password_hash=PasswordHasher().hash("pw"))
+        experimenter = Experimenter(username="alice", password_hash=PasswordHasher().hash("pw"), role="admin")
         db.add(experimenter)
         db.flush()
         experimenter_id = experimenter.id

@@ -175,10 +175,11 @@ def test_the_sixth_failed_login_within_a_minute_is_429_even_with_the_right_passw
     assert attempt_login(client, account, PASSWORD).status_code == 303
 
 
-def test_failed_logins_are_also_limited_per_client_address(client, clock, account):
+def test_failed_logins_for_other_names_from_the_same_address_do_not_lock_an_account(client, clock, account):
+    # Limited per (name, address) pair: everyone behind one proxy shares its address (issue 14).
     for number in range(5):
         assert attempt_login(client, f"nobody{number}", "wrong password").status_code == 401
-    assert attempt_login(client, account, PASSWORD).status_code == 429
+    assert attempt_login(client, account, PASSWORD).status_code == 303
 
 
 def test_a_successful_login_does_not_count(client, clock, account):
@@ -192,7 +193,9 @@ def test_a_successful_login_does_not_count(client, clock, account):
 
 def test_the_window_slides_and_old_failures_are_pruned(manager):
     clock = FakeClock()
-    limiter = LoginRateLimiter(manager.session_factory, max_failures=5, window_seconds=60, clock=clock)
+    limiter = LoginRateLimiter(
+        manager.session_factory, max_failures=5, window_seconds=60, clock=clock, name_window_seconds=60
+    )  # failures are kept for the longer of both windows
     keys = ["user:alice"]
     assert limiter.start(keys).retry_after is None  # each attempt counts as failed unless it succeeds
     clock.now += 30
