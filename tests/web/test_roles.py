@@ -12,8 +12,6 @@ test until it is), and the statuses follow the documented rules (app.services.ac
 
 from __future__ import annotations
 
-import re
-
 import pytest
 
 from app.services import access, studies
