@@ -81,7 +81,7 @@ def play(
             if think_ms:
                 time.sleep(think_ms / 1000 * rng.uniform(0.5, 1.5))
             submission["response_ms"] = max(1, think_ms)
-            reply = _checked(http.post(f"/api/sessions/{token}/answers", json=submission))
+            reply = _checked(_post_answer(http, token, submission))
             answers += int(reply["accepted"])
             refused += int(not reply["accepted"])
             state = reply["state"]
@@ -89,6 +89,20 @@ def play(
     finally:
         if own_client:
             http.close()
+
+
+MAX_RATE_LIMITED_RETRIES = 30
+
+
+def _post_answer(http: httpx.Client, token: str, submission: dict[str, Any]) -> httpx.Response:
+    """Post the answer; when the server says the session answers too fast (429), wait as its
+    Retry-After says and send it again (the refused request changed nothing)."""
+    for _ in range(MAX_RATE_LIMITED_RETRIES):
+        response = http.post(f"/api/sessions/{token}/answers", json=submission)
+        if response.status_code != 429:
+            return response
+        time.sleep(float(response.headers.get("retry-after", "1")))
+    return response
 
 
 def _checked(response: httpx.Response) -> dict[str, Any]:

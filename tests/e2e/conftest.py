@@ -53,7 +53,9 @@ class Server:
         return done.stdout
 
 
-def start_server(data_dir: Path, database_url: str, port: int | None = None, workers: int = 1) -> Server:
+def start_server(
+    data_dir: Path, database_url: str, port: int | None = None, workers: int = 1, extra_args: tuple[str, ...] = ()
+) -> Server:
     """`jpal serve` (with ``workers`` processes) on ``database_url`` (the ``data_dir_database``
     fixture's), healthy once every worker has answered /health."""
     port = port or _free_port()
@@ -71,6 +73,7 @@ def start_server(data_dir: Path, database_url: str, port: int | None = None, wor
             str(port),
             "--workers",
             str(workers),
+            *extra_args,
         ],
         env=env,
         stdout=log,
