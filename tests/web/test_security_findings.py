@@ -272,6 +272,19 @@ def test_a_413_carries_the_security_headers(client, manager):
     assert response.headers["cache-control"] == "no-store"
 
 
+def test_a_500_carries_the_security_headers(manager, tmp_path):
+    app = create_app(Settings(data_dir=tmp_path), manager)
+
+    def broken() -> None:
+        raise RuntimeError("boom")
+
+    app.add_api_route("/dashboard/broken", broken)
+    with TestClient(app, raise_server_exceptions=False) as client:
+        response = client.get("/dashboard/broken")
+    assert response.status_code == 500
+    assert response.headers["x-frame-options"] == "DENY" and response.headers["cache-control"] == "no-store"
+
+
 def test_participant_and_dashboard_responses_are_no_store(client, manager):
     from tests.web.login_helpers import log_in_as
 
