@@ -17,6 +17,7 @@ DESCRIPTIONS = {
     409: "Conflicts with the resource's current state",
     413: "Request body too large",
     422: "Invalid request",
+    429: "Too many requests; retry after Retry-After seconds",
     503: "The database is busy; retry",
 }
 

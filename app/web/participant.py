@@ -49,7 +49,9 @@ def session_state(token: Token, manager: Manager) -> dict[str, Any]:
     return _with_completion_url(manager, token, manager.state(token))
 
 
-@router.post("/api/sessions/{token}/answers", tags=["participant"], responses=error_responses(404, 409, 413, 422, 503))
+@router.post(
+    "/api/sessions/{token}/answers", tags=["participant"], responses=error_responses(404, 409, 413, 422, 429, 503)
+)
 def submit_answer(token: Token, body: AnswerBody, manager: Manager) -> dict[str, Any]:
     reply = manager.submit(token, AnswerSubmission(**body.model_dump()))
     _with_completion_url(manager, token, reply["state"])
