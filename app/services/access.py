@@ -18,7 +18,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from app.db import access as queries
 from app.db import accounts as account_queries
-from app.db.models import Experimenter
+from app.db.models import Experimenter, Study
 
 
 class Access(Enum):
@@ -38,6 +38,11 @@ def is_admin(experimenter: Experimenter) -> bool:
 def can_write(experimenter: Experimenter) -> bool:
     """May create studies and launch simulation runs (not a viewer)."""
     return experimenter.role in ("admin", "experimenter")
+
+
+def may_share(experimenter: Experimenter, study: Study) -> bool:
+    """Whether the account may change the study's share list: its owner or an admin."""
+    return is_admin(experimenter) or (experimenter.role == "experimenter" and study.owner_id == experimenter.id)
 
 
 def study_access(factory: sessionmaker[Session], experimenter: Experimenter, study_id: int) -> Access:

@@ -15,7 +15,7 @@ import time
 from collections.abc import AsyncIterator
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Form, Request
+from fastapi import APIRouter, Form, HTTPException, Request
 from fastapi import Path as PathParam
 from fastapi.responses import HTMLResponse, JSONResponse, RedirectResponse, StreamingResponse
 from starlette.concurrency import run_in_threadpool
@@ -158,6 +158,7 @@ def _study_page(
     link_error: str | None = None,
     link_count: str = "10",
     status_code: int = 200,
+    share_error: str | None = None,
 ) -> HTMLResponse:
     return _page(
         request,
@@ -171,7 +172,31 @@ def _study_page(
         link_error=link_error,
         link_count=link_count,
         max_links=studies.MAX_LINKS,
+        shared_with=access.shared_with(session_factory(request), study.id),
+        may_share=access.may_share(experimenter, study),
+        share_error=share_error,
     )
+
+
+@router.post("/studies/{study_id}/shares", response_class=HTMLResponse, dependencies=[CsrfChecked])
+def share_study(
+    request: Request,
+    experimenter: CurrentExperimenter,
+    study_id: Id,
+    username: Annotated[str, Form(max_length=100)] = "",
+    action: Annotated[str, Form(max_length=16)] = "share",
+) -> Response:
+    """Share the study with an account, or stop (its owner or an admin only)."""
+    check_study(request, experimenter, study_id, change=True)
+    factory = session_factory(request)
+    study = studies.get_study(factory, study_id)
+    if not access.may_share(experimenter, study):
+        raise HTTPException(status_code=403, detail="only the study's owner or an admin can share it")
+    try:
+        access.share(factory, study_id, username.strip(), shared=action != "remove")
+    except access.AccessError as error:
+        return _study_page(request, experimenter, study, status_code=422, share_error=str(error))
+    return RedirectResponse(f"/dashboard/studies/{study_id}", status_code=303)
 
 
 @router.post("/studies/{study_id}/links", response_class=HTMLResponse, dependencies=[CsrfChecked])

@@ -5,6 +5,7 @@ test until it is), and the statuses follow the documented rules (app.services.ac
 - ``study-read`` / ``session-read``: admin, the owner and accounts it is shared with (viewers
   too) pass; anyone else gets 404 (the study's existence is not revealed);
 - ``study-change`` / ``session-change``: as read, but a viewer it is shared with gets 403;
+- ``study-share``: the owner and admins pass; others it is shared with get 403, the rest 404;
 - ``writer``: admins and experimenters pass, viewers get 403;
 - ``admin``: admins only (403);
 - ``any``: every logged-in role passes.
@@ -25,6 +26,7 @@ POLICY = {
     ("POST", "/dashboard/studies/new"): "writer",
     ("GET", "/dashboard/studies/{study_id}"): "study-read",
     ("POST", "/dashboard/studies/{study_id}/links"): "study-change",
+    ("POST", "/dashboard/studies/{study_id}/shares"): "study-share",
     ("GET", "/dashboard/api/studies/{study_id}/monitor"): "study-read",
     ("GET", "/dashboard/api/studies/{study_id}/monitor/stream"): "study-read",
     ("POST", "/dashboard/sessions/{session_id}/exclude"): "session-change",
@@ -67,6 +69,10 @@ def expected(policy: str, account: str) -> str:
         if not sees:
             return "404"
         return "403" if role == "viewer" else "pass"
+    if policy == "study-share":
+        if not sees:
+            return "404"
+        return "pass" if role == "admin" or account == "owner" else "403"
     if policy == "writer":
         return "403" if role == "viewer" else "pass"
     if policy == "admin":
@@ -174,3 +180,15 @@ def test_a_study_created_on_the_dashboard_is_owned_by_its_creator(client, lab, m
 
     with manager.session_factory() as db:
         assert db.query(Study.owner_id).filter_by(name="mine").scalar() == ids["other-experimenter"]
+
+
+def test_the_owner_shares_a_study_on_its_page_and_the_share_takes_effect(client, lab):
+    ids, study_id, _ = lab
+    csrf = client.get("/__test_login", params={"experimenter_id": ids["owner"]}).json()["csrf"]
+    form = {"csrf_token": csrf, "username": "other-viewer", "action": "share"}
+    assert client.post(f"/dashboard/studies/{study_id}/shares", data=form, follow_redirects=False).status_code == 303
+    assert "other-viewer" in client.get(f"/dashboard/studies/{study_id}").text
+    unknown = client.post(f"/dashboard/studies/{study_id}/shares", data={**form, "username": "nobody"})
+    assert unknown.status_code == 422 and "no account named" in unknown.text
+    client.get("/__test_login", params={"experimenter_id": ids["other-viewer"]})
+    assert client.get(f"/dashboard/api/studies/{study_id}/monitor").status_code == 200
