@@ -32,7 +32,7 @@ def test_upgrading_to_0005_keeps_studies_sessions_and_accounts(data_dir_database
         db.execute(
             text(
                 "INSERT INTO session_answers (session_id, query_index, kind, response_ms, agreed, received_at)"
-                " VALUES ((SELECT id FROM participant_sessions), 0, 'episode_gate', 5, 1, '2026-01-01')"
+                " VALUES ((SELECT id FROM participant_sessions), 0, 'episode_gate', 5, TRUE, '2026-01-01')"
             )
         )
         db.execute(
