@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from typing import TYPE_CHECKING, Annotated
 
 import typer
@@ -27,6 +28,14 @@ def serve(
             help="Server processes behind the one port (uvicorn workers); PostgreSQL is recommended for more than 1.",
         ),
     ] = 1,
+    forwarded_allow_ips: Annotated[
+        str,
+        typer.Option(
+            help="Comma-separated addresses of reverse proxies whose X-Forwarded-For/-Proto to trust "
+            "(default: none, not even loopback; '*' trusts every client, only behind a proxy that "
+            "sets the header itself)."
+        ),
+    ] = "",
 ) -> None:
     """Migrate the database to the newest schema and serve the web app (uvicorn)."""
     import torch
@@ -41,6 +50,10 @@ def serve(
     settings = get_settings()
     manager = migrated_manager(settings)
     base_url = settings.base_url if "base_url" in settings.model_fields_set else f"http://{host}:{port}"
+    # Links point at the configured address, else at the one we serve on: never at a Host header.
+    settings = settings.model_copy(update={"base_url": base_url})
+    os.environ["JPAL_BASE_URL"] = base_url  # for the worker processes' own settings
+    proxy = proxy_options(forwarded_allow_ips)
     if demo:
         from app.services.accounts import DEMO_USERNAME, reset_demo_experimenter
         from app.services.studies import DEMO_STUDY, demo_links
@@ -54,12 +67,28 @@ def serve(
     processes = f", {workers} worker processes" if workers > 1 else ""
     typer.echo(f"Serving on http://{host}:{port} (database: {safe_url(settings.sqlalchemy_url())}{processes})")
     if workers == 1:
-        uvicorn.run(create_app(settings, manager), host=host, port=port, log_level="warning")
+        uvicorn.run(
+            create_app(settings, manager),
+            host=host,
+            port=port,
+            log_level="warning",
+            proxy_headers=bool(proxy),
+            forwarded_allow_ips=proxy,
+        )
         return
-    _serve_workers(settings, manager, host, port, workers)
+    _serve_workers(settings, manager, host, port, workers, proxy)
 
 
-def _serve_workers(settings: Settings, manager: SessionManager, host: str, port: int, workers: int) -> None:
+def proxy_options(forwarded_allow_ips: str) -> list[str]:
+    """uvicorn's proxy settings: forwarded headers only from the named proxies (uvicorn's own
+    default trusts 127.0.0.1, so any local proxy that passes a client's header on would let each
+    request claim a new address)."""
+    return [part.strip() for part in forwarded_allow_ips.split(",") if part.strip()]
+
+
+def _serve_workers(
+    settings: Settings, manager: SessionManager, host: str, port: int, workers: int, proxy: list[str]
+) -> None:
     """uvicorn's supervisor: ``workers`` processes share the socket, each builds its app from the
     environment (``app_from_environment``); this process only migrates (done) and supervises."""
     import uvicorn
@@ -69,5 +98,12 @@ def _serve_workers(settings: Settings, manager: SessionManager, host: str, port:
     if engine is not None:
         engine.dispose()  # the workers open their own connections
     uvicorn.run(
-        "app.web.app:app_from_environment", factory=True, workers=workers, host=host, port=port, log_level="warning"
+        "app.web.app:app_from_environment",
+        factory=True,
+        workers=workers,
+        host=host,
+        port=port,
+        log_level="warning",
+        proxy_headers=bool(proxy),
+        forwarded_allow_ips=proxy,
     )
