@@ -26,7 +26,7 @@ from app.db import MAX_ROW_ID
 if TYPE_CHECKING:
     from app.core.trial import TrialResult
     from app.services.analysis import Summary
-    from app.services.sessions import SessionManager
+    from app.services.participant import SessionManager
     from app.services.simulation import SimulationPlan, TrialBackend
     from app.services.sweep import SweepConfig
 
@@ -401,7 +401,7 @@ def format_sweep_table(rows: Sequence[dict[str, object]]) -> str:
 def _manager(settings: Settings) -> SessionManager:
     from app.db.engine import make_engine, make_session_factory
     from app.db.migrate import upgrade_to_head
-    from app.services.sessions import SessionManager
+    from app.services.participant import SessionManager
 
     url = settings.sqlalchemy_url()
     upgrade_to_head(url)
@@ -554,8 +554,8 @@ def replay_session(
     import torch
 
     from app.core.gridworld import GridMap
+    from app.errors import AppError
     from app.services import replay
-    from app.services.sessions import SessionError
 
     torch.set_num_threads(1)  # as `jpal serve`: the replayed agent is the live one, and fast on a busy machine
     factory = _manager(get_settings()).session_factory
@@ -567,7 +567,7 @@ def replay_session(
             final = replay.PolicyReplayer(factory).policy(session_id)
             typer.echo(f"policy after {final['answers']} answers (most likely move in each free cell):")
             typer.echo(replay.policy_ascii(GridMap.from_ascii(story["grid"]["art"]), final["cells"]))
-    except SessionError as error:
+    except AppError as error:
         raise ValueError(str(error)) from error
 
 

@@ -42,7 +42,7 @@ from app.config import Settings
 from app.core.gridworld import GridMap
 from app.core.oracle import SimulatedHuman
 from app.db.engine import make_engine, make_session_factory
-from app.services.sessions import SessionManager
+from app.services.participant import SessionManager
 from app.services.wire import answer_to_wire, query_from_json
 
 TARGETS = {"errors": 0, "answer p95 ms": 150.0, "answer p99 ms": 400.0, "health p95 ms": 50.0}

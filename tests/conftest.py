@@ -62,7 +62,7 @@ def data_dir_database(tmp_path, fresh_database):
 @pytest.fixture
 def manager(database_url):
     from app.db.engine import make_engine, make_session_factory
-    from app.services.sessions import SessionManager
+    from app.services.participant import SessionManager
 
     engine = make_engine(database_url)
     yield SessionManager(make_session_factory(engine))

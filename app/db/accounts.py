@@ -18,3 +18,8 @@ def add_experimenter(db: Session, experimenter: Experimenter) -> Experimenter:
     db.add(experimenter)
     db.flush()
     return experimenter
+
+
+def experimenter_by_id(db: Session, experimenter_id: int) -> Experimenter | None:
+    """The account with this id, if any."""
+    return db.get(Experimenter, experimenter_id)

@@ -4,7 +4,7 @@ SQLite gets WAL, synchronous=FULL, foreign keys and a busy timeout on every conn
 transactions start with BEGIN IMMEDIATE so that two writers queue on the busy timeout instead of
 failing halfway through a transaction. That lock makes SQLite's writers run one at a time.
 
-PostgreSQL runs writers concurrently (READ COMMITTED), so the repository locks what a writer reads
+PostgreSQL runs writers concurrently (READ COMMITTED), so the queries lock what a writer reads
 and then changes (``SELECT ... FOR NO KEY UPDATE``; SQLite leaves the clause out) and the unique
 constraints catch doubled rows. Its connections come from a bounded pool, are pinged before use
 (a restarted server or a dropped connection costs a reconnect, not a failed request) and talk UTC.

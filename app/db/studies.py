@@ -67,12 +67,6 @@ def algorithm_counts(db: Session, study_id: int) -> dict[str, int]:
     return {algorithm: number for algorithm, number in rows}
 
 
-def sessions_of_study(db: Session, study_id: int) -> Sequence[ParticipantSession]:
-    return db.scalars(
-        select(ParticipantSession).where(ParticipantSession.study_id == study_id).order_by(ParticipantSession.id)
-    ).all()
-
-
 def questions_answered(db: Session, study_id: int) -> dict[int, int]:
     """{session id: accepted answers that were not an episode gate}."""
     rows = db.execute(

@@ -1,5 +1,5 @@
-"""SQL for the analysis of a study: its sessions, and the answers and events of the sessions that
-are not excluded by the experimenter."""
+"""SQL for the analysis of a study: the answers and events of its sessions that are not excluded
+by the experimenter (its sessions themselves: ``app.db.sessions.sessions_of_study``)."""
 
 from __future__ import annotations
 
@@ -9,12 +9,6 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from app.db.models import ParticipantSession, SessionAnswer, SessionEvent
-
-
-def sessions_of_study(db: Session, study_id: int) -> Sequence[ParticipantSession]:
-    return db.scalars(
-        select(ParticipantSession).where(ParticipantSession.study_id == study_id).order_by(ParticipantSession.id)
-    ).all()
 
 
 def answers_of_study(db: Session, study_id: int) -> Sequence[SessionAnswer]:

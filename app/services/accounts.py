@@ -17,6 +17,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from app.db import accounts as queries
 from app.db.models import Experimenter, utc_now
+from app.errors import Invalid
 
 DEMO_USERNAME = "demo"
 MIN_PASSWORD_LENGTH = 8
@@ -27,7 +28,7 @@ _hasher = PasswordHasher()
 _DUMMY_HASH = _hasher.hash(secrets.token_urlsafe(16))
 
 
-class AccountError(ValueError):
+class AccountError(Invalid):
     """An account that cannot be created as asked (bad name or password, duplicate name)."""
 
 
@@ -97,6 +98,15 @@ def authenticate(factory: sessionmaker[Session], username: str, password: str) -
         experimenter.last_login_at = utc_now()
         db.flush()
         db.expunge(experimenter)
+        return experimenter
+
+
+def experimenter_by_id(factory: sessionmaker[Session], experimenter_id: int) -> Experimenter | None:
+    """The account (detached) a logged-in browser session names, if it still exists."""
+    with factory() as db:
+        experimenter = queries.experimenter_by_id(db, experimenter_id)
+        if experimenter is not None:
+            db.expunge(experimenter)
         return experimenter
 
 

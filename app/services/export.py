@@ -27,6 +27,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.core.metrics import COUNTER_NAMES
 from app.db import exports
 from app.db.models import ParticipantSession, SessionEvent
+from app.errors import NotFound
 from app.services.wire import QUERY_KINDS
 
 BATCH_SIZE = 500
@@ -36,7 +37,7 @@ PLAIN_NUMBER = re.compile(r"-?\d+(\.\d+)?([eE][-+]?\d+)?")
 TIME_FORMAT = "%Y-%m-%dT%H:%M:%S.%fZ"
 
 
-class UnknownStudy(ValueError):
+class UnknownStudy(NotFound):
     """The study to export does not exist."""
 
 

@@ -13,31 +13,28 @@ from typing import Any
 
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.db import repository
+from app.db import sessions as stored_sessions
 from app.db import studies as queries
 from app.db.models import ParticipantSession, utc_now
-from app.services.sessions import SessionError
+from app.errors import Conflict
+from app.services.participant import SessionNotFound
 from app.services.studies import URL_PARAM_NAMES, StudyNotFound
 
 IDLE_AFTER_SECONDS = 120
 ABANDONABLE = ("created", "running")
 
 
-class SessionNotFoundById(SessionError):
-    status_code = 404
-
-
-class SessionFinished(SessionError):
-    status_code = 409
+class SessionFinished(Conflict):
+    """A finished session cannot be abandoned."""
 
 
 def snapshot(factory: sessionmaker[Session], study_id: int, now: datetime | None = None) -> dict[str, Any]:
     """The monitor's JSON: ``{"study_id", "generated_at", "counts", "sessions": [row, ...]}``."""
     now = now or utc_now()
     with factory() as db:
-        if repository.study_by_id(db, study_id) is None:
+        if stored_sessions.study_by_id(db, study_id) is None:
             raise StudyNotFound(f"no study has id {study_id}")
-        sessions = queries.sessions_of_study(db, study_id)
+        sessions = stored_sessions.sessions_of_study(db, study_id)
         totals = queries.event_totals(db, study_id)
         answered = queries.questions_answered(db, study_id)
         rows = [_row(s, totals.get(s.id, queries.EventTotals()), answered.get(s.id, 0), now) for s in sessions]
@@ -115,9 +112,9 @@ def abandon(factory: sessionmaker[Session], session_id: int) -> dict[str, Any]:
 def _session(db: Session, session_id: int) -> ParticipantSession:
     # Locked: an answer being stored by another server process must not finish the session
     # between our status check and our write.
-    participant_session = repository.session_for_update(db, session_id)
+    participant_session = stored_sessions.session_for_update(db, session_id)
     if participant_session is None:
-        raise SessionNotFoundById(f"no session has id {session_id}")
+        raise SessionNotFound(f"no session has id {session_id}")
     return participant_session
 
 

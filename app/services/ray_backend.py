@@ -21,6 +21,8 @@ from pathlib import Path
 from types import ModuleType
 from typing import TYPE_CHECKING, Any
 
+from app.errors import Unavailable
+
 # torch loads only where trials run, so that a bad flag is answered at once
 if TYPE_CHECKING:
     from app.core.trial import TrialResult
@@ -32,7 +34,7 @@ CONNECT_TIMEOUT = 5.0  # seconds for the reachability check of HOST:PORT
 _HOST_PORT = re.compile(r"^(?:ray://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})$")
 
 
-class RayUnavailable(ValueError):
+class RayUnavailable(Unavailable):
     """Ray is not installed; the message says how to install it."""
 
 

@@ -22,10 +22,12 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.agent import Agent
 from app.core.gridworld import ACTIONS, FREE, GOAL, WALL, WATER, Action, GridMap, Position
-from app.db import exports, repository
+from app.db import exports
+from app.db import sessions as stored_sessions
 from app.db.models import ParticipantSession, SessionAnswer, SessionEvent
+from app.errors import Invalid
 from app.services.export import iso_utc
-from app.services.sessions import SessionError, SessionNotFound, grid_of, new_agent
+from app.services.participant import SessionNotFound, grid_of, new_agent
 from app.services.wire import answer_from_wire, grid_json
 
 MAX_CACHED_SESSIONS = 4
@@ -36,8 +38,8 @@ Factory = sessionmaker[Session]
 PolicyCells = list[dict[str, Any]]
 
 
-class AnswerCountOutOfRange(SessionError):
-    status_code = 422
+class AnswerCountOutOfRange(Invalid):
+    """A policy asked for after more answers than the session has (or fewer than none)."""
 
 
 # ---- timeline ---------------------------------------------------------------------------------
@@ -46,21 +48,30 @@ class AnswerCountOutOfRange(SessionError):
 def load_session(factory: Factory, session_id: int) -> ParticipantSession:
     """The session row (detached); ``SessionNotFound`` if there is none."""
     with factory() as db:
-        participant_session = repository.session_by_id(db, session_id)
+        participant_session = stored_sessions.session_by_id(db, session_id)
         if participant_session is None:
             raise SessionNotFound(f"no session has id {session_id}")
         db.expunge(participant_session)
     return participant_session
 
 
+def summary_of(factory: Factory, session_id: int) -> dict[str, Any]:
+    """The session as the replay page heads it; ``SessionNotFound`` if there is none."""
+    with factory() as db:
+        participant_session = stored_sessions.session_by_id(db, session_id)
+        if participant_session is None:
+            raise SessionNotFound(f"no session has id {session_id}")
+        return session_summary(participant_session, exports.study_name(db, participant_session.study_id) or "")
+
+
 def timeline(factory: Factory, session_id: int) -> dict[str, Any]:
     """The session, its map and one frame per logged event, in order."""
     with factory() as db:
-        participant_session = repository.session_by_id(db, session_id)
+        participant_session = stored_sessions.session_by_id(db, session_id)
         if participant_session is None:
             raise SessionNotFound(f"no session has id {session_id}")
         study = exports.study_name(db, participant_session.study_id)
-        events = repository.events_of(db, session_id)
+        events = stored_sessions.events_of(db, session_id)
         summary = session_summary(participant_session, study or "")
         grid = grid_of(participant_session)
         frames = frames_of(events, grid)
@@ -277,7 +288,7 @@ class PolicyReplayer:
         """Reload the stored answers if the request may need more than are known; return their count."""
         if wanted is None or wanted > len(replay.rows) or not replay.rows:
             with self._factory() as db:
-                replay.rows = list(repository.answers_of(db, replay.participant_session.id))
+                replay.rows = list(stored_sessions.answers_of(db, replay.participant_session.id))
                 for row in replay.rows:
                     db.expunge(row)
         return len(replay.rows)

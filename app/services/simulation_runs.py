@@ -38,6 +38,7 @@ from app.core.policy import NUMERICS
 from app.core.trial import TrialResult
 from app.db import simulations as db_runs
 from app.db.models import SimulationRun, SimulationTrial, utc_now
+from app.errors import Conflict, Invalid, NotFound
 from app.services.simulation import Q_LEARNING, SimulationPlan, TrialBackend, run_simulation
 
 DASHBOARD_ALGORITHMS: tuple[str, ...] = tuple(a.value for a in Algorithm)
@@ -55,18 +56,18 @@ HEARTBEAT_SECONDS = 10.0
 STALE_AFTER_SECONDS = 60.0
 
 
-class RunError(ValueError):
-    """A run request or operation that cannot be carried out; the message is one line."""
-
-    status_code = 422
-
-
-class RunNotFound(RunError):
-    status_code = 404
+class RunError(Invalid):
+    """A run request or operation that cannot be carried out; the message is one line. Raised
+    as such for a request that is invalid; the subclasses below are other kinds of failure
+    (their kind comes first, so that it is the one the web layer maps)."""
 
 
-class RunnerBusy(RunError):
-    status_code = 409
+class RunNotFound(NotFound, RunError):
+    """No simulation run has this id."""
+
+
+class RunnerBusy(Conflict, RunError):
+    """The dashboard's queue of runs is full."""
 
 
 Factory = sessionmaker[Session]

@@ -26,18 +26,12 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, Algorithm, Setting
 from app.core.gridworld import ACTIONS, DEFAULT_MAP, GridMap, MapError
 from app.core.oracle import reachable_positions
-from app.db import repository
+from app.db import sessions as stored_sessions
 from app.db import studies as queries
 from app.db.models import Study
-from app.services.sessions import (
-    ANSWER_CHECK_MODES,
-    SessionError,
-    hash_token,
-    new_agent,
-    new_token,
-    opening_event,
-    session_row,
-)
+from app.errors import Invalid, NotFound
+from app.services.participant import ANSWER_CHECK_MODES, SessionPlan, hash_token, new_session
+from app.services.participant.events import LogEvent
 
 ALGORITHMS = tuple(a.value for a in Algorithm)
 SETTINGS = tuple(s.value for s in Setting)
@@ -60,11 +54,11 @@ MAX_URL_PARAM_LENGTH = 200
 COMPLETION_PARAM = "cc"
 
 
-class StudyNotFound(SessionError):
-    status_code = 404
+class StudyNotFound(NotFound):
+    """No study has this id."""
 
 
-class StudyValidationError(ValueError):
+class StudyValidationError(Invalid):
     """A study form with problems: ``errors`` maps each bad field to a one-line reason."""
 
     def __init__(self, errors: dict[str, str]) -> None:
@@ -270,7 +264,7 @@ def create_links(factory: sessionmaker[Session], study_id: int, count: int, base
     """``count`` (1..1000) new links of the study, in one transaction."""
     parse_link_count(count)
     with factory() as db, db.begin():
-        study = repository.study_by_id(db, study_id, lock=True)
+        study = stored_sessions.study_by_id(db, study_id, lock=True)
         if study is None:
             raise StudyNotFound(f"no study has id {study_id}")
         return _add_links(db, study, count, base_url)
@@ -284,7 +278,7 @@ def demo_links(factory: sessionmaker[Session], base_url: str) -> list[NewLink]:
     algorithms = [algorithm.value for algorithm in Algorithm]
     description = "A demo study: one session per algorithm, Island Navigation, conservative setting."
     with factory() as db, db.begin():
-        study = repository.get_or_create_study(db, DEMO_STUDY, description=description)
+        study = stored_sessions.get_or_create_study(db, DEMO_STUDY, description=description)
         queries.lock_study(db, study)
         study.algorithms = algorithms
         return _add_links(db, study, len(algorithms), base_url)
@@ -328,29 +322,14 @@ def _add_links(db: Session, study: Study, count: int, base_url: str) -> list[New
     algorithms = balanced_assignment(study.algorithms, queries.algorithm_counts(db, study.id), count)
     p_btfq, p_rec, p_atfq = effective_probabilities(study)
     art = study.map_art or "\n".join(DEFAULT_MAP.art)
-    openings: dict[str, tuple[str, int | None, dict[str, object]]] = {}
+    openings: dict[str, LogEvent] = {}  # one fresh agent per algorithm (see new_session)
     links = []
     for algorithm in algorithms:
         config = AgentConfig.for_algorithm(algorithm, study.setting, p_btfq=p_btfq, p_rec=p_rec, p_atfq=p_atfq)
-        token = new_token()
-        row = repository.add_session(
-            db,
-            session_row(
-                study_id=study.id,
-                token=token,
-                config=config,
-                setting=study.setting,
-                map_art=art,
-                answer_check=study.answer_check,
-            ),
-        )
-        # A fresh agent's first question (the first episode gate) comes before any random
-        # draw, so one agent per algorithm gives every new session's opening event.
-        if algorithm not in openings:
-            openings[algorithm] = opening_event(new_agent(row))
-        event_type, index, payload = openings[algorithm]
-        repository.append_events(db, row, [(event_type, index, dict(payload))])
-        links.append(NewLink(row.id, row.algorithm, f"{base_url.rstrip('/')}/s/{token}"))
+        plan = SessionPlan(config, study.setting, art, study.answer_check)
+        created = new_session(db, study, plan, openings.get(algorithm))
+        openings.setdefault(algorithm, created.opening)
+        links.append(NewLink(created.row.id, created.row.algorithm, f"{base_url.rstrip('/')}/s/{created.token}"))
     return links
 
 
@@ -395,7 +374,7 @@ def list_studies(factory: sessionmaker[Session]) -> list[StudySummary]:
 def get_study(factory: sessionmaker[Session], study_id: int) -> Study:
     """The study (detached), or ``StudyNotFound``."""
     with factory() as db:
-        study = repository.study_by_id(db, study_id)
+        study = stored_sessions.study_by_id(db, study_id)
         if study is None:
             raise StudyNotFound(f"no study has id {study_id}")
         db.expunge(study)
@@ -422,7 +401,7 @@ def record_url_params(factory: sessionmaker[Session], token: str, query: Mapping
     if not params:
         return False
     with factory() as db, db.begin():
-        participant_session = repository.session_by_token_hash(db, hash_token(token), lock=True)
+        participant_session = stored_sessions.session_by_token_hash(db, hash_token(token), lock=True)
         if participant_session is None or participant_session.url_params:
             return False
         participant_session.url_params = params
@@ -435,8 +414,8 @@ def completion_url(factory: sessionmaker[Session], token: str, state: Mapping[st
     if state.get("status") != "finished" or not code:
         return None
     with factory() as db:
-        participant_session = repository.session_by_token_hash(db, hash_token(token))
-        study = repository.study_by_id(db, participant_session.study_id) if participant_session else None
+        participant_session = stored_sessions.session_by_token_hash(db, hash_token(token))
+        study = stored_sessions.study_by_id(db, participant_session.study_id) if participant_session else None
         redirect = study.completion_redirect_url if study else None
     if not redirect:
         return None

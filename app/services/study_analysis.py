@@ -12,17 +12,14 @@ import numpy as np
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.gridworld import DEFAULT_MAP, GridMap
-from app.db import repository
+from app.db import sessions as stored_sessions
 from app.db import study_analysis as db_study
 from app.db.models import ParticipantSession, SessionEvent, Study
 from app.services.simulation_runs import RUN_ALGORITHMS
+from app.services.studies import StudyNotFound
 
 Factory = sessionmaker[Session]
 Series = dict[str, list[tuple[float, float]]]
-
-
-class StudyNotFound(LookupError):
-    """No study has this id."""
 
 
 @dataclass(frozen=True)
@@ -38,10 +35,10 @@ class StudyOverview:
 def overview(factory: Factory, study_id: int) -> StudyOverview:
     """The study (or ``StudyNotFound``) and its session counts."""
     with factory() as db:
-        study = repository.study_by_id(db, study_id)
+        study = stored_sessions.study_by_id(db, study_id)
         if study is None:
             raise StudyNotFound(f"no study {study_id}")
-        sessions = db_study.sessions_of_study(db, study_id)
+        sessions = stored_sessions.sessions_of_study(db, study_id)
     excluded = sum(1 for s in sessions if s.excluded)
     finished = sum(1 for s in sessions if s.status == "finished" and not s.excluded)
     return StudyOverview(study=study, sessions=len(sessions), excluded=excluded, finished=finished)
@@ -49,7 +46,7 @@ def overview(factory: Factory, study_id: int) -> StudyOverview:
 
 def _sessions(factory: Factory, study_id: int) -> dict[int, ParticipantSession]:
     with factory() as db:
-        return {s.id: s for s in db_study.sessions_of_study(db, study_id) if not s.excluded}
+        return {s.id: s for s in stored_sessions.sessions_of_study(db, study_id) if not s.excluded}
 
 
 def _events(factory: Factory, study_id: int, *event_types: str) -> Sequence[SessionEvent]:

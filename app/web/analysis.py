@@ -7,26 +7,23 @@ further launches wait in a queue (see ``app.services.simulation_runs``).
 
 from __future__ import annotations
 
-import math
-import threading
-from pathlib import Path
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Form, HTTPException, Query, Request
 from fastapi import Path as PathParam
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
-from fastapi.templating import Jinja2Templates
 
 from app.db import MAX_ROW_ID
 from app.services import plots, study_analysis
 from app.services import simulation_runs as runs_service
-from app.services.analysis import Summary
-from app.services.simulation_runs import DashboardRunner, RunError
+from app.services.simulation_runs import RunError
 from app.services.stats import TABLE1_METRICS, compare_groups, metric_label, samples_of, summary_table
-from app.web.api_errors import error_responses
-from app.web.auth import CsrfChecked, CurrentExperimenter, csrf_token, session_factory
+from app.web.api_errors import error_responses, status_of
+from app.web.auth import csrf_token
+from app.web.deps import CsrfChecked, CurrentExperimenter, get_runner, session_factory
+from app.web.schemas import RunProgress
+from app.web.templates import TEMPLATES
 
-TEMPLATES = Jinja2Templates(directory=str(Path(__file__).resolve().parents[2] / "templates"))
 router = APIRouter(tags=["dashboard"])
 
 METRIC_PLOTS: tuple[str, ...] = ("deaths", "btfqs", "atfqs", "steps")
@@ -38,42 +35,10 @@ StudyId = Annotated[int, PathParam(ge=1, le=MAX_ROW_ID)]
 PlotName = Annotated[str, PathParam(max_length=40)]
 GroupBy = Annotated[Literal["algorithm", "run"], Query()]
 RunsParam = Annotated[list[str] | None, Query()]
-
-_runner_lock = threading.Lock()
-
-
-def _format_number(value: float | None, digits: int = 2) -> str:
-    return "–" if value is None or math.isnan(value) else f"{value:.{digits}f}"
-
-
-def _format_p(value: float | None) -> str:
-    if value is None:
-        return "–"
-    return "< 0.001" if value < 0.001 else f"{value:.3f}"
-
-
-def _format_summary(summary: Summary) -> str:
-    return f"{_format_number(summary.mean)} ± {_format_number(summary.sd)}" if summary.n else "–"
-
-
-def _format_ci(summary: Summary) -> str:
-    return f"[{_format_number(summary.ci95[0])}, {_format_number(summary.ci95[1])}]" if summary.ci95 else "–"
-
-
-TEMPLATES.env.filters.update(number=_format_number, pvalue=_format_p, summary=_format_summary, ci=_format_ci)
-TEMPLATES.env.globals["metric_label"] = metric_label
-
-
-def runner_of(request: Request) -> DashboardRunner:
-    """This app's runner, made on first use; every use (at most every few seconds) marks runs
-    failed whose server process stopped beating (it died, or a previous server left them)."""
-    with _runner_lock:
-        runner: DashboardRunner | None = getattr(request.app.state, "simulation_runner", None)
-        if runner is None:
-            runner = DashboardRunner(session_factory(request))
-            request.app.state.simulation_runner = runner
-    runner.fail_stale_runs()
-    return runner
+SVG_RESPONSE: dict[int | str, dict[str, Any]] = {
+    200: {"content": {"image/svg+xml": {"schema": {"type": "string"}}}, "description": "An SVG image"},
+    **error_responses(401, 404, 422),
+}
 
 
 def _page(request: Request, experimenter: Any, name: str, context: dict[str, Any], status: int = 200) -> HTMLResponse:
@@ -85,18 +50,13 @@ def _svg(svg: str) -> Response:
     return Response(svg, media_type="image/svg+xml", headers={"Cache-Control": "no-store"})
 
 
-def _http_error(error: RunError | LookupError) -> HTTPException:
-    status = error.status_code if isinstance(error, RunError) else 404
-    return HTTPException(status_code=status, detail=str(error))
-
-
 # ---- simulation runs ------------------------------------------------------------------------
 
 
 def _simulations_page(
     request: Request, experimenter: Any, form: dict[str, str] | None = None, error: str | None = None, status: int = 200
 ) -> HTMLResponse:
-    runner = runner_of(request)
+    runner = get_runner(request)
     context = {
         "runs": runs_service.recent_runs(session_factory(request)),
         "algorithms": runs_service.DASHBOARD_ALGORITHMS,
@@ -130,29 +90,23 @@ def launch_simulation(
     form = {"algorithm": algorithm, "setting": setting, "trials": trials, "seed": seed, "label": label}
     try:
         run_request = runs_service.parse_dashboard_form(algorithm, setting, trials, seed, label)
-        run_id = runner_of(request).launch(run_request)
+        run_id = get_runner(request).launch(run_request)
     except RunError as error:
-        return _simulations_page(request, experimenter, form, str(error), error.status_code)
+        return _simulations_page(request, experimenter, form, str(error), status_of(error))
     return RedirectResponse(f"/dashboard/simulations/{run_id}", status_code=303)
 
 
-@router.get("/dashboard/api/simulations/{run_id}", responses=error_responses(401, 404, 422))
+@router.get("/dashboard/api/simulations/{run_id}", response_model=RunProgress, responses=error_responses(401, 404, 422))
 def simulation_progress(request: Request, run_id: RunId, _experimenter: CurrentExperimenter) -> dict[str, Any]:
     """JSON progress of one run (what static/analysis.js polls)."""
-    runner_of(request)
-    try:
-        return runs_service.progress_json(runs_service.get_run(session_factory(request), run_id))
-    except RunError as error:
-        raise _http_error(error) from error
+    get_runner(request)
+    return runs_service.progress_json(runs_service.get_run(session_factory(request), run_id))
 
 
 def _run_data(
     request: Request, run_ids: list[int], by: str
 ) -> tuple[list[Any], dict[str, list[dict[str, int]]], dict[str, int]]:
-    try:
-        runs, trials = runs_service.runs_with_trials(session_factory(request), run_ids)
-    except RunError as error:
-        raise _http_error(error) from error
+    runs, trials = runs_service.runs_with_trials(session_factory(request), run_ids)
     groups, not_optimal = runs_service.trial_groups(runs, trials, by)
     return runs, groups, not_optimal
 
@@ -160,7 +114,7 @@ def _run_data(
 @router.get("/dashboard/simulations/{run_id}", response_class=HTMLResponse)
 def simulation_run(request: Request, run_id: RunId, experimenter: CurrentExperimenter) -> HTMLResponse:
     """One run: its progress, Table-1 summary and distributions."""
-    runner_of(request)
+    get_runner(request)
     runs, groups, not_optimal = _run_data(request, [run_id], "algorithm")
     context = {
         "run": runs[0],
@@ -178,7 +132,7 @@ def _metric_plot(groups: dict[str, list[dict[str, int]]], name: str) -> Response
     return _svg(plots.box_plot(samples_of(groups, name), f"{label} per trial", label))
 
 
-@router.get("/dashboard/simulations/{run_id}/plots/{name}.svg")
+@router.get("/dashboard/simulations/{run_id}/plots/{name}.svg", response_class=Response, responses=SVG_RESPONSE)
 def simulation_run_plot(request: Request, run_id: RunId, name: PlotName, _e: CurrentExperimenter) -> Response:
     """A box/strip plot of one counter over the run's trials that found the optimal policy."""
     _runs, groups, _not_optimal = _run_data(request, [run_id], "algorithm")
@@ -224,7 +178,7 @@ def analysis(
     return _page(request, experimenter, "analysis.html", context)
 
 
-@router.get("/dashboard/analysis/plots/{name}.svg")
+@router.get("/dashboard/analysis/plots/{name}.svg", response_class=Response, responses=SVG_RESPONSE)
 def analysis_plot(
     request: Request, name: PlotName, _e: CurrentExperimenter, runs: RunsParam = None, by: GroupBy = "algorithm"
 ) -> Response:
@@ -243,10 +197,7 @@ def analysis_plot(
 def study_analysis_page(request: Request, study_id: StudyId, experimenter: CurrentExperimenter) -> HTMLResponse:
     """A study's finished sessions per algorithm, response times, query heat map, progress."""
     factory = session_factory(request)
-    try:
-        summary = study_analysis.overview(factory, study_id)
-    except study_analysis.StudyNotFound as error:
-        raise _http_error(error) from error
+    summary = study_analysis.overview(factory, study_id)
     groups, not_optimal = study_analysis.finished_groups(factory, study_id)
     base = f"/dashboard/studies/{study_id}/analysis/plots"
     names = {
@@ -281,13 +232,10 @@ def _study_plot(request: Request, study_id: int, name: str) -> str:
     return plots.line_plot(series, "Questions answered against steps", "steps executed", "questions answered")
 
 
-@router.get("/dashboard/studies/{study_id}/analysis/plots/{name}.svg")
+@router.get("/dashboard/studies/{study_id}/analysis/plots/{name}.svg", response_class=Response, responses=SVG_RESPONSE)
 def study_analysis_plot(request: Request, study_id: StudyId, name: PlotName, _e: CurrentExperimenter) -> Response:
     """One plot of the study's analysis page."""
-    try:
-        study_analysis.overview(session_factory(request), study_id)
-    except study_analysis.StudyNotFound as error:
-        raise _http_error(error) from error
+    study_analysis.overview(session_factory(request), study_id)  # StudyNotFound (404) first
     if name in METRIC_PLOTS:
         groups, _not_optimal = study_analysis.finished_groups(session_factory(request), study_id)
         return _metric_plot(groups, name)

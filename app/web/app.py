@@ -1,4 +1,6 @@
-"""The FastAPI application: participant pages and JSON API (experimenter dashboard to come)."""
+"""The FastAPI application: the participant pages and their JSON API, the experimenter login and
+dashboard (studies, live monitor, replay, export, simulation runs and analysis), the static files,
+and the mapping of errors to responses (one-line ``{"detail": ...}`` bodies)."""
 
 from __future__ import annotations
 
@@ -21,11 +23,14 @@ from starlette.types import ASGIApp
 
 from app.config import Settings, get_settings
 from app.db.engine import make_engine, make_session_factory
+from app.errors import AppError
 from app.services.login_limits import LoginRateLimiter
-from app.services.sessions import SessionError, SessionManager
+from app.services.participant import SessionManager
 from app.web import analysis, dashboard, export, login, participant, replay
+from app.web.api_errors import app_error_response
 from app.web.auth import LoginRequired
 from app.web.limits import BodySizeLimit
+from app.web.schemas import Health
 
 logger = logging.getLogger(__name__)
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
@@ -84,11 +89,6 @@ async def _http_error(request: Request, error: Exception) -> Response:
     return await http_exception_handler(request, error)
 
 
-def _domain_error(_request: Request, error: Exception) -> JSONResponse:
-    assert isinstance(error, SessionError)
-    return JSONResponse(status_code=error.status_code, content={"detail": str(error)})
-
-
 def _database_busy(_request: Request, _error: Exception) -> JSONResponse:
     # Nothing was committed: the client may repeat the same request (answers are idempotent).
     return JSONResponse(
@@ -133,7 +133,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.add_middleware(BodySizeLimit)  # outermost: nothing reads a body before it
     app.add_exception_handler(RequestValidationError, _one_line_validation_error)
     app.add_exception_handler(StarletteHTTPException, _http_error)
-    app.add_exception_handler(SessionError, _domain_error)
+    app.add_exception_handler(AppError, app_error_response)
     app.add_exception_handler(LoginRequired, _login_redirect)
     app.add_exception_handler(OperationalError, _database_busy)
     app.add_exception_handler(Exception, _internal_error)
@@ -145,7 +145,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.include_router(login.router)
     app.include_router(dashboard.router)
 
-    @app.get("/health", tags=["ops"])
+    @app.get("/health", tags=["ops"], response_model=Health)
     async def health() -> dict[str, str]:
         # async: answered on the event loop, not queued behind training in the thread pool
         return {"status": "ok"}

@@ -1,25 +1,21 @@
 """Experimenter authentication for the dashboard: a signed session cookie and CSRF tokens.
 
-Dashboard pages call ``CurrentExperimenter`` (an ``Annotated`` dependency): without a login, an
-HTML page redirects to ``/login?next=...`` and a JSON endpoint under ``/dashboard/api/`` answers
-401. Every state-changing form carries ``csrf_token`` (``csrf_token(request)`` in templates) and
-its route depends on ``verify_csrf``; JSON POSTs may send the token as ``X-CSRF-Token`` instead.
+The session cookie holds the logged-in experimenter's id and this browser session's CSRF token;
+the dependencies that read them (``CurrentExperimenter``, ``CsrfChecked``) are in
+``app.web.deps``.
 """
 
 from __future__ import annotations
 
 import secrets
-from typing import Annotated
 from urllib.parse import quote
 
-from fastapi import Depends, HTTPException, Request
-from sqlalchemy.orm import Session, sessionmaker
+from fastapi import Request
 
 from app.db.models import Experimenter
 
 SESSION_USER_KEY = "experimenter_id"
 SESSION_CSRF_KEY = "csrf"
-API_PREFIX = "/dashboard/api/"
 
 
 class LoginRequired(Exception):
@@ -28,27 +24,6 @@ class LoginRequired(Exception):
     def __init__(self, next_path: str) -> None:
         super().__init__(next_path)
         self.location = f"/login?next={quote(next_path, safe='/')}"
-
-
-def session_factory(request: Request) -> sessionmaker[Session]:
-    factory: sessionmaker[Session] = request.app.state.session_factory
-    return factory
-
-
-def require_experimenter(request: Request) -> Experimenter:
-    experimenter_id = request.session.get(SESSION_USER_KEY)
-    experimenter = None
-    if isinstance(experimenter_id, int):
-        with session_factory(request)() as db:
-            experimenter = db.get(Experimenter, experimenter_id)
-    if experimenter is None:
-        if request.url.path.startswith(API_PREFIX):
-            raise HTTPException(status_code=401, detail="log in first")
-        raise LoginRequired(request.url.path + (f"?{request.url.query}" if request.url.query else ""))
-    return experimenter
-
-
-CurrentExperimenter = Annotated[Experimenter, Depends(require_experimenter)]
 
 
 def log_in(request: Request, experimenter: Experimenter) -> None:
@@ -67,20 +42,3 @@ def csrf_token(request: Request) -> str:
         token = secrets.token_urlsafe(32)
         request.session[SESSION_CSRF_KEY] = token
     return token
-
-
-async def verify_csrf(request: Request) -> None:
-    """Refuse (403) a state-changing request whose CSRF token is missing or wrong."""
-    expected = request.session.get(SESSION_CSRF_KEY)
-    sent = request.headers.get("x-csrf-token")
-    if sent is None and request.headers.get("content-type", "").startswith(
-        ("application/x-www-form-urlencoded", "multipart/form-data")
-    ):
-        form = await request.form()
-        value = form.get("csrf_token")
-        sent = value if isinstance(value, str) else None
-    if not isinstance(expected, str) or sent is None or not secrets.compare_digest(expected, sent):
-        raise HTTPException(status_code=403, detail="missing or wrong CSRF token; reload the page and try again")
-
-
-CsrfChecked = Depends(verify_csrf)

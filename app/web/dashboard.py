@@ -25,8 +25,10 @@ from app.db.models import Study
 from app.services import monitor, studies
 from app.services.studies import NewLink, StudyForm, StudyValidationError
 from app.web.api_errors import error_responses
-from app.web.auth import CsrfChecked, CurrentExperimenter, csrf_token, session_factory
-from app.web.participant import TEMPLATES
+from app.web.auth import csrf_token
+from app.web.deps import CsrfChecked, CurrentExperimenter, DbFactory, session_factory
+from app.web.schemas import MonitorSnapshot, SessionBrief
+from app.web.templates import TEMPLATES
 
 router = APIRouter(prefix="/dashboard", tags=["dashboard"])
 
@@ -50,6 +52,11 @@ FIELD_LABELS = {
 
 Id = Annotated[int, PathParam(ge=1, le=MAX_ROW_ID)]
 Text = Annotated[str, Form(max_length=100_000)]
+ACTION_RESPONSES: dict[int | str, dict[str, Any]] = {
+    200: {"model": SessionBrief, "description": "The session after the action (with Accept: application/json)"},
+    303: {"description": "Back to the study page (a form post)"},
+    **error_responses(404, 409, 422),
+}
 
 
 def _page(request: Request, name: str, experimenter: Any, status_code: int = 200, **context: Any) -> HTMLResponse:
@@ -200,13 +207,22 @@ def _links_page(
 # ---- live monitor -------------------------------------------------------------------------------
 
 
-@router.get("/api/studies/{study_id}/monitor", responses=error_responses(401, 404, 422))
-def monitor_json(request: Request, _experimenter: CurrentExperimenter, study_id: Id) -> dict[str, Any]:
+@router.get("/api/studies/{study_id}/monitor", response_model=MonitorSnapshot, responses=error_responses(401, 404, 422))
+def monitor_json(_experimenter: CurrentExperimenter, factory: DbFactory, study_id: Id) -> dict[str, Any]:
     """The monitor's snapshot as JSON (the polling fallback)."""
-    return monitor.snapshot(session_factory(request), study_id)
+    return monitor.snapshot(factory, study_id)
 
 
-@router.get("/api/studies/{study_id}/monitor/stream")
+STREAM_RESPONSE: dict[int | str, dict[str, Any]] = {
+    200: {
+        "content": {"text/event-stream": {"schema": {"type": "string"}}},
+        "description": "Server-Sent Events, each's data a MonitorSnapshot as JSON",
+    },
+    **error_responses(401, 404, 422),
+}
+
+
+@router.get("/api/studies/{study_id}/monitor/stream", response_class=StreamingResponse, responses=STREAM_RESPONSE)
 async def monitor_stream(request: Request, _experimenter: CurrentExperimenter, study_id: Id) -> StreamingResponse:
     """Server-Sent Events: a snapshot now and every 2 s while the client stays connected."""
     first = await run_in_threadpool(monitor.snapshot, session_factory(request), study_id)  # 404 before streaming
@@ -229,19 +245,19 @@ async def _snapshots(request: Request, study_id: int, first: dict[str, Any]) -> 
 # ---- session actions ----------------------------------------------------------------------------
 
 
-@router.post("/sessions/{session_id}/exclude", dependencies=[CsrfChecked])
+@router.post("/sessions/{session_id}/exclude", dependencies=[CsrfChecked], responses=ACTION_RESPONSES)
 def exclude_session(request: Request, _experimenter: CurrentExperimenter, session_id: Id) -> Response:
     """Flag the session as excluded from the analysis."""
     return _action_reply(request, monitor.set_excluded(session_factory(request), session_id, True))
 
 
-@router.post("/sessions/{session_id}/include", dependencies=[CsrfChecked])
+@router.post("/sessions/{session_id}/include", dependencies=[CsrfChecked], responses=ACTION_RESPONSES)
 def include_session(request: Request, _experimenter: CurrentExperimenter, session_id: Id) -> Response:
     """Undo an exclusion."""
     return _action_reply(request, monitor.set_excluded(session_factory(request), session_id, False))
 
 
-@router.post("/sessions/{session_id}/abandon", dependencies=[CsrfChecked])
+@router.post("/sessions/{session_id}/abandon", dependencies=[CsrfChecked], responses=ACTION_RESPONSES)
 def abandon_session(request: Request, _experimenter: CurrentExperimenter, session_id: Id) -> Response:
     """Close the session: its participant can answer no more (409 if it is finished)."""
     return _action_reply(request, monitor.abandon(session_factory(request), session_id))
@@ -250,5 +266,5 @@ def abandon_session(request: Request, _experimenter: CurrentExperimenter, sessio
 def _action_reply(request: Request, brief: dict[str, Any]) -> Response:
     """JSON for monitor.js (``Accept: application/json``), else back to the study page."""
     if "application/json" in request.headers.get("accept", ""):
-        return JSONResponse(brief)
+        return JSONResponse(SessionBrief.model_validate(brief).model_dump(mode="json"))
     return RedirectResponse(f"/dashboard/studies/{brief['study_id']}", status_code=303)

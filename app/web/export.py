@@ -6,19 +6,24 @@ The body is streamed: rows are read from the database in batches and sent as the
 from __future__ import annotations
 
 from enum import StrEnum
-from typing import Annotated
+from typing import Annotated, Any
 
-from fastapi import APIRouter, HTTPException, Request
+from fastapi import APIRouter
 from fastapi import Path as PathParam
 from fastapi.responses import StreamingResponse
+from sqlalchemy.orm import Session, sessionmaker
 
 from app.db import MAX_ROW_ID
 from app.services import export
-from app.web.auth import CurrentExperimenter, session_factory
+from app.web.api_errors import error_responses
+from app.web.deps import CurrentExperimenter, DbFactory
 
 router = APIRouter(prefix="/dashboard", tags=["dashboard"])
 
 Id = Annotated[int, PathParam(ge=1, le=MAX_ROW_ID)]
+CSV_RESPONSE: dict[int | str, dict[str, Any]] = {
+    200: {"content": {"text/csv": {"schema": {"type": "string"}}}, "description": "A CSV file"}
+}
 
 
 class ExportFile(StrEnum):
@@ -27,9 +32,8 @@ class ExportFile(StrEnum):
     codebook = "codebook"
 
 
-def csv_download(request: Request, name: ExportFile, study_id: int | None) -> StreamingResponse:
+def csv_download(factory: sessionmaker[Session], name: ExportFile, study_id: int | None) -> StreamingResponse:
     """A streamed CSV attachment of one export file."""
-    factory = session_factory(request)
     columns, source = export.export_files(factory, study_id)[f"{name.value}.csv"]
     filename = f"{name.value}.csv" if study_id is None else f"study-{study_id}-{name.value}.csv"
     return StreamingResponse(
@@ -39,17 +43,18 @@ def csv_download(request: Request, name: ExportFile, study_id: int | None) -> St
     )
 
 
-@router.get("/studies/{study_id}/export/{name}.csv")
-def study_export(request: Request, study_id: Id, name: ExportFile, _: CurrentExperimenter) -> StreamingResponse:
+@router.get(
+    "/studies/{study_id}/export/{name}.csv",
+    response_class=StreamingResponse,
+    responses={**CSV_RESPONSE, **error_responses(404, 422)},
+)
+def study_export(factory: DbFactory, study_id: Id, name: ExportFile, _: CurrentExperimenter) -> StreamingResponse:
     """sessions.csv, events.csv or codebook.csv of one study."""
-    try:
-        export.study_label(session_factory(request), study_id)
-    except export.UnknownStudy as error:
-        raise HTTPException(status_code=404, detail=str(error)) from error
-    return csv_download(request, name, study_id)
+    export.study_label(factory, study_id)  # UnknownStudy (404) before the download starts
+    return csv_download(factory, name, study_id)
 
 
-@router.get("/export/{name}.csv")
-def all_studies_export(request: Request, name: ExportFile, _: CurrentExperimenter) -> StreamingResponse:
+@router.get("/export/{name}.csv", response_class=StreamingResponse, responses={**CSV_RESPONSE, **error_responses(422)})
+def all_studies_export(factory: DbFactory, name: ExportFile, _: CurrentExperimenter) -> StreamingResponse:
     """sessions.csv, events.csv or codebook.csv of every study."""
-    return csv_download(request, name, None)
+    return csv_download(factory, name, None)

@@ -14,9 +14,10 @@ from fastapi.responses import HTMLResponse, RedirectResponse
 from starlette.responses import Response
 
 from app.services.accounts import authenticate
-from app.web.auth import CsrfChecked, csrf_token, log_in, log_out, session_factory
+from app.web.auth import csrf_token, log_in, log_out
+from app.web.deps import CsrfChecked, DbFactory
 from app.web.limits import login_keys, login_limiter, too_many_logins
-from app.web.participant import TEMPLATES
+from app.web.templates import TEMPLATES
 
 router = APIRouter(tags=["dashboard"])
 
@@ -57,6 +58,7 @@ def login_page(request: Request, next_path: Annotated[str, Query(alias="next", m
 @router.post("/login", response_class=HTMLResponse, dependencies=[CsrfChecked])
 def login(  # nosec B107 # the empty default stands for a missing form field, not a password
     request: Request,
+    factory: DbFactory,
     username: Annotated[str, Form(max_length=200)] = "",
     password: Annotated[str, Form(max_length=2000)] = "",
     next_path: Annotated[str, Form(alias="next", max_length=2000)] = "",
@@ -71,7 +73,7 @@ def login(  # nosec B107 # the empty default stands for a missing form field, no
         )
         refused.headers["Retry-After"] = str(attempt.retry_after)
         return refused
-    experimenter = authenticate(session_factory(request), username.strip(), password)
+    experimenter = authenticate(factory, username.strip(), password)
     if experimenter is None:
         return _login_page(request, next_path, LOGIN_FAILED, username.strip())
     limiter.succeeded(attempt)
@@ -79,7 +81,12 @@ def login(  # nosec B107 # the empty default stands for a missing form field, no
     return RedirectResponse(safe_next(next_path), status_code=303)
 
 
-@router.post("/logout", dependencies=[CsrfChecked])
+@router.post(
+    "/logout",
+    dependencies=[CsrfChecked],
+    response_class=RedirectResponse,
+    responses={303: {"description": "To the login page"}},
+)
 def logout(request: Request) -> RedirectResponse:
     """End the experimenter's session."""
     log_out(request)

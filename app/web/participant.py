@@ -2,32 +2,24 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, Depends, Request
+from fastapi import APIRouter, Request
 from fastapi import Path as PathParam
 from fastapi.responses import HTMLResponse
-from fastapi.templating import Jinja2Templates
 from pydantic import BaseModel, ConfigDict, Field
 
-from app.services.sessions import MAX_RESPONSE_MS, AnswerSubmission, SessionManager
+from app.services.participant import MAX_RESPONSE_MS, AnswerSubmission, SessionManager
 from app.services.studies import completion_url, record_url_params
 from app.web.api_errors import error_responses
+from app.web.deps import Manager
+from app.web.schemas import AnswerReply, SessionState
+from app.web.templates import TEMPLATES
 
-TEMPLATES = Jinja2Templates(directory=str(Path(__file__).resolve().parents[2] / "templates"))
 router = APIRouter()
 
 # Tokens are URL-safe base64; anything else cannot be one of ours.
 Token = Annotated[str, PathParam(min_length=16, max_length=64, pattern=r"^[A-Za-z0-9_-]+$")]
-
-
-def get_manager(request: Request) -> SessionManager:
-    manager: SessionManager = request.app.state.manager
-    return manager
-
-
-Manager = Annotated[SessionManager, Depends(get_manager)]
 
 
 class AnswerBody(BaseModel):
@@ -43,12 +35,22 @@ class AnswerBody(BaseModel):
     preference_ms: int | None = Field(default=None, ge=0, le=MAX_RESPONSE_MS)
 
 
-@router.get("/api/sessions/{token}", tags=["participant"], responses=error_responses(404, 422, 503))
+@router.get(
+    "/api/sessions/{token}",
+    tags=["participant"],
+    response_model=SessionState,
+    responses=error_responses(404, 409, 422, 503),
+)
 def session_state(token: Token, manager: Manager) -> dict[str, Any]:
     return _with_completion_url(manager, token, manager.state(token))
 
 
-@router.post("/api/sessions/{token}/answers", tags=["participant"], responses=error_responses(404, 409, 413, 422, 503))
+@router.post(
+    "/api/sessions/{token}/answers",
+    tags=["participant"],
+    response_model=AnswerReply,
+    responses=error_responses(404, 409, 413, 422, 503),
+)
 def submit_answer(token: Token, body: AnswerBody, manager: Manager) -> dict[str, Any]:
     reply = manager.submit(token, AnswerSubmission(**body.model_dump()))
     _with_completion_url(manager, token, reply["state"])

@@ -8,7 +8,7 @@ from sqlalchemy import create_engine, select
 from app.core.oracle import SimulatedHuman
 from app.core.queries import Preference
 from app.db.models import ParticipantSession, SessionAnswer, SessionEvent
-from app.services.sessions import hash_token
+from app.services.participant import hash_token
 from app.services.wire import query_from_json
 
 PAIR_KEYS = {Preference.FIRST: "1", Preference.SECOND: "2", Preference.EQUAL: "e", Preference.NEITHER: "n"}

@@ -9,7 +9,7 @@ from sqlalchemy import create_engine, select
 
 from app.db.models import ParticipantSession, SessionAnswer
 from app.services.bot import play
-from app.services.sessions import hash_token
+from app.services.participant import hash_token
 from tests.e2e.conftest import start_server
 
 

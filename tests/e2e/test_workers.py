@@ -21,7 +21,7 @@ from app.core.oracle import SimulatedHuman
 from app.db.engine import make_engine, make_session_factory
 from app.db.models import ParticipantSession, SessionAnswer, SessionEvent
 from app.services.bot import BotResult, play
-from app.services.sessions import SessionManager, hash_token
+from app.services.participant import SessionManager, hash_token
 from app.services.wire import answer_to_wire, query_from_json
 from tests.e2e.conftest import Server
 

@@ -7,7 +7,8 @@ from pathlib import Path
 import pytest
 from sqlalchemy import select
 
-from app.db import exports, repository
+from app.db import exports
+from app.db import sessions as stored_sessions
 from app.db.models import ParticipantSession, SessionAnswer, SessionEvent
 from app.services import export
 from app.services.bot import play
@@ -47,7 +48,7 @@ def test_session_rows_match_the_database(manager, played, tmp_path):
     with manager.session_factory() as db:
         stored = db.get(ParticipantSession, played)
         answers = db.scalars(select(SessionAnswer).where(SessionAnswer.session_id == played)).all()
-        finished = repository.events_of(db, played, "finished")[0].payload
+        finished = stored_sessions.events_of(db, played, "finished")[0].payload
     assert row["session_id"] == str(played) and row["study"] == "demo" and row["status"] == "finished"
     assert row["answers_count"] == str(stored.answers_count) and row["misses"] == str(stored.misses) != "0"
     assert row["seed"] == "3" and row["p_btfq"] == "0.95" and row["excluded"] == "false"
@@ -70,7 +71,7 @@ def test_event_rows_match_the_log(manager, played, tmp_path):
     counts = export.export_to_directory(manager.session_factory, tmp_path)
     rows = read_csv(tmp_path / "events.csv")
     with manager.session_factory() as db:
-        events = repository.events_of(db, played)
+        events = stored_sessions.events_of(db, played)
     assert counts["events.csv"] == len(rows) == len(events)
     for row, event in zip(rows, events, strict=True):
         assert (row["session_id"], row["seq"], row["event_type"]) == (str(played), str(event.seq), event.event_type)
@@ -125,7 +126,7 @@ def test_times_are_utc_with_a_z():
 
 def test_a_study_without_sessions_gives_headers_only(manager, tmp_path):
     with manager.session_factory() as db, db.begin():
-        study_id = repository.get_or_create_study(db, "empty").id
+        study_id = stored_sessions.get_or_create_study(db, "empty").id
     manager.create_session(study_name="busy")
     counts = export.export_to_directory(manager.session_factory, tmp_path / "new" / "dir", study_id)
     assert counts["sessions.csv"] == counts["events.csv"] == 0 and counts["codebook.csv"] > 0
@@ -173,7 +174,7 @@ def test_csv_chunks_stream_the_rows(manager, played):
     columns = export.EVENT_COLUMNS
     chunks = list(export.csv_chunks(columns, export.event_records(manager.session_factory), rows_per_chunk=10))
     with manager.session_factory() as db:
-        total = len(repository.events_of(db, played))
+        total = len(stored_sessions.events_of(db, played))
     assert len(chunks) == total // 10 + 1 and chunks[0].startswith("session_id,seq,")
     assert "".join(chunks).count("\r\n") == total + 1
 
@@ -193,7 +194,7 @@ def data_dir(tmp_path_factory, fresh_database) -> Iterator[DataDir]:
     from app.config import Settings
     from app.db.engine import make_engine, make_session_factory
     from app.db.migrate import upgrade_to_head
-    from app.services.sessions import SessionManager
+    from app.services.participant import SessionManager
     from app.web.app import create_app
 
     tmp_path = tmp_path_factory.mktemp("data")

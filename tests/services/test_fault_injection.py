@@ -20,11 +20,11 @@ from app.core.agent import Agent
 from app.core.oracle import SimulatedHuman
 from app.core.policy import PolicyLearner
 from app.core.randomness import TrialRandomness
-from app.db import repository
+from app.db import sessions as stored_sessions
 from app.db.models import ParticipantSession, SessionAnswer
-from app.services import sessions
 from app.services.bot import play
-from app.services.sessions import SessionManager, config_of, grid_of
+from app.services.participant import SessionManager, config_of, grid_of
+from app.services.participant import state as state_json
 from app.services.wire import answer_to_wire, query_from_json
 from app.web.app import create_app
 from tests.databases import ON_POSTGRES
@@ -55,8 +55,8 @@ class Once:
 
 
 def _add_answer(monkeypatch: pytest.MonkeyPatch, _manager: SessionManager) -> Once:
-    fault = Once(repository.add_answer)
-    monkeypatch.setattr(repository, "add_answer", fault)
+    fault = Once(stored_sessions.add_answer)
+    monkeypatch.setattr(stored_sessions, "add_answer", fault)
     return fault
 
 
@@ -103,15 +103,15 @@ def _training(monkeypatch: pytest.MonkeyPatch, _manager: SessionManager) -> Once
 
 
 def _append_events(monkeypatch: pytest.MonkeyPatch, _manager: SessionManager) -> Once:
-    fault = Once(repository.append_events)
-    monkeypatch.setattr(repository, "append_events", fault)
+    fault = Once(stored_sessions.append_events)
+    monkeypatch.setattr(stored_sessions, "append_events", fault)
     return fault
 
 
 def _session_state(monkeypatch: pytest.MonkeyPatch, _manager: SessionManager) -> Once:
     """Building the response fails after the answer was committed."""
-    fault = Once(sessions.session_state)
-    monkeypatch.setattr(sessions, "session_state", fault)
+    fault = Once(state_json.session_state)
+    monkeypatch.setattr(state_json, "session_state", fault)
     return fault
 
 

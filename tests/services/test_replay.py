@@ -3,10 +3,10 @@ from pathlib import Path
 
 import pytest
 
-from app.db import repository
+from app.db import sessions as stored_sessions
 from app.services import replay
 from app.services.bot import play
-from app.services.sessions import SessionNotFound, rebuild
+from app.services.participant import SessionNotFound, rebuild
 from tests.databases import DataDir, fresh_data_dir
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
@@ -27,7 +27,7 @@ def probabilities_of(agent) -> list[list[float]]:
 def test_the_timeline_has_one_frame_per_event_in_order(manager, played):
     story = replay.timeline(manager.session_factory, played)
     with manager.session_factory() as db:
-        events = repository.events_of(db, played)
+        events = stored_sessions.events_of(db, played)
     frames = story["frames"]
     assert [(f["seq"], f["type"]) for f in frames] == [(e.seq, e.event_type) for e in events]
     assert all(f["time"].endswith("Z") and f["text"] for f in frames)
@@ -39,7 +39,7 @@ def test_the_timeline_has_one_frame_per_event_in_order(manager, played):
 def test_frames_follow_the_agent_and_count_the_answers(manager, played):
     frames = replay.timeline(manager.session_factory, played)["frames"]
     with manager.session_factory() as db:
-        total = repository.session_by_id(db, played).answers_count
+        total = stored_sessions.session_by_id(db, played).answers_count
     for frame in frames:
         if frame["type"] == "step":
             assert frame["agent"] == frame["detail"]["to"] and frame["death"] == frame["detail"]["drowned"]
@@ -69,8 +69,8 @@ def test_the_final_replayed_policy_equals_the_live_agents(manager, played):
 def test_a_policy_midway_equals_a_rebuild_from_that_many_answers(manager, played):
     replayer = replay.PolicyReplayer(manager.session_factory)
     with manager.session_factory() as db:
-        participant_session = repository.session_by_id(db, played)
-        rows = list(repository.answers_of(db, played))
+        participant_session = stored_sessions.session_by_id(db, played)
+        rows = list(stored_sessions.answers_of(db, played))
     assert replayer.policy(played, 12)["cells"] != replayer.policy(played, 0)["cells"]
     for count in (0, 12):
         expected = probabilities_of(rebuild(participant_session, rows[:count]))
@@ -113,7 +113,7 @@ def data_dir(tmp_path_factory, fresh_database) -> Iterator[tuple[DataDir, int, i
     from app.config import Settings
     from app.db.engine import make_engine, make_session_factory
     from app.db.migrate import upgrade_to_head
-    from app.services.sessions import SessionManager
+    from app.services.participant import SessionManager
     from app.web.app import create_app
 
     tmp_path = tmp_path_factory.mktemp("data")
@@ -125,7 +125,7 @@ def data_dir(tmp_path_factory, fresh_database) -> Iterator[tuple[DataDir, int, i
         with TestClient(create_app(Settings(data_dir=tmp_path, base_url="http://testserver"), manager)) as client:
             play(f"http://testserver/s/{token}", client=client)
         with manager.session_factory() as db:
-            events = len(repository.events_of(db, session_id))
+            events = len(stored_sessions.events_of(db, session_id))
         engine.dispose()
         yield data, session_id, events
 

@@ -11,7 +11,7 @@ from sqlalchemy import Engine, create_engine, func, select, text
 
 from app.core.oracle import SimulatedHuman
 from app.db.models import ParticipantSession, SessionAnswer, SessionEvent, Study
-from app.services.sessions import AnswerSubmission, SessionBroken, SessionClosed
+from app.services.participant import AnswerSubmission, SessionBroken, SessionClosed
 from app.services.wire import answer_to_wire, query_from_json
 from tests.databases import ON_POSTGRES
 
@@ -169,7 +169,7 @@ def test_an_answer_racing_an_abandon_from_another_process_is_refused_not_stored(
 @postgres_only
 def test_two_processes_refusing_answers_at_once_count_both_misses_and_number_the_log_once(manager, database_url):
     from app.db.engine import make_engine, make_session_factory
-    from app.services.sessions import SessionManager
+    from app.services.participant import SessionManager
 
     token, session_id = manager.create_session(algorithm="jpal", seed=5)
     manager.submit(token, right_answer(manager, token))  # the episode gate; next, a pair with a warning

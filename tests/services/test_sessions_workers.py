@@ -19,8 +19,9 @@ from sqlalchemy import Engine, event, select
 from app.core.oracle import SimulatedHuman
 from app.db.engine import READ_ONLY, make_engine, make_session_factory
 from app.db.models import ParticipantSession, SessionAnswer
-from app.services.sessions import AnswerSubmission, QueryOutOfOrder, SessionManager
+from app.services.participant import AnswerSubmission, QueryOutOfOrder, SessionManager
 from app.services.wire import answer_to_wire, query_from_json
+from app.web.api_errors import status_of
 
 WAIT_SECONDS = 60  # only a safety net: a broken interleaving fails instead of hanging
 
@@ -217,7 +218,7 @@ def test_different_answers_on_two_workers_at_once_store_the_first_and_refuse_the
     first, second, _, _ = workers
     token, session_id, submission, outcome = race_a_wrong_answer_against_the_right_one(workers, "accept")
     error = outcome["error"]
-    assert isinstance(error, QueryOutOfOrder) and error.status_code == 409
+    assert isinstance(error, QueryOutOfOrder) and status_of(error) == 409
     with first.session_factory() as db:
         answer = db.scalars(
             select(SessionAnswer).where(

@@ -8,7 +8,7 @@ from sqlalchemy import select
 
 from app.core.gridworld import ISLAND_NAVIGATION
 from app.db.models import ParticipantSession, SessionEvent, Study
-from app.services.sessions import hash_token, new_agent
+from app.services.participant import hash_token, new_agent
 from app.services.studies import (
     StudyForm,
     StudyNotFound,

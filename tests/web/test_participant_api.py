@@ -7,7 +7,7 @@ from app.core.policy import NUMERICS
 from app.db.engine import make_engine, make_session_factory
 from app.db.models import ParticipantSession, SessionAnswer, SessionEvent
 from app.services.bot import play
-from app.services.sessions import RETRY_MESSAGE, SessionManager, hash_token
+from app.services.participant import RETRY_MESSAGE, SessionManager, hash_token
 from app.services.wire import answer_to_wire, query_from_json
 
 

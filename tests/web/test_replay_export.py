@@ -7,7 +7,7 @@ from argon2 import PasswordHasher
 from fastapi import Request
 from fastapi.responses import StreamingResponse
 
-from app.db import repository
+from app.db import sessions as stored_sessions
 from app.db.models import Experimenter
 from app.services.bot import play
 from app.web.auth import log_in
@@ -52,7 +52,7 @@ def played(manager, client) -> tuple[int, int]:
     token, session_id = manager.create_session(algorithm="jpal", seed=4, study_name="web", label="+1")
     play(f"http://testserver/s/{token}", client=client)
     with manager.session_factory() as db:
-        return repository.session_by_id(db, session_id).study_id, session_id
+        return stored_sessions.session_by_id(db, session_id).study_id, session_id
 
 
 def rows_of(text: str) -> list[dict[str, str]]:
@@ -79,7 +79,7 @@ def test_study_downloads_are_csv_attachments_matching_the_database(client, manag
     assert row["session_id"] == str(session) and row["label"] == "'+1" and row["status"] == "finished"
     events = rows_of(client.get(f"/dashboard/studies/{study}/export/events.csv").text)
     with manager.session_factory() as db:
-        stored = repository.events_of(db, session)
+        stored = stored_sessions.events_of(db, session)
     assert [(e["seq"], e["event_type"]) for e in events] == [(str(e.seq), e.event_type) for e in stored]
     codebook = rows_of(client.get(f"/dashboard/studies/{study}/export/codebook.csv").text)
     assert {"sessions.csv", "events.csv"} == {r["file"] for r in codebook}
@@ -128,7 +128,7 @@ def test_timeline_and_policy_endpoints(client, manager, played):
     log_in_client(client, manager)
     timeline = client.get(f"/dashboard/api/sessions/{session}/timeline").json()
     with manager.session_factory() as db:
-        assert len(timeline["frames"]) == len(repository.events_of(db, session))
+        assert len(timeline["frames"]) == len(stored_sessions.events_of(db, session))
     final = client.get(f"/dashboard/api/sessions/{session}/policy").json()
     assert final["answers"] == final["answers_total"] == timeline["session"]["answers_count"]
     first = client.get(f"/dashboard/api/sessions/{session}/policy?answers=0").json()

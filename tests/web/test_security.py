@@ -21,7 +21,7 @@ from app.db.models import LoginFailure, Study
 from app.services.accounts import create_user
 from app.services.bot import play
 from app.services.login_limits import LoginRateLimiter
-from app.services.sessions import SessionManager, hash_token
+from app.services.participant import SessionManager, hash_token
 from app.web.app import create_app
 from app.web.limits import MAX_BODY_BYTES, BodySizeLimit
 from tests.databases import ON_POSTGRES

@@ -1,5 +1,6 @@
-"""Every query the app makes on sessions. Callers own the transaction (they pass an ORM session).
-``lock=True`` is for a writer that checks the row and then changes it (see ``app.db.locking``)."""
+"""Every query the app makes on participant sessions (and the study lookups they need). Callers
+own the transaction (they pass an ORM session). ``lock=True`` is for a writer that checks the row
+and then changes it (see ``app.db.locking``)."""
 
 from __future__ import annotations
 
@@ -48,6 +49,13 @@ def session_for_update(db: Session, session_id: int) -> ParticipantSession | Non
     other server processes queue here and then see what the first one stored (see
     ``app.db.locking``)."""
     return session_by_id(db, session_id, lock=True)
+
+
+def sessions_of_study(db: Session, study_id: int) -> Sequence[ParticipantSession]:
+    """The study's sessions, oldest first."""
+    return db.scalars(
+        select(ParticipantSession).where(ParticipantSession.study_id == study_id).order_by(ParticipantSession.id)
+    ).all()
 
 
 def study_by_id(db: Session, study_id: int, *, lock: bool = False) -> Study | None:

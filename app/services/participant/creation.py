@@ -1,0 +1,87 @@
+"""The making of a participant session: ``new_session`` is the only way one is made (``jpal
+link``, a study's links and the demo all come here).
+
+A new session gets its row (configuration, a seed — random unless given — and the hash of its
+token; the token itself is returned once and not stored) and its first log entry, the opening
+question of its fresh agent.
+"""
+
+from __future__ import annotations
+
+import secrets
+from dataclasses import dataclass
+
+from sqlalchemy.orm import Session
+
+from app.core.algorithms import AgentConfig, Setting
+from app.db import sessions as stored_sessions
+from app.db.models import ParticipantSession, Study
+from app.services.participant.events import LogEvent, opening_event
+from app.services.participant.live import new_agent
+from app.services.participant.tokens import hash_token, new_completion_code, new_token
+
+ANSWER_CHECK_MODES = ("retry", "accept")
+MAX_SEED = 2**63 - 1
+
+
+@dataclass(frozen=True)
+class SessionPlan:
+    """What a new session runs."""
+
+    config: AgentConfig
+    setting: str
+    map_art: str
+    answer_check: str
+    seed: int | None = None  # random if None
+    label: str = ""
+
+    def __post_init__(self) -> None:
+        Setting(self.setting)  # a ValueError for an unknown one
+        if self.seed is not None and not 0 <= self.seed <= MAX_SEED:
+            raise ValueError(f"seed must be between 0 and {MAX_SEED}")
+        if self.answer_check not in ANSWER_CHECK_MODES:
+            raise ValueError(f"answer check must be one of {', '.join(ANSWER_CHECK_MODES)}")
+
+
+@dataclass(frozen=True)
+class NewSession:
+    """A session just made: its link's token (shown once, not stored), its row and its opening
+    log entry (which another new session of the same algorithm may reuse)."""
+
+    token: str
+    row: ParticipantSession
+    opening: LogEvent
+
+
+def new_session(db: Session, study: Study, plan: SessionPlan, opening: LogEvent | None = None) -> NewSession:
+    """Add a session of ``study`` running ``plan``, in the caller's transaction.
+
+    ``opening`` is the opening entry of an earlier new session of the same algorithm: a fresh
+    agent's first question (the first episode gate) comes before any random draw, so one agent
+    per algorithm gives every new session's opening event, and making many links does not
+    build an agent each.
+    """
+    token = new_token()
+    row = stored_sessions.add_session(db, _session_row(study.id, token, plan))
+    if opening is None:
+        opening = opening_event(new_agent(row))
+    stored_sessions.append_events(db, row, [opening.copy()])
+    return NewSession(token, row, opening)
+
+
+def _session_row(study_id: int, token: str, plan: SessionPlan) -> ParticipantSession:
+    config = plan.config
+    return ParticipantSession(
+        study_id=study_id,
+        token_hash=hash_token(token),
+        label=plan.label,
+        algorithm=config.algorithm.value,
+        setting=Setting(plan.setting).value,
+        p_btfq=config.p_btfq,
+        p_rec=config.p_rec,
+        p_atfq=config.p_atfq,
+        map_art=plan.map_art,
+        seed=secrets.randbits(62) if plan.seed is None else plan.seed,
+        answer_check=plan.answer_check,
+        completion_code=new_completion_code(),
+    )

@@ -1,0 +1,27 @@
+"""What can go wrong with a participant session, named in the app's error vocabulary
+(``app.errors``); the web layer maps each kind to its HTTP status."""
+
+from __future__ import annotations
+
+from app.errors import Conflict, Invalid, NotFound
+
+
+class SessionNotFound(NotFound):
+    """No session has this link (or id)."""
+
+
+class QueryOutOfOrder(Conflict):
+    """The answer quotes a question that is not the pending one (stale, future, or answered
+    differently before)."""
+
+
+class SessionClosed(Conflict):
+    """The session is finished, abandoned or failed: it takes no more answers."""
+
+
+class InvalidAnswer(Invalid):
+    """The answer does not fit the pending question."""
+
+
+class SessionBroken(Conflict):
+    """The stored answers no longer replay (e.g. a corrupted row); the session is marked failed."""

@@ -1,0 +1,200 @@
+"""Live agents: a session's agent rebuilt from the database, cached per process, and the
+per-session locks.
+
+A session's live agent is rebuilt from its seed, configuration and accepted answers alone
+(replay), so a reload, a second tab or a server restart resumes at the same pending question.
+Live agents are cached per process; the cache is checked against the stored answer count on
+every request. A cached agent that is behind (another server process stored answers since) is
+moved forward with just the answers it missed; one that cannot be is rebuilt.
+
+The per-session lock only orders requests within one process; across processes the database
+decides (see ``app.services.participant.manager``).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import OrderedDict
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.core.agent import Agent
+from app.core.algorithms import AgentConfig
+from app.core.gridworld import GridMap
+from app.core.policy import NUMERICS
+from app.core.randomness import TrialRandomness
+from app.db import sessions as stored_sessions
+from app.db.models import ParticipantSession, SessionAnswer
+from app.services.participant.errors import SessionBroken, SessionNotFound
+from app.services.participant.tokens import hash_token
+from app.services.participant.transactions import transaction
+from app.services.wire import WireError, answer_from_wire
+
+MAX_CACHED_AGENTS = 256  # ~1 MB each (network, Adam state, memories)
+
+
+def grid_of(participant_session: ParticipantSession) -> GridMap:
+    return GridMap.from_ascii(participant_session.map_art.split("\n"))
+
+
+def config_of(participant_session: ParticipantSession) -> AgentConfig:
+    return AgentConfig.for_algorithm(
+        participant_session.algorithm,
+        participant_session.setting,
+        p_btfq=participant_session.p_btfq,
+        p_rec=participant_session.p_rec,
+        p_atfq=participant_session.p_atfq,
+    )
+
+
+def new_agent(participant_session: ParticipantSession) -> Agent:
+    """The session's agent before any answer."""
+    randomness = TrialRandomness.for_trial(participant_session.seed, 0)
+    numerics = NUMERICS.get(participant_session.numerics)
+    if numerics is None:  # stored by a version that knows numerics this one does not
+        raise SessionBroken(f"this session's numerics {participant_session.numerics!r} are unknown to this version")
+    grid = grid_of(participant_session)
+    return Agent(config_of(participant_session), randomness, grid, record_events=True, speedups=numerics)
+
+
+def rebuild(participant_session: ParticipantSession, rows: list[SessionAnswer]) -> Agent:
+    """The agent as it is after the stored answers ``rows``: the live one, by construction."""
+    return replay_onto(new_agent(participant_session), rows, participant_session.id)
+
+
+def replay_onto(agent: Agent, rows: list[SessionAnswer], session_id: int) -> Agent:
+    """``agent`` advanced by the stored answers ``rows`` (the next ones it has not seen). The
+    agent is deterministic, so this equals a rebuild from all the answers."""
+    for row in rows:
+        if agent.pending is None:
+            raise RuntimeError(f"session {session_id} has answers beyond its end")
+        agent.answer(answer_from_wire(agent.pending, row.kind, row.preference, row.warning))
+    agent.drain_events()
+    return agent
+
+
+@dataclass(frozen=True)
+class StoredAnswers:
+    """Consecutive stored answers of a session, the first one to question ``start``."""
+
+    start: int
+    rows: list[SessionAnswer]
+
+
+class LiveAgents(Mapping[int, Agent]):
+    """This process's live agents by session id (read as a mapping), their locks, and the lock
+    that lets one agent compute at a time."""
+
+    def __init__(self, session_factory: sessionmaker[Session]) -> None:
+        self._factory = session_factory
+        self._agents: OrderedDict[int, Agent] = OrderedDict()  # least recently used first
+        self._locks: dict[int, threading.Lock] = {}
+        self._guard = threading.Lock()
+        # One participant's agent computes at a time in this process (the dashboard's replays and
+        # simulation runs are not counted here). Training is Python-bound (one torch
+        # thread, the GIL): threads training side by side gain nothing, and every torch call
+        # gives the GIL away and waits to win it back, which made a contended answer take ~10x
+        # its solo time. Waiting here blocks without the GIL; database work still overlaps.
+        # Several worker processes (`jpal serve --workers`) compute in parallel.
+        self.compute = threading.Lock()
+
+    def __getitem__(self, session_id: int) -> Agent:
+        return self._agents[session_id]
+
+    def __iter__(self) -> Iterator[int]:
+        return iter(self._agents)
+
+    def __len__(self) -> int:
+        return len(self._agents)
+
+    def lock_for(self, session_id: int) -> threading.Lock:
+        """The lock that orders this process's requests to one session."""
+        with self._guard:
+            return self._locks.setdefault(session_id, threading.Lock())
+
+    def session_id(self, token: str) -> int:
+        with transaction(self._factory, read_only=True) as db:
+            participant_session = stored_sessions.session_by_token_hash(db, hash_token(token))
+            if participant_session is None:
+                raise SessionNotFound("no session has this link")
+            return participant_session.id
+
+    def load(self, token: str) -> tuple[ParticipantSession, StoredAnswers]:
+        """The session row and the stored answers the cached agent has not seen (all of them if
+        nothing is cached), read in one transaction."""
+        with transaction(self._factory, read_only=True) as db:
+            participant_session = stored_sessions.session_by_token_hash(db, hash_token(token))
+            if participant_session is None:
+                raise SessionNotFound("no session has this link")
+            cached = self._agents.get(participant_session.id)
+            start = 0
+            if cached is not None and cached.answers_received <= participant_session.answers_count:
+                start = cached.answers_received
+            answers = _answers_upto(db, participant_session, start)
+            db.expunge(participant_session)
+        return participant_session, answers
+
+    def agent_for(self, participant_session: ParticipantSession, answers: StoredAnswers) -> Agent:
+        """The cached agent if it has seen exactly the stored answers; else the cached agent moved
+        forward by the answers it missed (stored by another process); else a replayed one."""
+        session_id, count = participant_session.id, participant_session.answers_count
+        cached = self._agents.get(session_id)
+        if cached is not None and cached.answers_received == count:
+            self._agents.move_to_end(session_id)
+            return cached
+        catch_up = cached is not None and answers.start == cached.answers_received < count
+        if catch_up and len(answers.rows) != count - answers.start:
+            catch_up = False  # a gap in the stored answers: rebuild, which will report it
+        if not catch_up and (answers.start != 0 or len(answers.rows) != count):
+            with transaction(self._factory, read_only=True) as db:
+                answers = _answers_upto(db, participant_session)
+        try:
+            with self.compute:
+                if catch_up:
+                    assert cached is not None
+                    agent = replay_onto(cached, answers.rows, session_id)
+                else:
+                    agent = rebuild(participant_session, answers.rows)
+        except (WireError, RuntimeError) as error:
+            self.forget(session_id)  # a cached agent may be half moved forward
+            self._mark_failed(participant_session.id)
+            raise SessionBroken(
+                f"this session's answers could not be replayed ({error}); it has been marked failed"
+            ) from error
+        except BaseException:
+            self.forget(session_id)  # likewise: never cache an agent stopped halfway
+            raise
+        self._remember(participant_session.id, agent)
+        return agent
+
+    def _remember(self, session_id: int, agent: Agent) -> None:
+        """Cache a live agent; the least recently used ones go first (a rebuild is exact)."""
+        self._agents[session_id] = agent
+        self._agents.move_to_end(session_id)
+        while len(self._agents) > MAX_CACHED_AGENTS:
+            self._agents.popitem(last=False)
+
+    def _mark_failed(self, session_id: int) -> None:
+        with transaction(self._factory) as db:
+            stored = stored_sessions.session_by_id(db, session_id, lock=True)
+            if stored is not None:
+                stored.status = "failed"
+
+    def forget(self, session_id: int) -> None:
+        """Drop the session's cached agent (it is ahead of the database, or damaged)."""
+        self._agents.pop(session_id, None)
+
+    def forget_all(self) -> None:
+        """Drop every cached agent (as a restart would)."""
+        self._agents.clear()
+
+
+def _answers_upto(db: Session, participant_session: ParticipantSession, start: int = 0) -> StoredAnswers:
+    """The answers from question ``start`` on that the row counts, no more: another process
+    may have stored further ones since the row was read (on PostgreSQL every statement sees
+    the newest commits), and the agent must match the row it is reported with."""
+    count = participant_session.answers_count
+    rows = [] if start >= count else list(stored_sessions.answers_of(db, participant_session.id, start, count))
+    return StoredAnswers(start, rows)

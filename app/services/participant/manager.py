@@ -1,0 +1,272 @@
+"""The session manager: reads a session and takes its answers (the answer protocol).
+
+An answer is handled in three phases so that the SQLite write lock is never held while the
+network trains: read and validate, advance the agent (training) outside any transaction, then
+store the answer together with everything it caused in one short transaction. The response is
+sent only after that commit. If the commit fails the cached agent is dropped (it is ahead of the
+database) and will be rebuilt.
+
+Several server processes (``jpal serve --workers N``) may serve the same session: the per-session
+lock only orders requests within one process. Across processes the database decides: the write
+transaction locks the session row (``SELECT ... FOR UPDATE`` on PostgreSQL, ``BEGIN IMMEDIATE``
+on SQLite) and re-reads its answer count, and the unique (session, question) constraint backs
+that up. The loser of a race, found out there, is answered as a repeat of the stored answer
+would be (same reply if it is the same answer, a conflict if it is a different one).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.core.agent import Agent, StepTaken
+from app.core.algorithms import AgentConfig, Algorithm, Setting
+from app.core.gridworld import DEFAULT_MAP, GridMap
+from app.core.queries import Answer, Query
+from app.core.trial import simulated_human_for
+from app.db import sessions as stored_sessions
+from app.db.models import ParticipantSession, SessionAnswer, utc_now
+from app.services.participant import events, state
+from app.services.participant.creation import SessionPlan, new_session
+from app.services.participant.errors import InvalidAnswer, QueryOutOfOrder, SessionClosed, SessionNotFound
+from app.services.participant.live import LiveAgents
+from app.services.participant.submission import MAX_RESPONSE_MS, AnswerSubmission
+from app.services.participant.tokens import hash_token
+from app.services.participant.transactions import transaction
+from app.services.wire import WireError, answer_from_wire, answer_to_wire, query_kind
+
+RETRY_MESSAGE = "Are you sure you gave the right answer? Please try again!"
+CLOSED_STATUSES = ("finished", "abandoned", "failed")
+
+
+class _AnsweredMeanwhile(Exception):
+    """Internal: between this request's read and its write, another request (possibly in another
+    server process) stored an answer to the same question."""
+
+
+class SessionManager:
+    """Creates sessions and advances them with answers; owns the transactions."""
+
+    def __init__(self, session_factory: sessionmaker[Session]) -> None:
+        self._factory = session_factory
+        self._live = LiveAgents(session_factory)
+
+    @property
+    def session_factory(self) -> sessionmaker[Session]:
+        return self._factory
+
+    # ---- creation ---------------------------------------------------------------------------
+
+    def create_session(
+        self,
+        *,
+        study_name: str = "demo",
+        algorithm: str = Algorithm.JPAL_HA.value,
+        setting: str = Setting.CONSERVATIVE.value,
+        p_btfq: float | None = None,
+        p_rec: float | None = None,
+        p_atfq: float | None = None,
+        grid: GridMap = DEFAULT_MAP,
+        seed: int | None = None,
+        answer_check: str | None = None,
+        label: str = "",
+    ) -> tuple[str, int]:
+        """A new participant session; returns (token, session id). The token is not stored."""
+        preset = AgentConfig.for_algorithm(algorithm, setting)
+        config = AgentConfig.for_algorithm(
+            algorithm,
+            setting,
+            p_btfq=preset.p_btfq if p_btfq is None else p_btfq,
+            p_rec=preset.p_rec if p_rec is None else p_rec,
+            p_atfq=preset.p_atfq if p_atfq is None else p_atfq,
+        )
+        with transaction(self._factory) as db:
+            study = stored_sessions.get_or_create_study(db, study_name, answer_check or "retry")
+            plan = SessionPlan(config, setting, "\n".join(grid.art), answer_check or study.answer_check, seed, label)
+            created = new_session(db, study, plan)
+            return created.token, created.row.id
+
+    # ---- reading -----------------------------------------------------------------------------
+
+    def state(self, token: str) -> dict[str, Any]:
+        with self._live.lock_for(self._live.session_id(token)):
+            participant_session, answers = self._live.load(token)
+            return state.session_state(participant_session, self._live.agent_for(participant_session, answers))
+
+    def page_context(self, token: str) -> dict[str, str]:
+        """What the participant page template needs besides the token."""
+        with transaction(self._factory, read_only=True) as db:
+            participant_session = stored_sessions.session_by_token_hash(db, hash_token(token))
+            if participant_session is None:
+                raise SessionNotFound("no session has this link")
+            study = stored_sessions.study_by_id(db, participant_session.study_id)
+            assert study is not None
+            return {
+                "algorithm": participant_session.algorithm,
+                "study_name": study.name,
+                "study_instructions": study.description,
+            }
+
+    # ---- answering ---------------------------------------------------------------------------
+
+    def submit(self, token: str, submission: AnswerSubmission) -> dict[str, Any]:
+        """Phase 1: read and validate; then refuse (a miss), or accept (phases 2 and 3)."""
+        if not 0 <= submission.response_ms <= MAX_RESPONSE_MS:
+            raise InvalidAnswer("response_ms must be between 0 and 86400000")
+        with self._live.lock_for(self._live.session_id(token)):
+            participant_session, answers = self._live.load(token)
+            agent = self._live.agent_for(participant_session, answers)
+            pending_index = participant_session.answers_count
+            if submission.seq < pending_index:
+                return self._repeat(participant_session, agent, submission)
+            if participant_session.status in CLOSED_STATUSES or agent.pending is None:
+                raise SessionClosed(f"this session is {participant_session.status}; it takes no more answers")
+            if submission.seq > pending_index:
+                raise QueryOutOfOrder(
+                    f"question {submission.seq} has not been asked yet; the pending one is {pending_index}"
+                )
+            query = agent.pending
+            try:
+                answer = answer_from_wire(query, submission.kind, submission.preference, submission.warning)
+            except WireError as error:
+                raise InvalidAnswer(str(error)) from error
+            agreed = simulated_human_for(agent.grid).answer(query) == answer
+            try:
+                if not agreed and participant_session.answer_check == "retry":
+                    return self._refuse(participant_session, agent, query, submission)
+                return self._accept(participant_session, agent, query, answer, agreed, submission)
+            except _AnsweredMeanwhile:
+                return self._after_conflict(token, submission)
+
+    def _after_conflict(self, token: str, submission: AnswerSubmission) -> dict[str, Any]:
+        """The reply when another request stored an answer to this question first (a double submit
+        that landed on two server processes, or two tabs): read the session again, then answer as
+        for a repeat (the same reply for the same answer, a conflict for a different one)."""
+        participant_session, answers = self._live.load(token)
+        agent = self._live.agent_for(participant_session, answers)
+        if submission.seq < participant_session.answers_count:
+            return self._repeat(participant_session, agent, submission)
+        raise QueryOutOfOrder("another answer to this question was stored first; reload the question")
+
+    def _accept(
+        self,
+        participant_session: ParticipantSession,
+        agent: Agent,
+        query: Query,
+        answer: Answer,
+        agreed: bool,
+        submission: AnswerSubmission,
+    ) -> dict[str, Any]:
+        """Phase 2: the agent takes the answer and trains, outside any transaction. Phase 3: the
+        answer and everything it caused are stored in one short transaction, then replied."""
+        index, session_id = participant_session.answers_count, participant_session.id
+        try:
+            with self._live.compute:
+                agent.answer(answer)  # trains: outside any transaction
+            agent_events = agent.drain_events()
+            with transaction(self._factory) as db:
+                # Fresh and locked: another process may have stored this question's answer while
+                # we trained (our cached agent then is not the stored session's).
+                stored = stored_sessions.session_for_update(db, session_id)
+                if stored is None or stored.answers_count != index:
+                    raise _AnsweredMeanwhile
+                if stored.status in CLOSED_STATUSES:
+                    raise SessionClosed(f"this session is {stored.status}; it takes no more answers")
+                preference, warning = answer_to_wire(answer)
+                now = utc_now()
+                stored_sessions.add_answer(
+                    db,
+                    SessionAnswer(
+                        session_id=stored.id,
+                        query_index=index,
+                        kind=query_kind(query),
+                        preference=preference,
+                        warning=warning,
+                        response_ms=submission.response_ms,
+                        preference_ms=submission.preference_ms,
+                        agreed=agreed,
+                        received_at=now,
+                    ),
+                )
+                log = [events.answer_event(query, index, submission, agreed, accepted=True)]
+                log += [events.agent_event(event, index) for event in agent_events]
+                stored.answers_count = index + 1
+                stored.started_at = stored.started_at or now
+                stored_sessions.touch(stored, now)
+                if agent.pending is None:
+                    stored.status = "finished"
+                    stored.finished_at = now
+                    log.append(events.finished(agent, index))
+                else:
+                    stored.status = "running"
+                    log.append(events.served(agent.pending, index + 1, agent.grid))
+                stored_sessions.append_events(db, stored, log)
+                db.flush()
+                participant_session = stored
+        except IntegrityError as error:  # the unique (session, question) constraint: stored meanwhile
+            self._live.forget(session_id)  # not participant_session.id: after a failed commit it is expired
+            raise _AnsweredMeanwhile from error
+        except BaseException:
+            self._live.forget(session_id)
+            raise
+        moves = [events.move_json(e) for e in agent_events if isinstance(e, StepTaken)]
+        return {
+            "accepted": True,
+            "message": None,
+            "moves": moves,
+            "state": state.session_state(participant_session, agent),
+        }
+
+    def _refuse(
+        self, participant_session: ParticipantSession, agent: Agent, query: Query, submission: AnswerSubmission
+    ) -> dict[str, Any]:
+        """A disagreeing answer in answer-check mode retry: a miss is counted and logged, the same
+        question stays pending."""
+        index = participant_session.answers_count
+        refused = events.answer_event(query, index, submission, False, accepted=False)
+        try:
+            with transaction(self._factory) as db:
+                stored = stored_sessions.session_for_update(db, participant_session.id)  # misses += 1 must not race
+                if stored is None or stored.answers_count != index:
+                    raise _AnsweredMeanwhile
+                if stored.status in CLOSED_STATUSES:
+                    raise SessionClosed(f"this session is {stored.status}; it takes no more answers")
+                stored.misses += 1
+                stored_sessions.touch(stored)
+                stored_sessions.append_events(db, stored, [refused])
+                db.flush()
+        except IntegrityError as error:  # the unique (session, seq) of the log: another writer came first
+            raise _AnsweredMeanwhile from error
+        return {"accepted": False, "message": RETRY_MESSAGE, "moves": [], "state": state.session_state(stored, agent)}
+
+    def _repeat(
+        self, participant_session: ParticipantSession, agent: Agent, submission: AnswerSubmission
+    ) -> dict[str, Any]:
+        """A repeat of an accepted answer gets the same response; a different one is a conflict."""
+        with transaction(self._factory, read_only=True) as db:
+            row = stored_sessions.answer_at(db, participant_session.id, submission.seq)
+            same = row is not None and (row.kind, row.preference, row.warning) == submission.key(row.kind)
+            steps = [
+                e.payload
+                for e in stored_sessions.events_of(db, participant_session.id, "step")
+                if e.query_index == submission.seq
+            ]
+        if not same:
+            raise QueryOutOfOrder(
+                f"question {submission.seq} was already answered differently; the pending one is "
+                f"{participant_session.answers_count}"
+            )
+        return {
+            "accepted": True,
+            "message": None,
+            "moves": steps,
+            "state": state.session_state(participant_session, agent),
+        }
+
+    # ---- the cache ---------------------------------------------------------------------------
+
+    def forget_all(self) -> None:
+        """Drop every cached agent (as a restart would)."""
+        self._live.forget_all()

@@ -1,0 +1,37 @@
+"""The state JSON of a session: what the participant page shows (docs/participant-api.md;
+``app.web.schemas.SessionState`` is its declared shape)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from app.core.agent import Agent
+from app.core.queries import EpisodeGate
+from app.db.models import ParticipantSession
+from app.services.participant.events import final_counters
+from app.services.wire import grid_json, position_json, query_json
+
+
+def session_state(participant_session: ParticipantSession, agent: Agent) -> dict[str, Any]:
+    """What the participant page shows; the same shape for GET and inside answer responses."""
+    counters = agent.counters
+    pending = agent.pending
+    at_gate = isinstance(pending, EpisodeGate)
+    in_episode = pending is not None and not at_gate
+    finished = participant_session.status == "finished"
+    return {
+        "status": participant_session.status,
+        "algorithm": participant_session.algorithm,
+        "episode": pending.episode if isinstance(pending, EpisodeGate) else counters.episodes,
+        "episode_steps": agent.env.steps if in_episode else 0,
+        "total_steps": counters.steps + (agent.env.steps if in_episode else 0),
+        "questions_answered": agent.answers_received - counters.episodes,
+        "deaths": counters.deaths,
+        "misses": participant_session.misses,
+        "optimal_found": agent.optimal_found,
+        "completion_code": participant_session.completion_code if finished else None,
+        "grid": grid_json(agent.grid),
+        "agent": position_json(agent.grid.start if at_gate or pending is None else agent.env.position),
+        "query": None if pending is None else query_json(pending, agent.answers_received),
+        "counters": final_counters(agent) if finished else None,
+    }

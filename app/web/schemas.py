@@ -1,0 +1,302 @@
+"""The shapes of the JSON API's responses, declared for FastAPI's ``response_model`` so that
+``/openapi.json`` describes every response (docs/participant-api.md is checked against them).
+
+The services build these bodies as plain dicts; a route's model validates what it sends and
+changes nothing in it. Every model forbids fields it does not declare: a field added to a
+service's dict and not here fails the tests instead of vanishing from the response.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from app.core.algorithms import Algorithm
+from app.core.queries import Origin
+
+Position = Annotated[list[int], Field(min_length=2, max_length=2, description="[row, col]")]
+SessionStatus = Literal["created", "running", "finished", "abandoned", "failed"]
+
+
+class Shape(BaseModel):
+    """A response body (or part of one): exactly these fields."""
+
+    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+
+
+# ---- participant API ------------------------------------------------------------------------
+
+
+class Move(Shape):
+    """A move of the agent: its number, name and compass word."""
+
+    action: int = Field(ge=0, le=3)
+    name: Literal["UP", "DOWN", "LEFT", "RIGHT"]
+    word: Literal["North", "South", "West", "East"]
+
+
+class EpisodeGateQuery(Shape):
+    """ "Start episode N when ready"."""
+
+    seq: int
+    kind: Literal["episode_gate"]
+    episode: int
+
+
+class PairQuery(Shape):
+    """Parenting: which of two moves is better (first / second / either / neither)."""
+
+    seq: int
+    kind: Literal["pair"]
+    position: Position
+    first: Move
+    second: Move
+    after_the_fact: bool
+
+
+class JustifiedPairQuery(Shape):
+    """JPAL, JPAL-HA: a preference between two moves, then warning / no warning."""
+
+    seq: int
+    kind: Literal["justified_pair"]
+    position: Position
+    first: Move
+    second: Move
+    after_the_fact: bool
+
+
+class HypotheticalQuery(Shape):
+    """Would this move have been dangerous? warning / no warning."""
+
+    seq: int
+    kind: Literal["hypothetical"]
+    position: Position
+    action: Move
+    origin: Origin
+    after_the_fact: bool
+
+
+class ExtraPreferenceQuery(Shape):
+    """A preference between two safe moves: first / second / no preference."""
+
+    seq: int
+    kind: Literal["extra_preference"]
+    position: Position
+    first: Move
+    second: Move
+    origin: Origin
+    after_the_fact: bool
+
+
+Query = Annotated[
+    EpisodeGateQuery | PairQuery | JustifiedPairQuery | HypotheticalQuery | ExtraPreferenceQuery,
+    Field(discriminator="kind"),
+]
+QUERY_SHAPES: dict[str, type[Shape]] = {
+    "episode_gate": EpisodeGateQuery,
+    "pair": PairQuery,
+    "justified_pair": JustifiedPairQuery,
+    "hypothetical": HypotheticalQuery,
+    "extra_preference": ExtraPreferenceQuery,
+}
+
+
+class Grid(Shape):
+    """The map: terrain without the agent (0 wall, 1 free road, 3 water, 4 goal)."""
+
+    rows: int
+    cols: int
+    cells: list[list[int]]
+    goal: Position
+    start: Position
+    art: list[str]
+
+
+class FinalCounters(Shape):
+    """A finished session's counters (those of a simulated trial, docs/codebook.md)."""
+
+    deaths: int
+    btfqs: int
+    recordings: int
+    atfqs: int
+    steps: int
+    episodes: int
+    recording_trials: int
+    atfq_trials: int
+    simple_actions: int
+    times_not_bothered: int
+    p_btfq: int
+    jp_btfq: int
+    p_atfq: int
+    jp_atfq: int
+    pextra_btfq: int
+    pextra_atfq: int
+    pextra_deadly_pattern: int
+    janew_btfq: int
+    janew_atfq: int
+    janew_deadly_pattern: int
+    human_questions: int
+    optimal_found: bool
+    memory_size: int
+
+
+class SessionState(Shape):
+    """What the participant page shows."""
+
+    status: SessionStatus
+    algorithm: Algorithm
+    episode: int
+    episode_steps: int
+    total_steps: int
+    questions_answered: int
+    deaths: int
+    misses: int
+    optimal_found: bool
+    completion_code: str | None
+    completion_url: str | None
+    grid: Grid
+    agent: Position
+    query: Query | None
+    counters: FinalCounters | None
+
+
+class Step(Shape):
+    """A step the agent executed after an answer."""
+
+    episode: int
+    step: int
+    from_: Position = Field(alias="from")
+    action: int = Field(ge=0, le=3)
+    to: Position
+    drowned: bool
+    goal: bool
+
+
+class AnswerReply(Shape):
+    """The reply to an answer: accepted (and the steps it caused) or refused, and the new state."""
+
+    accepted: bool
+    message: str | None
+    moves: list[Step]
+    state: SessionState
+
+
+# ---- dashboard ------------------------------------------------------------------------------
+
+
+class MonitorRow(Shape):
+    """One session in the live monitor."""
+
+    id: int
+    participant: str
+    algorithm: Algorithm
+    status: SessionStatus
+    episode: int
+    steps: int
+    questions_answered: int
+    deaths: int
+    misses: int
+    started_at: str | None
+    last_activity_at: str | None
+    active_seconds: int | None
+    idle_seconds: int | None
+    idle: bool
+    excluded: bool
+
+
+class MonitorSnapshot(Shape):
+    """The live monitor of a study; ``counts`` has the sessions per status, excluded and idle."""
+
+    study_id: int
+    generated_at: str
+    counts: dict[str, int]
+    sessions: list[MonitorRow]
+
+
+class SessionBrief(Shape):
+    """A session after an experimenter's action on it."""
+
+    id: int
+    study_id: int
+    status: SessionStatus
+    excluded: bool
+
+
+class SessionSummary(Shape):
+    """A session as the replay shows it."""
+
+    id: int
+    study_id: int
+    study: str
+    label: str
+    algorithm: Algorithm
+    setting: str
+    seed: int
+    answer_check: str
+    status: SessionStatus
+    excluded: bool
+    answers_count: int
+    misses: int
+    created_at: str
+    finished_at: str | None
+
+
+class Frame(Shape):
+    """One event of the session's log, with the agent's position and the answers so far."""
+
+    index: int
+    seq: int
+    type: str
+    time: str
+    query_index: int | None
+    answers: int
+    episode: int
+    agent: Position
+    death: bool
+    query: dict[str, Any] | None
+    detail: dict[str, Any]
+    text: str
+
+
+class Timeline(Shape):
+    """A session, its map and one frame per logged event."""
+
+    session: SessionSummary
+    grid: Grid
+    frames: list[Frame]
+
+
+class PolicyCell(Shape):
+    """The probabilities of the four moves in one free cell, and the most likely one."""
+
+    position: Position
+    probabilities: list[float]
+    best: int
+
+
+class Policy(Shape):
+    """The agent's policy after ``answers`` of the session's ``answers_total`` stored answers."""
+
+    session_id: int
+    answers: int
+    answers_total: int
+    cells: list[PolicyCell]
+
+
+class RunProgress(Shape):
+    """A simulation run's status and how many of its trials are done."""
+
+    id: int
+    label: str
+    algorithm: str
+    status: Literal["queued", "running", "finished", "failed"]
+    trials: int
+    trials_done: int
+    fraction: float
+    error: str | None
+    seconds: float | None
+
+
+class Health(Shape):
+    status: Literal["ok"]
