@@ -49,6 +49,7 @@ SECURITY_HEADERS = {
 
 
 WORKER_HEADER = "X-Jpal-Worker"
+ROUTERS = (participant.router, analysis.router, export.router, replay.router, login.router, dashboard.router)
 
 
 class ResponseHeaders(BaseHTTPMiddleware):
@@ -138,12 +139,8 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.add_exception_handler(OperationalError, _database_busy)
     app.add_exception_handler(Exception, _internal_error)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
-    app.include_router(participant.router)
-    app.include_router(analysis.router)
-    app.include_router(export.router)
-    app.include_router(replay.router)
-    app.include_router(login.router)
-    app.include_router(dashboard.router)
+    for router in ROUTERS:
+        app.include_router(router)
 
     @app.get("/health", tags=["ops"], response_model=Health)
     async def health() -> dict[str, str]:

@@ -85,6 +85,7 @@ def login(  # nosec B107 # the empty default stands for a missing form field, no
     "/logout",
     dependencies=[CsrfChecked],
     response_class=RedirectResponse,
+    status_code=303,
     responses={303: {"description": "To the login page"}},
 )
 def logout(request: Request) -> RedirectResponse:
