@@ -7,14 +7,14 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from app.config import Settings
-    from app.services.sessions import SessionManager
+    from app.services.participant import SessionManager
 
 
 def migrated_manager(settings: Settings) -> SessionManager:
     """A session manager on the configured database, migrated to the newest schema first."""
     from app.db.engine import make_engine, make_session_factory
     from app.db.migrate import upgrade_to_head
-    from app.services.sessions import SessionManager
+    from app.services.participant import SessionManager
 
     url = settings.sqlalchemy_url()
     upgrade_to_head(url)

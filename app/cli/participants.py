@@ -85,8 +85,8 @@ def replay_session(
     import torch
 
     from app.core.gridworld import GridMap
+    from app.errors import AppError
     from app.services import replay
-    from app.services.sessions import SessionError
 
     torch.set_num_threads(1)  # as `jpal serve`: the replayed agent is the live one, and fast on a busy machine
     factory = migrated_manager(get_settings()).session_factory
@@ -98,5 +98,5 @@ def replay_session(
             final = replay.PolicyReplayer(factory).policy(session_id)
             typer.echo(f"policy after {final['answers']} answers (most likely move in each free cell):")
             typer.echo(replay.policy_ascii(GridMap.from_ascii(story["grid"]["art"]), final["cells"]))
-    except SessionError as error:
+    except AppError as error:
         raise ValueError(str(error)) from error

@@ -11,7 +11,7 @@ from app.cli.database import migrated_manager, safe_url
 from app.config import Settings, get_settings
 
 if TYPE_CHECKING:
-    from app.services.sessions import SessionManager
+    from app.services.participant import SessionManager
 
 MAX_SERVE_WORKERS = 16  # each worker holds its own torch and agent cache (a few hundred MB)
 

@@ -23,6 +23,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.db import accounts as db_accounts
 from app.db import dashboard_sessions
 from app.db.models import Experimenter, utc_now
+from app.errors import Invalid
 
 DEMO_USERNAME = "demo"
 ROLES = ("admin", "experimenter", "viewer")
@@ -34,7 +35,7 @@ _hasher = PasswordHasher()
 _DUMMY_HASH = _hasher.hash(secrets.token_urlsafe(16))
 
 
-class AccountError(ValueError):
+class AccountError(Invalid):
     """An account that cannot be created as asked (bad name or password, duplicate name)."""
 
 

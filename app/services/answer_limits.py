@@ -14,17 +14,19 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable
 
+from app.errors import TooSoon
+
 DEFAULT_ANSWERS_PER_SECOND = 20.0
 DEFAULT_ANSWER_BURST = 40
 MAX_TRACKED_SESSIONS = 10_000  # the least recently seen buckets beyond this are forgotten (full again)
 
 
-class TooManyAnswers(Exception):
+class TooManyAnswers(TooSoon):
     """Answers to one session come faster than its rate limit allows."""
 
     def __init__(self, retry_after: float) -> None:
-        super().__init__("answers are coming too fast for this session; wait a moment and send it again")
-        self.retry_after = max(1, math.ceil(retry_after))
+        message = "answers are coming too fast for this session; wait a moment and send it again"
+        super().__init__(message, max(1, math.ceil(retry_after)))
 
 
 class RateLimitedAnswers:

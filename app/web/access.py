@@ -11,7 +11,7 @@ from fastapi import HTTPException, Request
 from app.db.models import Experimenter
 from app.services import access
 from app.services.access import Access
-from app.web.auth import session_factory
+from app.web.deps import session_factory
 
 READ_ONLY = "your role may only read this study"
 

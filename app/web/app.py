@@ -1,4 +1,6 @@
-"""The FastAPI application: participant pages and JSON API (experimenter dashboard to come)."""
+"""The FastAPI application: the participant pages and their JSON API, the experimenter login and
+dashboard (studies, live monitor, replay, export, simulation runs and analysis), the static files,
+and the mapping of errors to responses (one-line ``{"detail": ...}`` bodies)."""
 
 from __future__ import annotations
 
@@ -22,12 +24,15 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from app.config import Settings, get_settings
 from app.db.engine import make_engine, make_session_factory
-from app.services.answer_limits import RateLimitedAnswers, TooManyAnswers
+from app.errors import AppError
+from app.services.answer_limits import RateLimitedAnswers
 from app.services.login_limits import LoginRateLimiter
-from app.services.sessions import SessionError, SessionManager
+from app.services.participant import SessionManager
 from app.web import analysis, dashboard, export, login, participant, replay
+from app.web.api_errors import app_error_response
 from app.web.auth import LoginRequired
 from app.web.limits import BodySizeLimit
+from app.web.schemas import Health
 
 logger = logging.getLogger(__name__)
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
@@ -46,6 +51,7 @@ SECURITY_HEADERS = {
 
 
 WORKER_HEADER = "X-Jpal-Worker"
+ROUTERS = (participant.router, analysis.router, export.router, replay.router, login.router, dashboard.router)
 
 
 # Pages and JSON that hold tokens, completion codes, CSRF tokens or participant data: no cache
@@ -129,18 +135,6 @@ def _without_trailing_slash(request: Request) -> str | None:
     return stripped + (f"?{request.url.query}" if request.url.query else "")
 
 
-def _too_many_answers(_request: Request, error: Exception) -> JSONResponse:
-    assert isinstance(error, TooManyAnswers)
-    return JSONResponse(
-        status_code=429, content={"detail": str(error)}, headers={"Retry-After": str(error.retry_after)}
-    )
-
-
-def _domain_error(_request: Request, error: Exception) -> JSONResponse:
-    assert isinstance(error, SessionError)
-    return JSONResponse(status_code=error.status_code, content={"detail": str(error)})
-
-
 def _database_busy(_request: Request, _error: Exception) -> JSONResponse:
     # Nothing was committed: the client may repeat the same request (answers are idempotent).
     return JSONResponse(
@@ -185,20 +179,15 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.add_middleware(BodySizeLimit)  # outermost but for ResponseHeaders: nothing reads a body before it
     app.add_exception_handler(RequestValidationError, _one_line_validation_error)
     app.add_exception_handler(StarletteHTTPException, _http_error)
-    app.add_exception_handler(SessionError, _domain_error)
-    app.add_exception_handler(TooManyAnswers, _too_many_answers)
+    app.add_exception_handler(AppError, app_error_response)
     app.add_exception_handler(LoginRequired, _login_redirect)
     app.add_exception_handler(OperationalError, _database_busy)
     app.add_exception_handler(Exception, _internal_error)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
-    app.include_router(participant.router)
-    app.include_router(analysis.router)
-    app.include_router(export.router)
-    app.include_router(replay.router)
-    app.include_router(login.router)
-    app.include_router(dashboard.router)
+    for router in ROUTERS:
+        app.include_router(router)
 
-    @app.get("/health", tags=["ops"])
+    @app.get("/health", tags=["ops"], response_model=Health)
     async def health() -> dict[str, str]:
         # async: answered on the event loop, not queued behind training in the thread pool
         return {"status": "ok"}

@@ -15,9 +15,10 @@ from starlette.concurrency import run_in_threadpool
 from starlette.responses import Response
 
 from app.services.accounts import authenticate
-from app.web.auth import CsrfChecked, csrf_token, log_in, log_out, session_factory
+from app.web.auth import csrf_token, log_in, log_out
+from app.web.deps import CsrfChecked, DbFactory
 from app.web.limits import login_keys, login_limiter, too_many_logins
-from app.web.participant import TEMPLATES
+from app.web.templates import TEMPLATES
 
 router = APIRouter(tags=["dashboard"])
 
@@ -58,6 +59,7 @@ def login_page(request: Request, next_path: Annotated[str, Query(alias="next", m
 @router.post("/login", response_class=HTMLResponse, dependencies=[CsrfChecked])
 async def login(  # nosec B107 # the empty default stands for a missing form field, not a password
     request: Request,
+    factory: DbFactory,
     username: Annotated[str, Form(max_length=200)] = "",
     password: Annotated[str, Form(max_length=2000)] = "",
     next_path: Annotated[str, Form(alias="next", max_length=2000)] = "",
@@ -76,16 +78,22 @@ async def login(  # nosec B107 # the empty default stands for a missing form fie
         return refused
     if attempt.delay:
         await limiter.sleep(attempt.delay)  # on the event loop: a slowed attacker holds no thread
-    experimenter = await run_in_threadpool(authenticate, session_factory(request), username.strip(), password)
+    experimenter = await run_in_threadpool(authenticate, factory, username.strip(), password)
     if experimenter is None:
         return _login_page(request, next_path, LOGIN_FAILED, username.strip())
     await run_in_threadpool(limiter.succeeded, attempt)
-    await run_in_threadpool(log_in, request, experimenter)
+    await run_in_threadpool(log_in, request, factory, experimenter)
     return RedirectResponse(safe_next(next_path), status_code=303)
 
 
-@router.post("/logout", dependencies=[CsrfChecked])
-def logout(request: Request) -> RedirectResponse:
-    """End the experimenter's session."""
-    log_out(request)
+@router.post(
+    "/logout",
+    dependencies=[CsrfChecked],
+    response_class=RedirectResponse,
+    status_code=303,
+    responses={303: {"description": "To the login page"}},
+)
+def logout(request: Request, factory: DbFactory) -> RedirectResponse:
+    """End the experimenter's session (its stored login too)."""
+    log_out(request, factory)
     return RedirectResponse("/login", status_code=303)
