@@ -17,7 +17,6 @@ import statistics
 import sys
 from collections import defaultdict
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, TextIO
@@ -27,6 +26,8 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.core.metrics import COUNTER_NAMES
 from app.db import exports
 from app.db.models import ParticipantSession, SessionEvent
+from app.services.answers_table import ANSWER_COLUMNS, answer_records
+from app.services.columns import Column
 from app.services.wire import QUERY_KINDS
 
 BATCH_SIZE = 500
@@ -38,16 +39,6 @@ TIME_FORMAT = "%Y-%m-%dT%H:%M:%S.%fZ"
 
 class UnknownStudy(ValueError):
     """The study to export does not exist."""
-
-
-@dataclass(frozen=True)
-class Column:
-    """One CSV column: its name, its type (integer, number, boolean, string, datetime, json) and
-    what it holds."""
-
-    name: str
-    type: str
-    description: str
 
 
 CONVENTIONS = (
@@ -192,13 +183,17 @@ EVENT_COLUMNS: tuple[Column, ...] = (
 )
 
 CODEBOOK_COLUMNS: tuple[Column, ...] = (
-    Column("file", "string", "sessions.csv or events.csv."),
+    Column("file", "string", "sessions.csv, events.csv or answers.csv."),
     Column("column", "string", "Column name."),
     Column("type", "string", "integer, number, boolean, string, datetime or json."),
     Column("description", "string", "What the column holds."),
 )
 
-FILES: dict[str, tuple[Column, ...]] = {"sessions.csv": SESSION_COLUMNS, "events.csv": EVENT_COLUMNS}
+FILES: dict[str, tuple[Column, ...]] = {
+    "sessions.csv": SESSION_COLUMNS,
+    "events.csv": EVENT_COLUMNS,
+    "answers.csv": ANSWER_COLUMNS,
+}
 _EVENT_FIELDS = frozenset(c.name for c in EVENT_COLUMNS[5:-1])  # payload fields with a column of their own
 
 Record = Mapping[str, Any]
@@ -387,10 +382,10 @@ def _flat_payload(payload: dict[str, Any]) -> dict[str, Any]:
 
 
 def codebook_records() -> Iterator[Record]:
-    """One record per column of sessions.csv and events.csv."""
+    """One record per column of sessions.csv, events.csv and answers.csv."""
     for file, columns in FILES.items():
         for column in columns:
-            yield {"file": file, "column": column.name, "type": column.type, "description": column.description}
+            yield {"file": file, "column": column.name, "type": column.type, "description": column.described()}
 
 
 # ---- writing ----------------------------------------------------------------------------------
@@ -432,16 +427,17 @@ ExportSource = tuple[tuple[Column, ...], Callable[[], Iterable[Record]]]
 
 
 def export_files(factory: Factory, study_id: int | None = None) -> dict[str, ExportSource]:
-    """file name -> (columns, record source) of the three export files."""
+    """file name -> (columns, record source) of the export files."""
     return {
         "sessions.csv": (SESSION_COLUMNS, lambda: session_records(factory, study_id)),
         "events.csv": (EVENT_COLUMNS, lambda: event_records(factory, study_id)),
+        "answers.csv": (ANSWER_COLUMNS, lambda: answer_records(factory, study_id)),
         "codebook.csv": (CODEBOOK_COLUMNS, codebook_records),
     }
 
 
 def export_to_directory(factory: Factory, out_dir: Path, study_id: int | None = None) -> dict[str, int]:
-    """Write sessions.csv, events.csv and codebook.csv into ``out_dir`` (created if missing);
+    """Write sessions.csv, events.csv, answers.csv and codebook.csv into ``out_dir`` (created if missing);
     return the number of data rows of each."""
     if study_id is not None:
         study_label(factory, study_id)
@@ -457,7 +453,7 @@ def export_to_directory(factory: Factory, out_dir: Path, study_id: int | None = 
 
 
 def codebook_markdown() -> str:
-    """docs/codebook.md: the conventions and every column of both files."""
+    """docs/codebook.md: the conventions and every column of every file."""
     lines = [
         "# Export codebook",
         "",
@@ -465,8 +461,10 @@ def codebook_markdown() -> str:
         " do not edit by hand. -->",
         "",
         "`jpal export` and the dashboard's export links write `sessions.csv` (one row per participant",
-        "session), `events.csv` (one row per event of a session's log) and `codebook.csv` (this table,",
-        "with the columns file, column, type, description).",
+        "session), `events.csv` (one row per event of a session's log), `answers.csv` (one row per",
+        "question served, with its answer) and `codebook.csv` (this table, with the columns file,",
+        "column, type, description). `jpal export --bundle` zips them with a `datapackage.json`",
+        "(Frictionless Table Schema) made from the same column definitions; see docs/data.md.",
         "",
         "## Conventions",
         "",
@@ -474,7 +472,7 @@ def codebook_markdown() -> str:
     ]
     for file, columns in FILES.items():
         lines += ["", f"## {file}", "", "| column | type | description |", "|---|---|---|"]
-        lines += [f"| `{c.name}` | {c.type} | {c.description.replace('|', '&#124;')} |" for c in columns]
+        lines += [f"| `{c.name}` | {c.type} | {c.described().replace('|', '&#124;')} |" for c in columns]
     return "\n".join(lines) + "\n"
 
 
