@@ -534,15 +534,27 @@ def bot(
 
 @app.command("export")
 def export_csv(
-    out: Annotated[Path, typer.Option(help="Directory for the CSV files (created if missing).", file_okay=False)],
+    out: Annotated[
+        Path | None, typer.Option(help="Directory for the CSV files (created if missing).", file_okay=False)
+    ] = None,
     study: Annotated[int | None, typer.Option(min=1, max=MAX_ROW_ID, help="Study id (default: all studies).")] = None,
+    bundle: Annotated[
+        Path | None,
+        typer.Option(
+            help="Write one zip instead: every table, codebook, study.json, datapackage.json.", dir_okay=False
+        ),
+    ] = None,
+    preferences: Annotated[
+        Path | None, typer.Option(help="Write the accepted preference answers as JSONL (docs/data.md).", dir_okay=False)
+    ] = None,
 ) -> None:
-    """Write sessions.csv, events.csv and codebook.csv (docs/codebook.md) and print their row counts."""
-    from app.services.export import export_to_directory
+    """Write sessions.csv, events.csv, answers.csv and codebook.csv (docs/codebook.md) and print their row counts."""
+    from app.services.data_exports import run_export
 
-    counts = export_to_directory(_manager(get_settings()).session_factory, out, study)
-    for name, rows in counts.items():
-        typer.echo(f"{out / name}: {rows} rows")
+    if out is None and bundle is None and preferences is None:
+        raise typer.BadParameter("give --out DIR, --bundle FILE.zip or --preferences FILE.jsonl", param_hint="--out")
+    for path, rows in run_export(_manager(get_settings()).session_factory, study, out, bundle, preferences):
+        typer.echo(f"{path}: {rows} rows")
 
 
 @app.command("replay")

@@ -175,8 +175,9 @@ def _served_row(base: Record, event: SessionEvent, where: _Episode, human: Simul
     position = payload.get("position")
     if isinstance(position, list) and len(position) == 2:
         row["position_row"], row["position_col"] = position
-    if isinstance(payload.get("board"), list):
-        row["board"] = "/".join(str(line) for line in payload["board"])  # type: ignore[union-attr]
+    board = payload.get("board")
+    if isinstance(board, list):
+        row["board"] = "/".join(str(line) for line in board)
     for key in ("first", "second", "action"):
         move = payload.get(key)
         row[key] = move.get("action") if isinstance(move, dict) else None

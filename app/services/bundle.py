@@ -1,0 +1,221 @@
+"""The study bundle: one zip with every exported table, the codebook, the study's configuration
+and a ``datapackage.json`` (Frictionless Data Package with a Table Schema per table).
+
+The Table Schema is made from the same ``Column`` definitions as the CSV headers and the codebook,
+so the types, units and allowed values can never drift apart from what the files hold.
+``load_bundle`` reads a bundle back into pandas DataFrames with the declared dtypes.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import tempfile
+import zipfile
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import IO, TYPE_CHECKING, Any
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.db.models import Study
+from app.services import export
+from app.services.columns import Column
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+Factory = sessionmaker[Session]
+
+CSV_DATETIME_FORMAT = "%Y-%m-%dT%H:%M:%S.%fZ"  # export.TIME_FORMAT
+FRICTIONLESS_TYPES = {
+    "integer": "integer",
+    "number": "number",
+    "boolean": "boolean",
+    "string": "string",
+    "datetime": "datetime",
+    "json": "object",
+}
+PANDAS_DTYPES = {"integer": "Int64", "number": "Float64", "string": "string", "boolean": "boolean"}
+STUDY_FILE = "study.json"
+PACKAGE_FILE = "datapackage.json"
+CHUNK_BYTES = 64 * 1024
+
+
+# ---- the schema -------------------------------------------------------------------------------
+
+
+def field_schema(column: Column) -> dict[str, Any]:
+    """The Frictionless Table Schema field of one column."""
+    field: dict[str, Any] = {
+        "name": column.name,
+        "type": FRICTIONLESS_TYPES[column.type],
+        "description": column.described(),
+    }
+    if column.type == "datetime":
+        field["format"] = CSV_DATETIME_FORMAT
+    if column.type == "boolean":
+        field["trueValues"], field["falseValues"] = ["true"], ["false"]
+    if column.unit:
+        field["unit"] = column.unit
+    if column.values:
+        field["constraints"] = {"enum": list(column.values)}
+    return field
+
+
+def table_schema(columns: Sequence[Column]) -> dict[str, Any]:
+    """The Table Schema of one CSV file: its fields in header order; an empty cell is missing."""
+    return {"fields": [field_schema(c) for c in columns], "missingValues": [""]}
+
+
+def data_package(name: str, files: Mapping[str, Sequence[Column]]) -> dict[str, Any]:
+    """datapackage.json: one tabular resource per CSV file."""
+    resources = [
+        {
+            "name": file.removesuffix(".csv"),
+            "path": file,
+            "profile": "tabular-data-resource",
+            "format": "csv",
+            "mediatype": "text/csv",
+            "encoding": "utf-8",
+            "schema": table_schema(columns),
+        }
+        for file, columns in files.items()
+    ]
+    return {
+        "name": _package_name(name),
+        "title": f"JPAL-HA Lab export: {name}",
+        "description": "Tables of a JPAL-HA Lab study; the columns are described in codebook.csv.",
+        "profile": "tabular-data-package",
+        "resources": resources,
+    }
+
+
+def _package_name(name: str) -> str:
+    """A Data Package name: lower-case letters, digits and -._ only."""
+    cleaned = "".join(ch if ch.isalnum() or ch in "-._" else "-" for ch in name.lower()).strip("-")
+    return cleaned or "jpal-study"
+
+
+def bundle_files() -> dict[str, tuple[Column, ...]]:
+    """Every table of a bundle with its columns (the codebook included)."""
+    return {**export.FILES, "codebook.csv": export.CODEBOOK_COLUMNS}
+
+
+# ---- writing ----------------------------------------------------------------------------------
+
+
+def study_configurations(factory: Factory, study_id: int | None) -> list[dict[str, Any]]:
+    """How the study (or every study) was configured, as stored."""
+    with factory() as db:
+        query = select(Study).order_by(Study.id)
+        if study_id is not None:
+            query = query.where(Study.id == study_id)
+        studies = db.scalars(query).all()
+        return [_configuration(study) for study in studies]
+
+
+def _configuration(study: Study) -> dict[str, Any]:
+    return {
+        "id": study.id,
+        "name": study.name,
+        "description": study.description,
+        "algorithms": list(study.algorithms),
+        "setting": study.setting,
+        "p_btfq": study.p_btfq,
+        "p_rec": study.p_rec,
+        "p_atfq": study.p_atfq,
+        "answer_check": study.answer_check,
+        "map": study.map_art.split("\n") if study.map_art else None,
+        "completion_redirect_url": study.completion_redirect_url,
+        "created_at": export.iso_utc(study.created_at),
+    }
+
+
+def write_bundle(factory: Factory, target: IO[bytes], study_id: int | None = None) -> dict[str, int]:
+    """Write the bundle zip to ``target``; the number of data rows of each table."""
+    name = export.study_label(factory, study_id) if study_id is not None else "all-studies"
+    counts: dict[str, int] = {}
+    sources = export.export_files(factory, study_id)
+    with zipfile.ZipFile(target, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+        for file, (columns, source) in sources.items():
+            with archive.open(file, "w") as raw, io.TextIOWrapper(raw, encoding="utf-8", newline="") as handle:
+                counts[file] = export.write_csv(handle, columns, source())
+        configuration = {"studies": study_configurations(factory, study_id)}
+        archive.writestr(STUDY_FILE, json.dumps(configuration, indent=2, ensure_ascii=False) + "\n")
+        package = data_package(name, {file: columns for file, (columns, _source) in sources.items()})
+        archive.writestr(PACKAGE_FILE, json.dumps(package, indent=2, ensure_ascii=False) + "\n")
+    return counts
+
+
+def write_bundle_file(factory: Factory, path: Path, study_id: int | None = None) -> dict[str, int]:
+    """``write_bundle`` to a file (written beside and renamed, so no half bundle is left)."""
+    if study_id is not None:
+        export.study_label(factory, study_id)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    partial = path.with_name(path.name + ".partial")
+    try:
+        with partial.open("wb") as handle:
+            counts = write_bundle(factory, handle, study_id)
+        partial.replace(path)
+    finally:
+        partial.unlink(missing_ok=True)
+    return counts
+
+
+def bundle_chunks(factory: Factory, study_id: int | None = None) -> Iterator[bytes]:
+    """The bundle's bytes for a download: written to a temporary file (spilled to disk past a few
+    MB), then read back in chunks."""
+    with tempfile.SpooledTemporaryFile(max_size=8 * 1024 * 1024) as spool:
+        write_bundle(factory, spool, study_id)
+        spool.seek(0)
+        while chunk := spool.read(CHUNK_BYTES):
+            yield chunk
+
+
+# ---- reading back -----------------------------------------------------------------------------
+
+
+def load_bundle(path: Path | str) -> dict[str, pd.DataFrame]:
+    """Every table of a bundle as a DataFrame with the dtypes its datapackage.json declares:
+    integer -> Int64, number -> Float64, boolean -> boolean, string -> string, datetime ->
+    datetime64[UTC], object -> parsed JSON. Neutralised formula cells get their stored text back."""
+    with zipfile.ZipFile(path) as archive:
+        package = json.loads(archive.read(PACKAGE_FILE))
+        return {
+            resource["name"]: _frame(archive.read(resource["path"]), resource["schema"])
+            for resource in package["resources"]
+        }
+
+
+def _frame(data: bytes, schema: Mapping[str, Any]) -> pd.DataFrame:
+    import pandas as pd
+
+    frame = pd.read_csv(io.BytesIO(data), dtype=str, keep_default_na=False, encoding="utf-8")
+    for field in schema["fields"]:
+        name = field["name"]
+        frame[name] = _typed(pd, [None if v == "" else v for v in frame[name]], field["type"])
+    return frame
+
+
+def _typed(pd: Any, cells: list[str | None], kind: str) -> Any:
+    """The cells of one column (None: missing) as the array of their declared type."""
+    if kind == "integer":
+        return pd.array([None if v is None else int(v) for v in cells], dtype="Int64")
+    if kind == "number":
+        return pd.array([None if v is None else float(v) for v in cells], dtype="Float64")
+    if kind == "boolean":
+        return pd.array([None if v is None else v == "true" for v in cells], dtype="boolean")
+    if kind == "datetime":
+        return pd.to_datetime(pd.Series(cells, dtype=object), format=CSV_DATETIME_FORMAT, utc=True).array
+    if kind == "object":
+        return [None if v is None else json.loads(_restored(v)) for v in cells]
+    return pd.array([None if v is None else _restored(v) for v in cells], dtype="string")
+
+
+def _restored(text: str) -> str:
+    """A cell's stored text: without the apostrophe ``export.neutralise`` put before a formula."""
+    if text.startswith("'") and text[1:].startswith(export.FORMULA_STARTS):
+        return text[1:]
+    return text

@@ -1,0 +1,113 @@
+"""The study bundle: frictionless validates it, pandas reads it back with the declared dtypes."""
+
+import csv
+import io
+import json
+import zipfile
+from collections.abc import Iterator
+
+import pytest
+
+from app.services import bundle, export
+from tests.services.played_study import PlayedStudy, played_study
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory, fresh_database) -> Iterator[PlayedStudy]:
+    with played_study(tmp_path_factory.mktemp("bundle"), fresh_database) as played:
+        played.play("jpal-ha", seed=3, mistakes=0.2)
+        played.play("jpal", seed=5, mistakes=0.0, max_answers=15)
+        with played.manager.session_factory() as db, db.begin():
+            from app.db.models import ParticipantSession
+
+            db.get(ParticipantSession, 1).label = '=HYPERLINK("x")'  # a neutralised cell must come back
+            db.get(ParticipantSession, 2).url_params = {"PROLIFIC_PID": "abc"}
+        yield played
+
+
+@pytest.fixture(scope="module")
+def bundle_path(study):
+    path = study.path / "out" / "study.zip"
+    counts = bundle.write_bundle_file(study.manager.session_factory, path, 1)
+    assert counts["sessions.csv"] == 2
+    return path
+
+
+def test_the_bundle_holds_every_table_the_codebook_and_the_configuration(bundle_path):
+    with zipfile.ZipFile(bundle_path) as archive:
+        names = archive.namelist()
+        package = json.loads(archive.read("datapackage.json"))
+        config = json.loads(archive.read("study.json"))
+    assert sorted(names) == sorted([*bundle.bundle_files(), "study.json", "datapackage.json"])
+    assert [r["path"] for r in package["resources"]] == list(bundle.bundle_files())
+    assert config["studies"][0]["name"] == "demo" and config["studies"][0]["algorithms"]
+
+
+def test_frictionless_validates_the_bundle(bundle_path, tmp_path):
+    from frictionless import validate
+
+    with zipfile.ZipFile(bundle_path) as archive:
+        archive.extractall(tmp_path)
+    report = validate(str(tmp_path / "datapackage.json"))
+    assert report.valid, report.flatten(["rowNumber", "fieldName", "type", "note"])[:10]
+
+
+def test_frictionless_catches_a_value_outside_the_schema(bundle_path, tmp_path):
+    from frictionless import validate
+
+    with zipfile.ZipFile(bundle_path) as archive:
+        archive.extractall(tmp_path)
+    path = tmp_path / "answers.csv"
+    rows = list(csv.reader(path.open(encoding="utf-8", newline="")))
+    rows[1][rows[0].index("kind")] = "guess"  # not an allowed value
+    with path.open("w", encoding="utf-8", newline="") as handle:
+        csv.writer(handle).writerows(rows)
+    report = validate(str(tmp_path / "datapackage.json"))
+    assert not report.valid
+    assert {e[1] for e in report.flatten(["type", "fieldName"])} == {"kind"}
+
+
+def test_schema_and_codebook_come_from_the_same_columns(bundle_path):
+    with zipfile.ZipFile(bundle_path) as archive:
+        package = json.loads(archive.read("datapackage.json"))
+        codebook = list(csv.DictReader(io.TextIOWrapper(archive.open("codebook.csv"), encoding="utf-8")))
+    described = {(r["file"], r["column"]): r["description"] for r in codebook}
+    for resource in package["resources"][:-1]:
+        assert [f["name"] for f in resource["schema"]["fields"]] == [c.name for c in export.FILES[resource["path"]]]
+        for field in resource["schema"]["fields"]:
+            assert field["description"] == described[(resource["path"], field["name"])]
+    answers = next(r for r in package["resources"] if r["name"] == "answers")["schema"]["fields"]
+    response = next(f for f in answers if f["name"] == "response_ms")
+    assert response["unit"] == "ms" and response["type"] == "integer"
+
+
+def test_pandas_round_trip_with_declared_dtypes(bundle_path, study):
+    frames = bundle.load_bundle(bundle_path)
+    assert set(frames) == {name.removesuffix(".csv") for name in bundle.bundle_files()}
+    expected = {"integer": "Int64", "number": "Float64", "boolean": "boolean", "string": "string"}
+    for file, columns in bundle.bundle_files().items():
+        frame = frames[file.removesuffix(".csv")]
+        for column in columns:
+            dtype = str(frame[column.name].dtype)
+            if column.type == "datetime":
+                assert dtype.startswith("datetime64") and "UTC" in dtype, column.name
+            elif column.type == "json":
+                assert dtype == "object"
+            else:
+                assert dtype == expected[column.type], column.name
+    sessions = frames["sessions"]
+    assert sessions["label"].iloc[0] == '=HYPERLINK("x")' and sessions["label"].isna().iloc[1]
+    assert sessions["url_params"].iloc[1] == {"PROLIFIC_PID": "abc"}
+    answers = frames["answers"]
+    with zipfile.ZipFile(bundle_path) as archive:
+        original = list(csv.DictReader(io.TextIOWrapper(archive.open("answers.csv"), encoding="utf-8")))
+    assert len(answers) == len(original)
+    assert answers["response_ms"].sum() == sum(int(r["response_ms"]) for r in original if r["response_ms"])
+    assert answers["response_ms"].isna().sum() == sum(r["response_ms"] == "" for r in original) == 1
+    assert answers["participant"].iloc[-1] == "abc" and answers["served_at"].is_monotonic_increasing
+
+
+def test_bundle_of_an_unknown_study_fails_and_leaves_nothing(study, tmp_path):
+    with pytest.raises(export.UnknownStudy):
+        bundle.write_bundle_file(study.manager.session_factory, tmp_path / "x.zip", 99)
+    assert list(tmp_path.iterdir()) == []
