@@ -74,7 +74,7 @@
     cell(tr, duration(row.active_seconds), true);
     cell(tr, row.idle_seconds === null ? "—" : duration(row.idle_seconds) + " ago");
     cell(tr, row.idle ? "idle" : "");
-    cell(tr, row.excluded ? "excluded" : "");
+    cell(tr, [row.excluded ? "excluded" : "", row.quality_flag ? "flagged: " + row.quality_flag : ""].filter(Boolean).join("; "));
     const actions = document.createElement("td");
     actions.className = "row-actions";
     const replay = document.createElement("a");

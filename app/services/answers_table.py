@@ -48,6 +48,7 @@ ANSWER_COLUMNS: tuple[Column, ...] = (
     Column("algorithm", "string", "The session's algorithm.", values=ALGORITHMS),
     Column("setting", "string", "Query probability preset.", values=("conservative", "relaxed")),
     Column("answer_check", "string", "retry (disagreeing answers are refused) or accept.", values=("retry", "accept")),
+    Column("excluded", "boolean", "The session is excluded from analysis by the experimenter."),
     Column(
         "phase",
         "string",
@@ -159,6 +160,7 @@ def _session_columns(participant_session: ParticipantSession) -> Record:
         "algorithm": participant_session.algorithm,
         "setting": participant_session.setting,
         "answer_check": participant_session.answer_check,
+        "excluded": participant_session.excluded,
         "phase": "training",
     }
 

@@ -28,6 +28,7 @@ from app.db import exports
 from app.db.models import ParticipantSession, SessionEvent
 from app.services.answers_table import ANSWER_COLUMNS, answer_records
 from app.services.columns import Column
+from app.services.quality import QUALITY_COLUMNS, quality_records
 from app.services.wire import QUERY_KINDS
 
 BATCH_SIZE = 500
@@ -183,7 +184,7 @@ EVENT_COLUMNS: tuple[Column, ...] = (
 )
 
 CODEBOOK_COLUMNS: tuple[Column, ...] = (
-    Column("file", "string", "sessions.csv, events.csv or answers.csv."),
+    Column("file", "string", "sessions.csv, events.csv, answers.csv or quality.csv."),
     Column("column", "string", "Column name."),
     Column("type", "string", "integer, number, boolean, string, datetime or json."),
     Column("description", "string", "What the column holds."),
@@ -193,6 +194,7 @@ FILES: dict[str, tuple[Column, ...]] = {
     "sessions.csv": SESSION_COLUMNS,
     "events.csv": EVENT_COLUMNS,
     "answers.csv": ANSWER_COLUMNS,
+    "quality.csv": QUALITY_COLUMNS,
 }
 _EVENT_FIELDS = frozenset(c.name for c in EVENT_COLUMNS[5:-1])  # payload fields with a column of their own
 
@@ -382,7 +384,7 @@ def _flat_payload(payload: dict[str, Any]) -> dict[str, Any]:
 
 
 def codebook_records() -> Iterator[Record]:
-    """One record per column of sessions.csv, events.csv and answers.csv."""
+    """One record per column of every exported table."""
     for file, columns in FILES.items():
         for column in columns:
             yield {"file": file, "column": column.name, "type": column.type, "description": column.described()}
@@ -432,12 +434,13 @@ def export_files(factory: Factory, study_id: int | None = None) -> dict[str, Exp
         "sessions.csv": (SESSION_COLUMNS, lambda: session_records(factory, study_id)),
         "events.csv": (EVENT_COLUMNS, lambda: event_records(factory, study_id)),
         "answers.csv": (ANSWER_COLUMNS, lambda: answer_records(factory, study_id)),
+        "quality.csv": (QUALITY_COLUMNS, lambda: quality_records(factory, study_id)),
         "codebook.csv": (CODEBOOK_COLUMNS, codebook_records),
     }
 
 
 def export_to_directory(factory: Factory, out_dir: Path, study_id: int | None = None) -> dict[str, int]:
-    """Write sessions.csv, events.csv, answers.csv and codebook.csv into ``out_dir`` (created if missing);
+    """Write sessions.csv, events.csv, answers.csv, quality.csv and codebook.csv into ``out_dir`` (created if missing);
     return the number of data rows of each."""
     if study_id is not None:
         study_label(factory, study_id)
@@ -462,9 +465,11 @@ def codebook_markdown() -> str:
         "",
         "`jpal export` and the dashboard's export links write `sessions.csv` (one row per participant",
         "session), `events.csv` (one row per event of a session's log), `answers.csv` (one row per",
-        "question served, with its answer) and `codebook.csv` (this table, with the columns file,",
-        "column, type, description). `jpal export --bundle` zips them with a `datapackage.json`",
-        "(Frictionless Table Schema) made from the same column definitions; see docs/data.md.",
+        "question served, with its answer), `quality.csv` (one row per session: agreement with the",
+        "simulated human, very fast answers, the quality flag and the time to train, with the default",
+        "thresholds) and `codebook.csv` (this table, with the columns file, column, type, description).",
+        "`jpal export --bundle` zips them with a `datapackage.json` (Frictionless Table Schema) made",
+        "from the same column definitions; see docs/data.md.",
         "",
         "## Conventions",
         "",

@@ -16,6 +16,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.db import repository
 from app.db import studies as queries
 from app.db.models import ParticipantSession, utc_now
+from app.services import quality
 from app.services.sessions import SessionError
 from app.services.studies import URL_PARAM_NAMES, StudyNotFound
 
@@ -41,6 +42,9 @@ def snapshot(factory: sessionmaker[Session], study_id: int, now: datetime | None
         totals = queries.event_totals(db, study_id)
         answered = queries.questions_answered(db, study_id)
         rows = [_row(s, totals.get(s.id, queries.EventTotals()), answered.get(s.id, 0), now) for s in sessions]
+    flags = quality.study_flags(factory, study_id, sum(s.events_count for s in sessions))
+    for row in rows:
+        row["quality_flag"] = flags.get(row["id"])  # why the answers look careless (None: they do not)
     counts: dict[str, int] = {}
     for row in rows:
         counts[row["status"]] = counts.get(row["status"], 0) + 1

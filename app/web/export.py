@@ -25,6 +25,7 @@ class ExportFile(StrEnum):
     sessions = "sessions"
     events = "events"
     answers = "answers"
+    quality = "quality"
     codebook = "codebook"
 
 
