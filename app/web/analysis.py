@@ -18,7 +18,7 @@ from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from fastapi.templating import Jinja2Templates
 
 from app.db import MAX_ROW_ID
-from app.services import plots, study_analysis
+from app.services import analysis_tables, plots, study_analysis
 from app.services import simulation_runs as runs_service
 from app.services.analysis import Summary
 from app.services.simulation_runs import DashboardRunner, RunError
@@ -220,6 +220,8 @@ def analysis(
             "not_optimal": not_optimal,
             "comparisons": compare_groups(groups),
             "plots": [(f"/dashboard/analysis/plots/{n}.svg?{query}", metric_label(n)) for n in METRIC_PLOTS],
+            "extra_tables": analysis_tables.group_tables(groups),
+            "table_link": lambda name: f"/dashboard/analysis/tables/{name}.csv?{query}",
         }
     return _page(request, experimenter, "analysis.html", context)
 
@@ -263,6 +265,8 @@ def study_analysis_page(request: Request, study_id: StudyId, experimenter: Curre
         "comparisons": compare_groups(groups, TABLE1_METRICS),
         "plots": [(f"{base}/{name}.svg", alt) for name, alt in names.items()]
         + [(f"{base}/{name}.svg", metric_label(name)) for name in METRIC_PLOTS],
+        "extra_tables": analysis_tables.study_tables(factory, study_id, groups),
+        "table_link": lambda name: f"/dashboard/studies/{study_id}/analysis/tables/{name}.csv",
     }
     return _page(request, experimenter, "analysis.html", context)
 

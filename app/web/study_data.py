@@ -11,12 +11,15 @@ from fastapi import Path as PathParam
 from fastapi.responses import StreamingResponse
 
 from app.db import MAX_ROW_ID
-from app.services import bundle, export, preferences
+from app.services import analysis_tables, bundle, export, preferences, study_analysis
+from app.services import simulation_runs as runs_service
+from app.web.analysis import GroupBy, RunsParam, parse_run_ids
 from app.web.auth import CurrentExperimenter, session_factory
 
 router = APIRouter(prefix="/dashboard", tags=["dashboard"])
 
 Id = Annotated[int, PathParam(ge=1, le=MAX_ROW_ID)]
+TableName = Annotated[str, PathParam(max_length=40)]
 
 
 def known_study(request: Request, study_id: int) -> None:
@@ -55,3 +58,41 @@ def study_preferences(request: Request, study_id: Id, _: CurrentExperimenter) ->
     known_study(request, study_id)
     records = preferences.preference_records(session_factory(request), study_id)
     return attachment(preferences.jsonl_chunks(records), "application/x-ndjson", f"study-{study_id}-preferences.jsonl")
+
+
+# ---- the analysis pages' tables as CSV ------------------------------------------------------
+
+
+def _table_csv(tables: dict[str, analysis_tables.Table], name: str, filename: str) -> StreamingResponse:
+    if name not in tables:
+        raise HTTPException(status_code=404, detail=f"no table {name!r}; tables: {', '.join(tables)}")
+    columns, rows = tables[name]
+    return attachment(export.csv_chunks(columns, rows), "text/csv; charset=utf-8", filename)
+
+
+@router.get("/studies/{study_id}/analysis/tables/{name}.csv")
+def study_analysis_table(request: Request, study_id: Id, name: TableName, _: CurrentExperimenter) -> StreamingResponse:
+    """One table of a study's analysis page: summary, kruskal, dunn, quality or time_to_train."""
+    factory = session_factory(request)
+    try:
+        study_analysis.overview(factory, study_id)
+    except study_analysis.StudyNotFound as error:
+        raise HTTPException(status_code=404, detail=str(error)) from error
+    groups, _not_optimal = study_analysis.finished_groups(factory, study_id)
+    return _table_csv(analysis_tables.study_tables(factory, study_id, groups), name, f"study-{study_id}-{name}.csv")
+
+
+@router.get("/analysis/tables/{name}.csv")
+def runs_analysis_table(
+    request: Request, name: TableName, _: CurrentExperimenter, runs: RunsParam = None, by: GroupBy = "algorithm"
+) -> StreamingResponse:
+    """One table of the run comparison page (summary, kruskal or dunn) of ``runs``."""
+    run_ids = parse_run_ids(runs)
+    if not run_ids:
+        raise HTTPException(status_code=422, detail="runs: give at least one run id")
+    try:
+        selected, trials = runs_service.runs_with_trials(session_factory(request), run_ids)
+    except runs_service.RunError as error:
+        raise HTTPException(status_code=error.status_code, detail=str(error)) from error
+    groups, _not_optimal = runs_service.trial_groups(selected, trials, by)
+    return _table_csv(analysis_tables.group_tables(groups), name, f"runs-{name}.csv")
