@@ -220,3 +220,22 @@ def test_cli_export_writes_the_three_files_and_prints_row_counts(data_dir):
 def test_cli_export_of_an_unknown_study_fails_with_one_line(data_dir):
     result = data_dir.jpal("export", "--study", "42", "--out", str(data_dir.path / "x"))
     assert result.returncode != 0 and result.stderr == "jpal: error: no study has id 42\n"
+
+
+def test_cli_export_writes_a_bundle_and_preferences(data_dir):
+    import json
+    import zipfile
+
+    bundle, jsonl = data_dir.path / "b" / "study.zip", data_dir.path / "p.jsonl"
+    result = data_dir.jpal("export", "--bundle", str(bundle), "--preferences", str(jsonl))
+    assert result.returncode == 0, result.stderr
+    assert f"{bundle / 'answers.csv'}:" in result.stdout and f"{jsonl}:" in result.stdout
+    assert "datapackage.json" in zipfile.ZipFile(bundle).namelist()
+    lines = jsonl.read_text(encoding="utf-8").splitlines()
+    assert f"{jsonl}: {len(lines)} rows" in result.stdout and json.loads(lines[0])["session_id"] == 1
+
+
+def test_cli_export_needs_a_target(data_dir):
+    result = data_dir.jpal("export")
+    assert result.returncode != 0 and result.stderr.startswith("jpal: error:") and "--bundle" in result.stderr
+    assert result.stderr.count("\n") == 1
