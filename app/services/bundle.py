@@ -11,6 +11,7 @@ from __future__ import annotations
 import io
 import json
 import tempfile
+import time
 import zipfile
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
@@ -140,7 +141,9 @@ def write_bundle(factory: Factory, target: IO[bytes], study_id: int | None = Non
     sources = export.export_files(factory, study_id)
     with zipfile.ZipFile(target, "w", compression=zipfile.ZIP_DEFLATED) as archive:
         for file, (columns, source) in sources.items():
-            with archive.open(file, "w") as raw, io.TextIOWrapper(raw, encoding="utf-8", newline="") as handle:
+            entry = zipfile.ZipInfo(file, date_time=time.gmtime()[:6])
+            entry.compress_type = zipfile.ZIP_DEFLATED
+            with archive.open(entry, "w") as raw, io.TextIOWrapper(raw, encoding="utf-8", newline="") as handle:
                 counts[file] = export.write_csv(handle, columns, source())
         configuration = {"studies": study_configurations(factory, study_id)}
         archive.writestr(STUDY_FILE, json.dumps(configuration, indent=2, ensure_ascii=False) + "\n")

@@ -103,23 +103,22 @@ def _record(
         "preference": row.preference,
         "warning": row.warning,
         "agreed": row.agreed,
-        "mu": _asked_mu(changed, position, first, second),
+        "mu": _asked_mu(agent, position, first, second),
         "memory": [_entry_json(entry) for entry in changed],
         "response_ms": row.response_ms,
         "received_at": iso_utc(row.received_at),
     }
 
 
-def _asked_mu(
-    changed: list[MemoryEntry], position: tuple[int, ...], first: int | None, second: int | None
-) -> float | None:
-    """mu of the memory entry about the asked pair, oriented so that it is p(first is preferred)."""
+def _asked_mu(agent: Agent, position: tuple[int, ...], first: int | None, second: int | None) -> float | None:
+    """mu of the memory entry about the asked pair after the answer, oriented so that it is
+    p(first is preferred); None if the agent keeps no entry for it."""
     if first is None or second is None:
         return None
-    for entry in changed:
-        if tuple(entry.position) == position and {entry.first, entry.second} == {first, second}:
-            return entry.mu if entry.first == first else 1.0 - entry.mu
-    return None
+    entry = agent.memory.find((position[0], position[1]), first, second)
+    if entry is None:
+        return None
+    return entry.mu if entry.first == first else 1.0 - entry.mu
 
 
 def _entry_json(entry: MemoryEntry) -> Record:
