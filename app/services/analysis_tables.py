@@ -86,8 +86,9 @@ def group_tables(groups: Groups, metrics: Sequence[str] = TABLE1_METRICS) -> dic
 
 
 def study_tables(factory: Factory, study_id: int, groups: Groups) -> dict[str, Table]:
-    """The group tables plus participant quality and time to train (default thresholds)."""
-    rows = list(quality.quality_records(factory, study_id))
+    """The group tables plus participant quality and time to train (default thresholds), of the
+    sessions not excluded (as everything on the page; quality.csv of the export has them all)."""
+    rows = [r for r in quality.quality_records(factory, study_id) if not r["excluded"]]
     times = [asdict(t) for t in quality.training_time_by_algorithm(rows)]
     return {
         **group_tables(groups),

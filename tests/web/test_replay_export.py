@@ -82,7 +82,7 @@ def test_study_downloads_are_csv_attachments_matching_the_database(client, manag
         stored = repository.events_of(db, session)
     assert [(e["seq"], e["event_type"]) for e in events] == [(str(e.seq), e.event_type) for e in stored]
     codebook = rows_of(client.get(f"/dashboard/studies/{study}/export/codebook.csv").text)
-    assert {"sessions.csv", "events.csv"} == {r["file"] for r in codebook}
+    assert {"sessions.csv", "events.csv", "answers.csv", "quality.csv"} == {r["file"] for r in codebook}
 
 
 def test_all_studies_downloads_hold_every_session(client, manager, played):
@@ -101,7 +101,7 @@ def test_bad_export_requests_are_4xx_with_one_line(client, manager, played):
     log_in_client(client, manager)
     unknown = client.get("/dashboard/studies/999/export/sessions.csv")
     assert unknown.status_code == 404 and unknown.json() == {"detail": "no study has id 999"}
-    assert client.get(f"/dashboard/studies/{played[0]}/export/answers.csv").status_code == 422
+    assert client.get(f"/dashboard/studies/{played[0]}/export/secrets.csv").status_code == 422
     assert client.get("/dashboard/studies/0/export/sessions.csv").status_code == 422
 
 
