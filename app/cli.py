@@ -548,7 +548,7 @@ def export_csv(
         Path | None, typer.Option(help="Write the accepted preference answers as JSONL (docs/data.md).", dir_okay=False)
     ] = None,
 ) -> None:
-    """Write sessions.csv, events.csv, answers.csv, quality.csv and codebook.csv (docs/codebook.md), or a bundle / preferences; print row counts."""
+    """Write the CSV tables (docs/codebook.md), a bundle zip and/or preferences JSONL; print row counts."""
     from app.services.data_exports import run_export
 
     if out is None and bundle is None and preferences is None:
