@@ -17,6 +17,7 @@ from app.db import sessions as stored_sessions
 from app.db import studies as db_studies
 from app.db.models import ParticipantSession, utc_now
 from app.errors import Conflict
+from app.services import quality
 from app.services.participant import SessionNotFound
 from app.services.studies import URL_PARAM_NAMES, StudyNotFound
 
@@ -38,6 +39,9 @@ def snapshot(factory: sessionmaker[Session], study_id: int, now: datetime | None
         totals = db_studies.event_totals(db, study_id)
         answered = db_studies.questions_answered(db, study_id)
         rows = [_row(s, totals.get(s.id, db_studies.EventTotals()), answered.get(s.id, 0), now) for s in sessions]
+    flags = quality.study_flags(factory, study_id, sum(s.events_count for s in sessions))
+    for row in rows:
+        row["quality_flag"] = flags.get(row["id"])  # why the answers look careless (None: they do not)
     counts: dict[str, int] = {}
     for row in rows:
         counts[row["status"]] = counts.get(row["status"], 0) + 1

@@ -28,7 +28,7 @@ from app.errors import AppError
 from app.services.answer_limits import RateLimitedAnswers
 from app.services.login_limits import LoginRateLimiter
 from app.services.participant import SessionManager
-from app.web import analysis, dashboard, export, login, participant, replay
+from app.web import analysis, dashboard, export, login, participant, replay, study_data
 from app.web.api_errors import app_error_response
 from app.web.auth import LoginRequired
 from app.web.limits import BodySizeLimit
@@ -51,7 +51,15 @@ SECURITY_HEADERS = {
 
 
 WORKER_HEADER = "X-Jpal-Worker"
-ROUTERS = (participant.router, analysis.router, export.router, replay.router, login.router, dashboard.router)
+ROUTERS = (
+    participant.router,
+    analysis.router,
+    export.router,
+    study_data.router,
+    replay.router,
+    login.router,
+    dashboard.router,
+)
 
 
 # Pages and JSON that hold tokens, completion codes, CSRF tokens or participant data: no cache

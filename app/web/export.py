@@ -30,6 +30,8 @@ CSV_RESPONSE: dict[int | str, dict[str, Any]] = {
 class ExportFile(StrEnum):
     sessions = "sessions"
     events = "events"
+    answers = "answers"
+    quality = "quality"
     codebook = "codebook"
 
 

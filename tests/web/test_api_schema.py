@@ -17,7 +17,7 @@ from app.services.studies import completion_url
 from app.web.app import ROUTERS
 from tests.web.login_helpers import log_in_as
 
-NOT_JSON = ("text/html", "image/svg+xml", "text/csv", "text/event-stream")
+NOT_JSON = ("text/html", "image/svg+xml", "text/csv", "text/event-stream", "application/zip", "application/x-ndjson")
 
 
 def api_routes(client) -> list[tuple[str, str]]:
