@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from app.db import repository
+from app.db import sessions as stored_sessions
 from app.services import export
 from app.services.answers_table import ANSWER_COLUMNS, answer_records
 from tests.services.played_study import PlayedStudy, played_study
@@ -43,7 +43,7 @@ def exported(study) -> Path:
 def test_one_row_per_served_question(manager, exported):
     rows = read_csv(exported / "answers.csv")
     with manager.session_factory() as db:
-        served = [e for sid in (1, 2, 3) for e in repository.events_of(db, sid, "query_served")]
+        served = [e for sid in (1, 2, 3) for e in stored_sessions.events_of(db, sid, "query_served")]
     assert [(r["session_id"], r["query_index"]) for r in rows] == [
         (str(e.session_id), str(e.query_index)) for e in served
     ]
@@ -85,7 +85,7 @@ def test_refusals_and_agreement_follow_the_simulated_human(exported):
 def test_episode_and_step_place_each_question(manager, exported):
     rows = [r for r in read_csv(exported / "answers.csv") if r["session_id"] == "1"]
     with manager.session_factory() as db:
-        steps = repository.events_of(db, 1, "step")
+        steps = stored_sessions.events_of(db, 1, "step")
     gates = [r for r in rows if r["kind"] == "episode_gate"]
     assert [int(r["episode"]) for r in gates] == list(range(1, len(gates) + 1))
     for row in rows:
