@@ -5,15 +5,20 @@ BIN    := $(VENV)/bin
 
 .PHONY: run test test-postgres install install-dev lint typecheck unit unit-postgres bench clean
 
+# Quiet installs (the first screen of `make run` is the demo links): pip's errors still show, its
+# version nag and setuptools' notice about editable installs do not.
+PIP := PYTHONWARNINGS="ignore:Editable installation" $(BIN)/pip --quiet --disable-pip-version-check
+
 $(BIN)/python:
-	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --upgrade pip
+	@echo "Creating $(VENV) with $(PYTHON) and installing JPAL-HA Lab (the first time takes a few minutes)"
+	@$(PYTHON) -m venv $(VENV)
+	@$(PIP) install --upgrade pip
 
 install: $(BIN)/python
-	$(BIN)/pip install --quiet -e .
+	@$(PIP) install -e .
 
 install-dev: $(BIN)/python
-	$(BIN)/pip install --quiet -e '.[dev,ray]'
+	@$(PIP) install -e '.[dev,ray]'
 
 HOST ?= 127.0.0.1
 PORT ?= 8000

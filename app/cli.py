@@ -87,8 +87,21 @@ BatchSizeOption = Annotated[
 WorkersOption = Annotated[int | None, typer.Option(min=1, help="Worker processes (--backend local; default 1).")]
 
 
+def _print_version(wanted: bool) -> None:
+    if wanted:
+        from app.resources import version
+
+        typer.echo(f"jpal {version()}")
+        raise typer.Exit()
+
+
 @app.callback()
-def _root() -> None:
+def _root(
+    _version: Annotated[
+        bool,
+        typer.Option("--version", callback=_print_version, is_eager=True, help="Print the version and exit."),
+    ] = False,
+) -> None:
     """JPAL-HA Lab command line."""
 
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 import threading
-from pathlib import Path
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Form, HTTPException, Query, Request
@@ -18,6 +17,7 @@ from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from fastapi.templating import Jinja2Templates
 
 from app.db import MAX_ROW_ID
+from app.resources import templates_dir
 from app.services import plots, study_analysis
 from app.services import simulation_runs as runs_service
 from app.services.analysis import Summary
@@ -26,7 +26,7 @@ from app.services.stats import TABLE1_METRICS, compare_groups, metric_label, sam
 from app.web.api_errors import error_responses
 from app.web.auth import CsrfChecked, CurrentExperimenter, csrf_token, session_factory
 
-TEMPLATES = Jinja2Templates(directory=str(Path(__file__).resolve().parents[2] / "templates"))
+TEMPLATES = Jinja2Templates(directory=templates_dir())
 router = APIRouter(tags=["dashboard"])
 
 METRIC_PLOTS: tuple[str, ...] = ("deaths", "btfqs", "atfqs", "steps")

@@ -5,7 +5,6 @@ from __future__ import annotations
 import logging
 import secrets
 import time
-from pathlib import Path
 
 from fastapi import FastAPI, Request
 from fastapi.exception_handlers import http_exception_handler
@@ -21,6 +20,7 @@ from starlette.types import ASGIApp
 
 from app.config import Settings, get_settings
 from app.db.engine import make_engine, make_session_factory
+from app.resources import static_dir, version
 from app.services.login_limits import LoginRateLimiter
 from app.services.sessions import SessionError, SessionManager
 from app.web import analysis, dashboard, export, login, participant, replay
@@ -28,8 +28,6 @@ from app.web.auth import LoginRequired
 from app.web.limits import BodySizeLimit
 
 logger = logging.getLogger(__name__)
-PROJECT_ROOT = Path(__file__).resolve().parents[2]
-STATIC_DIR = PROJECT_ROOT / "static"
 
 SECURITY_HEADERS = {
     "Content-Security-Policy": (
@@ -115,7 +113,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     settings = settings or get_settings()
     if manager is None:
         manager = SessionManager(make_session_factory(make_engine(settings.sqlalchemy_url())))
-    app = FastAPI(title="JPAL-HA Lab", version="0.1.0")
+    app = FastAPI(title="JPAL-HA Lab", version=version())
     app.state.settings = settings
     app.state.manager = manager
     app.state.session_factory = manager.session_factory
@@ -137,7 +135,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.add_exception_handler(LoginRequired, _login_redirect)
     app.add_exception_handler(OperationalError, _database_busy)
     app.add_exception_handler(Exception, _internal_error)
-    app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+    app.mount("/static", StaticFiles(directory=static_dir()), name="static")
     app.include_router(participant.router)
     app.include_router(analysis.router)
     app.include_router(export.router)
@@ -148,7 +146,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     @app.get("/health", tags=["ops"])
     async def health() -> dict[str, str]:
         # async: answered on the event loop, not queued behind training in the thread pool
-        return {"status": "ok"}
+        return {"status": "ok", "version": app.version}
 
     return app
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Depends, Request
@@ -11,11 +10,12 @@ from fastapi.responses import HTMLResponse
 from fastapi.templating import Jinja2Templates
 from pydantic import BaseModel, ConfigDict, Field
 
+from app.resources import templates_dir
 from app.services.sessions import MAX_RESPONSE_MS, AnswerSubmission, SessionManager
 from app.services.studies import completion_url, record_url_params
 from app.web.api_errors import error_responses
 
-TEMPLATES = Jinja2Templates(directory=str(Path(__file__).resolve().parents[2] / "templates"))
+TEMPLATES = Jinja2Templates(directory=templates_dir())
 router = APIRouter()
 
 # Tokens are URL-safe base64; anything else cannot be one of ours.

@@ -107,7 +107,7 @@ def test_migrators_started_together_on_a_new_database_all_succeed(data_dir_datab
         "-m",
         "alembic",
         "-c",
-        str(PROJECT_ROOT / "alembic.ini"),
+        str(PROJECT_ROOT / "migrations" / "alembic.ini"),
         "-x",
         f"url={data_dir_database}",
     ]
