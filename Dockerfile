@@ -4,17 +4,20 @@
 # psycopg's binary wheel brings its own libpq, so the image needs no system packages.
 # PyPI's torch wheel for Linux is the large CUDA build; to get the CPU-only build, pass the index
 # that serves it: docker build --build-arg PIP_EXTRA_INDEX_URL=<cpu wheel index> .
-FROM python:3.11-slim
+# BASE: any image with Python 3.11-3.13 and its venv module (e.g. a debootstrap of Debian bookworm
+# imported with `docker import`, where no registry is reachable).
+ARG BASE=python:3.11-slim
+FROM ${BASE}
 ARG PIP_EXTRA_INDEX_URL=""
 ENV PIP_EXTRA_INDEX_URL=${PIP_EXTRA_INDEX_URL} PIP_NO_CACHE_DIR=1 PYTHONUNBUFFERED=1 JPAL_DATA_DIR=/data
 WORKDIR /srv/jpal
-COPY pyproject.toml README.md alembic.ini ./
+COPY pyproject.toml README.md ./
 COPY app ./app
 COPY migrations ./migrations
 COPY templates ./templates
 COPY static ./static
-# editable: the app finds migrations/, templates/ and static/ next to its package
-RUN pip install -e . && useradd --create-home jpal && mkdir -p /data && chown jpal /data
+# a regular (not editable) install: templates, static files and migrations are package data
+RUN pip install . && useradd --create-home jpal && mkdir -p /data && chown jpal /data
 USER jpal
 # /data: the SQLite database (unless JPAL_DATABASE_URL names another) and the cookie-signing key
 VOLUME /data
