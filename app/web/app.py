@@ -23,7 +23,7 @@ from app.db.engine import make_engine, make_session_factory
 from app.resources import static_dir, version
 from app.services.login_limits import LoginRateLimiter
 from app.services.sessions import SessionError, SessionManager
-from app.web import analysis, dashboard, export, login, participant, replay
+from app.web import analysis, api_docs, dashboard, export, login, participant, replay
 from app.web.auth import LoginRequired
 from app.web.limits import BodySizeLimit
 
@@ -113,7 +113,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     settings = settings or get_settings()
     if manager is None:
         manager = SessionManager(make_session_factory(make_engine(settings.sqlalchemy_url())))
-    app = FastAPI(title="JPAL-HA Lab", version=version())
+    app = FastAPI(title="JPAL-HA Lab", version=version(), docs_url=None, redoc_url=None)
     app.state.settings = settings
     app.state.manager = manager
     app.state.session_factory = manager.session_factory
@@ -142,6 +142,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.include_router(replay.router)
     app.include_router(login.router)
     app.include_router(dashboard.router)
+    api_docs.install(app)  # /docs: Swagger UI from our own origin
 
     @app.get("/health", tags=["ops"])
     async def health() -> dict[str, str]:
