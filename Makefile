@@ -3,7 +3,7 @@ PYTHON ?= python3.11
 VENV   := .venv
 BIN    := $(VENV)/bin
 
-.PHONY: run test test-postgres install install-dev lint typecheck unit unit-postgres bench clean
+.PHONY: run test test-postgres test-pythons system-deps install install-dev lint typecheck unit unit-postgres bench clean
 
 # Quiet installs (the first screen of `make run` is the demo links): pip's errors still show, its
 # version nag and setuptools' notice about editable installs do not.
@@ -47,13 +47,22 @@ unit:
 unit-postgres:
 	JPAL_CRASH_KILLS=25 scripts/with-postgres.sh $(BIN)/pytest -q -m database
 
-# Browser tests need Debian's chromium at /usr/bin/chromium (.ci/run installs it and PostgreSQL).
-test: install-dev lint typecheck unit unit-postgres
+# Browser tests need Debian's chromium at /usr/bin/chromium, the second pass PostgreSQL's server
+# binaries: system-deps installs them when run as root, else says what to install and stops.
+test: system-deps install-dev lint typecheck unit unit-postgres
+
+system-deps:
+	@PYTHON=$(PYTHON) scripts/system-deps.sh
 
 test-postgres: install-dev unit-postgres
+
+# The core and service unit tests again under Python 3.12 and 3.13 (pyenv's), a venv each
+# (.venv-3.12, .venv-3.13); TEST_PYTHONS="3.13" picks others. .ci/run calls it after make test.
+test-pythons:
+	scripts/test-pythons.sh
 
 bench: install
 	$(BIN)/python benchmarks/simulate.py
 
 clean:
-	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) .venv-3.* build .pytest_cache .mypy_cache .ruff_cache

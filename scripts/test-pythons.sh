@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# The core and service unit tests under each Python in $TEST_PYTHONS (default "3.12 3.13"), each
+# in its own venv (.venv-3.12, ...), next to the main suite's 3.11 (.venv). The interpreter is
+# pyenv's newest 3.X.Y, else python3.X on PATH; with neither, pyenv installs it if it is there.
+#
+# Ray's backend tests are left out (ray is an extra, and its tests start a cluster); everything
+# else in tests/core and tests/services runs, each test on its own SQLite file.
+#
+# torch==2.13.0 has no CPU-only wheel for 3.12/3.13 on PyPI (only this machine's local cp311 one),
+# so pip installs PyPI's CUDA build there with its nvidia-* dependencies: a few GB the first time,
+# from pip's cache after that.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PYENV_ROOT="${PYENV_ROOT:-$HOME/.pyenv}"
+status=0
+
+interpreter() {  # the path of a Python $1 (e.g. 3.12), or nothing
+  local found
+  found=$(ls -d "$PYENV_ROOT"/versions/"$1".* 2>/dev/null | sort -V | tail -1 || true)
+  if [ -n "$found" ] && [ -x "$found/bin/python" ]; then echo "$found/bin/python"; return; fi
+  command -v "python$1" || true
+}
+
+for version in ${TEST_PYTHONS:-3.12 3.13}; do
+  python=$(interpreter "$version")
+  if [ -z "$python" ] && command -v pyenv >/dev/null; then
+    pyenv install --skip-existing "$version"
+    python=$(interpreter "$version")
+  fi
+  if [ -z "$python" ]; then
+    echo "test-pythons: Python $version is missing: install it (pyenv install $version, or apt-get install python$version-venv)" >&2
+    exit 1
+  fi
+  venv=".venv-$version"
+  if [ ! -x "$venv/bin/python" ]; then
+    "$python" -m venv "$venv"
+  fi
+  echo "== Python $("$venv/bin/python" -c 'import platform; print(platform.python_version())') ($venv)"
+  PYTHONWARNINGS="ignore:Editable installation" "$venv/bin/pip" install --quiet --disable-pip-version-check \
+    -e . "pytest>=9" "hypothesis>=6.100"
+  "$venv/bin/python" -m pytest -q -p no:cacheprovider tests/core tests/services \
+    --ignore tests/services/test_ray_backend.py || status=1
+done
+exit $status
