@@ -5,7 +5,9 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
@@ -51,6 +53,18 @@ class ParticipantAlgorithm(StrEnum):
     parenting = "parenting"
     jpal = "jpal"
     jpal_ha = "jpal-ha"
+
+
+class LogLevel(StrEnum):
+    debug = "debug"
+    info = "info"
+    warning = "warning"
+    error = "error"
+
+
+class LogFormatChoice(StrEnum):
+    text = "text"
+    json = "json"
 
 
 class AnswerCheck(StrEnum):
@@ -444,12 +458,22 @@ def serve(
             help="Server processes behind the one port (uvicorn workers); PostgreSQL is recommended for more than 1.",
         ),
     ] = 1,
+    log_level: Annotated[
+        LogLevel, typer.Option(case_sensitive=False, help="Least severe log line written (info: one per request).")
+    ] = LogLevel.warning,
+    log_format: Annotated[
+        LogFormatChoice, typer.Option(case_sensitive=False, help="text, or json: one JSON object per line.")
+    ] = LogFormatChoice.text,
 ) -> None:
     """Migrate the database to the newest schema and serve the web app (uvicorn)."""
     import torch
     import uvicorn
 
+    from app import logs
     from app.web.app import create_app
+
+    logs.configure(log_level.value, log_format.value)
+    os.environ["JPAL_LOG_LEVEL"], os.environ["JPAL_LOG_FORMAT"] = log_level.value, log_format.value  # for workers
 
     # One intra-op thread per training request, as in the simulations: many participants train
     # at once in the thread pool, and results must not depend on the thread count.
@@ -471,7 +495,7 @@ def serve(
     processes = f", {workers} worker processes" if workers > 1 else ""
     typer.echo(f"Serving on http://{host}:{port} (database: {_safe_url(settings.sqlalchemy_url())}{processes})")
     if workers == 1:
-        uvicorn.run(create_app(settings, manager), host=host, port=port, log_level="warning")
+        uvicorn.run(create_app(settings, manager), host=host, port=port, log_config=None, access_log=False)
         return
     _serve_workers(settings, manager, host, port, workers)
 
@@ -485,9 +509,17 @@ def _serve_workers(settings: Settings, manager: SessionManager, host: str, port:
     engine = manager.session_factory.kw.get("bind")
     if engine is not None:
         engine.dispose()  # the workers open their own connections
-    uvicorn.run(
-        "app.web.app:app_from_environment", factory=True, workers=workers, host=host, port=port, log_level="warning"
-    )
+    with tempfile.TemporaryDirectory(prefix="jpal-metrics-") as metrics_dir:
+        os.environ["PROMETHEUS_MULTIPROC_DIR"] = metrics_dir  # each worker's metrics, summed by /metrics
+        uvicorn.run(
+            "app.web.app:app_from_environment",
+            factory=True,
+            workers=workers,
+            host=host,
+            port=port,
+            log_config=None,
+            access_log=False,
+        )
 
 
 def _safe_url(url: str) -> str:

@@ -19,6 +19,8 @@ class Settings(BaseSettings):
     data_dir: Path = Path("data")
     base_url: str = "http://127.0.0.1:8000"
     secret_key: str | None = None  # signs dashboard cookies; kept in DATA_DIR/secret_key if unset
+    metrics_public: bool = False  # /metrics for anyone (else experimenters and the metrics token)
+    metrics_token: str | None = None  # `Authorization: Bearer ...` for a Prometheus scraper
 
     def sqlalchemy_url(self) -> str:
         if self.database_url:

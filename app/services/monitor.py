@@ -16,6 +16,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.db import repository
 from app.db import studies as queries
 from app.db.models import ParticipantSession, utc_now
+from app.services import telemetry
 from app.services.sessions import SessionError
 from app.services.studies import URL_PARAM_NAMES, StudyNotFound
 
@@ -109,6 +110,7 @@ def abandon(factory: sessionmaker[Session], session_id: int) -> dict[str, Any]:
             raise SessionFinished(f"session {session_id} is finished; it cannot be abandoned")
         if participant_session.status in ABANDONABLE:
             participant_session.status = "abandoned"
+            telemetry.session_abandoned(session_id)  # logged before the commit: it may yet fail
         return _brief(participant_session)
 
 

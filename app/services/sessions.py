@@ -25,6 +25,7 @@ from __future__ import annotations
 import hashlib
 import secrets
 import threading
+import time
 from collections import OrderedDict
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -44,6 +45,7 @@ from app.core.trial import simulated_human_for
 from app.db import repository
 from app.db.engine import READ_ONLY
 from app.db.models import ParticipantSession, SessionAnswer, utc_now
+from app.services import telemetry
 from app.services.wire import (
     WireError,
     answer_from_wire,
@@ -349,7 +351,9 @@ class SessionManager:
         index, session_id = participant_session.answers_count, participant_session.id
         try:
             with self._compute:
+                training_started = time.perf_counter()
                 agent.answer(answer)  # trains: outside any transaction
+                telemetry.training_done(time.perf_counter() - training_started)
             events = agent.drain_events()
             with self._transaction() as db:
                 # Fresh and locked: another process may have stored this question's answer while
@@ -396,6 +400,9 @@ class SessionManager:
         except BaseException:
             self._forget(session_id)
             raise
+        telemetry.answer_stored(session_id, index)
+        if participant_session.status == "finished":
+            telemetry.session_finished(session_id, index + 1)
         moves = [_move_json(e) for e in events if isinstance(e, StepTaken)]
         return {"accepted": True, "message": None, "moves": moves, "state": session_state(participant_session, agent)}
 
@@ -416,6 +423,7 @@ class SessionManager:
                 db.flush()
         except IntegrityError as error:  # the unique (session, seq) of the log: another writer came first
             raise _AnsweredMeanwhile from error
+        telemetry.answer_refused(participant_session.id, index)
         return {"accepted": False, "message": RETRY_MESSAGE, "moves": [], "state": session_state(stored, agent)}
 
     def _repeat(
@@ -519,6 +527,7 @@ class SessionManager:
             stored = repository.session_by_id(db, session_id, lock=True)
             if stored is not None:
                 stored.status = "failed"
+        telemetry.session_failed(session_id)
 
     def _forget(self, session_id: int) -> None:
         self._live.pop(session_id, None)

@@ -38,6 +38,7 @@ from app.core.policy import NUMERICS
 from app.core.trial import TrialResult
 from app.db import simulations as db_runs
 from app.db.models import SimulationRun, SimulationTrial, utc_now
+from app.services import telemetry
 from app.services.simulation import Q_LEARNING, SimulationPlan, TrialBackend, run_simulation
 
 DASHBOARD_ALGORITHMS: tuple[str, ...] = tuple(a.value for a in Algorithm)
@@ -253,6 +254,7 @@ def execute_run(
         recorder.flush()
     except BaseException as error:  # also Ctrl-C: the row must not stay "running"
         _finish(factory, run_id, "failed", time.perf_counter() - started, _one_line(error))
+        telemetry.run_failed(run_id, _one_line(error))
         raise
     _finish(factory, run_id, "finished", time.perf_counter() - started)
     return results

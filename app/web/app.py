@@ -23,7 +23,8 @@ from app.db.engine import make_engine, make_session_factory
 from app.resources import static_dir, version
 from app.services.login_limits import LoginRateLimiter
 from app.services.sessions import SessionError, SessionManager
-from app.web import analysis, api_docs, dashboard, export, login, participant, replay
+from app.web import analysis, api_docs, dashboard, export, login, metrics, participant, replay
+from app.web.access_log import AccessLog
 from app.web.auth import LoginRequired
 from app.web.limits import BodySizeLimit
 
@@ -128,7 +129,8 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     )
     app.state.worker = secrets.token_hex(4)
     app.add_middleware(ResponseHeaders, worker=app.state.worker)
-    app.add_middleware(BodySizeLimit)  # outermost: nothing reads a body before it
+    app.add_middleware(BodySizeLimit)  # nothing reads a body before it
+    app.add_middleware(AccessLog, worker=app.state.worker, routes=app.router.routes)  # outermost
     app.add_exception_handler(RequestValidationError, _one_line_validation_error)
     app.add_exception_handler(StarletteHTTPException, _http_error)
     app.add_exception_handler(SessionError, _domain_error)
@@ -142,6 +144,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.include_router(replay.router)
     app.include_router(login.router)
     app.include_router(dashboard.router)
+    app.include_router(metrics.router)
     api_docs.install(app)  # /docs: Swagger UI from our own origin
 
     @app.get("/health", tags=["ops"])
@@ -156,7 +159,14 @@ def app_from_environment() -> FastAPI:
     """One server worker's app (``jpal serve --workers N`` has uvicorn call this in each worker
     process): settings from the ``JPAL_*`` environment, its own engine, agent cache and caches.
     The parent process has already migrated the database and made the cookie secret."""
+    import os
+
     import torch
 
+    from app import logs
+
     torch.set_num_threads(1)  # as `jpal serve`: one intra-op thread per training request
+    logs.configure(
+        os.environ.get("JPAL_LOG_LEVEL", "warning"), "json" if os.environ.get("JPAL_LOG_FORMAT") == "json" else "text"
+    )
     return create_app(get_settings())
