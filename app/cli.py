@@ -443,6 +443,10 @@ def _link(base_url: str, token: str) -> str:
 
 
 MAX_SERVE_WORKERS = 16  # each worker holds its own torch and agent cache (a few hundred MB)
+# On SIGTERM uvicorn stops accepting and waits for the requests in flight; an open monitor stream
+# (SSE) never ends by itself, so after this long the remaining ones are cancelled. An answer whose
+# training is still running then is not committed (its client sees the connection close, not an ack).
+GRACEFUL_SHUTDOWN_SECONDS = 3
 
 
 @app.command()
@@ -495,7 +499,14 @@ def serve(
     processes = f", {workers} worker processes" if workers > 1 else ""
     typer.echo(f"Serving on http://{host}:{port} (database: {_safe_url(settings.sqlalchemy_url())}{processes})")
     if workers == 1:
-        uvicorn.run(create_app(settings, manager), host=host, port=port, log_config=None, access_log=False)
+        uvicorn.run(
+            create_app(settings, manager),
+            host=host,
+            port=port,
+            log_config=None,
+            access_log=False,
+            timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_SECONDS,
+        )
         return
     _serve_workers(settings, manager, host, port, workers)
 
@@ -519,6 +530,7 @@ def _serve_workers(settings: Settings, manager: SessionManager, host: str, port:
             port=port,
             log_config=None,
             access_log=False,
+            timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_SECONDS,
         )
 
 
