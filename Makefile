@@ -3,7 +3,7 @@ PYTHON ?= python3.11
 VENV   := .venv
 BIN    := $(VENV)/bin
 
-.PHONY: run test test-postgres test-pythons system-deps install install-dev lint typecheck unit unit-postgres bench clean
+.PHONY: run test test-postgres test-pythons system-deps lock install install-dev lint typecheck unit unit-postgres bench clean
 
 # Quiet installs (the first screen of `make run` is the demo links): pip's errors still show, its
 # version nag and setuptools' notice about editable installs do not.
@@ -60,6 +60,13 @@ test-postgres: install-dev unit-postgres
 # (.venv-3.12, .venv-3.13); TEST_PYTHONS="3.13" picks others. .ci/run calls it after make test.
 test-pythons:
 	scripts/test-pythons.sh
+
+# The server deployment's pinned dependencies with their hashes (what the Dockerfile installs); the
+# loose ranges stay in pyproject.toml for library use. Made with pip-tools on Python 3.11.
+lock: install-dev
+	$(BIN)/pip install --quiet "pip-tools>=7.6"
+	$(BIN)/pip-compile --quiet --strip-extras --generate-hashes --allow-unsafe --no-emit-index-url \
+		--no-emit-find-links --output-file requirements.lock pyproject.toml
 
 bench: install
 	$(BIN)/python benchmarks/simulate.py
