@@ -24,9 +24,9 @@ COPY static ./static
 RUN python3 -m venv /opt/jpal \
     && /opt/jpal/bin/pip install --require-hashes -r requirements.lock \
     && /opt/jpal/bin/pip install --no-deps . \
-    && useradd --create-home jpal && mkdir -p /data && chown jpal /data
+    && useradd --create-home --uid 10001 jpal && mkdir -p /data && chown jpal /data
 ENV PATH=/opt/jpal/bin:$PATH
-USER jpal
+USER 10001
 # /data: the SQLite database (unless JPAL_DATABASE_URL names another) and the cookie-signing key
 VOLUME /data
 EXPOSE 8000
