@@ -3,17 +3,22 @@ PYTHON ?= python3.11
 VENV   := .venv
 BIN    := $(VENV)/bin
 
-.PHONY: run test test-postgres install install-dev lint typecheck unit unit-postgres bench clean
+.PHONY: run test test-postgres test-pythons system-deps lock install install-dev lint typecheck unit unit-postgres bench clean
+
+# Quiet installs (the first screen of `make run` is the demo links): pip's errors still show, its
+# version nag and setuptools' notice about editable installs do not.
+PIP := PYTHONWARNINGS="ignore:Editable installation" $(BIN)/pip --quiet --disable-pip-version-check
 
 $(BIN)/python:
-	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --upgrade pip
+	@echo "Creating $(VENV) with $(PYTHON) and installing JPAL-HA Lab (the first time takes a few minutes)"
+	@$(PYTHON) -m venv $(VENV)
+	@$(PIP) install --upgrade pip
 
 install: $(BIN)/python
-	$(BIN)/pip install --quiet -e .
+	@$(PIP) install -e .
 
 install-dev: $(BIN)/python
-	$(BIN)/pip install --quiet -e '.[dev,ray]'
+	@$(PIP) install -e '.[dev,ray]'
 
 HOST ?= 127.0.0.1
 PORT ?= 8000
@@ -42,13 +47,29 @@ unit:
 unit-postgres:
 	JPAL_CRASH_KILLS=25 scripts/with-postgres.sh $(BIN)/pytest -q -m database
 
-# Browser tests need Debian's chromium at /usr/bin/chromium (.ci/run installs it and PostgreSQL).
-test: install-dev lint typecheck unit unit-postgres
+# Browser tests need Debian's chromium at /usr/bin/chromium, the second pass PostgreSQL's server
+# binaries: system-deps installs them when run as root, else says what to install and stops.
+test: system-deps install-dev lint typecheck unit unit-postgres
+
+system-deps:
+	@PYTHON=$(PYTHON) scripts/system-deps.sh
 
 test-postgres: install-dev unit-postgres
+
+# The core and service unit tests again under Python 3.12 and 3.13 (pyenv's), a venv each
+# (~/.cache/jpal-lab/venv-3.12, ...; JPAL_PYTHON_VENVS moves them); TEST_PYTHONS="3.13" picks others. .ci/run calls it after make test.
+test-pythons:
+	scripts/test-pythons.sh
+
+# The server deployment's pinned dependencies with their hashes (what the Dockerfile installs); the
+# loose ranges stay in pyproject.toml for library use. Made with pip-tools on Python 3.11.
+lock: install-dev
+	$(BIN)/pip install --quiet "pip-tools>=7.6"
+	$(BIN)/pip-compile --quiet --strip-extras --generate-hashes --allow-unsafe --no-emit-index-url \
+		--no-emit-find-links --output-file requirements.lock pyproject.toml
 
 bench: install
 	$(BIN)/python benchmarks/simulate.py
 
 clean:
-	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) .venv-3.* build .pytest_cache .mypy_cache .ruff_cache

@@ -26,6 +26,8 @@ class Settings(BaseSettings):
     # answers one participant session may send per second, and in a burst (app.services.answer_limits)
     answer_rate: float = Field(default=DEFAULT_ANSWERS_PER_SECOND, gt=0)
     answer_burst: int = Field(default=DEFAULT_ANSWER_BURST, ge=1)
+    metrics_public: bool = False  # /metrics for anyone (else experimenters and the metrics token)
+    metrics_token: str | None = None  # `Authorization: Bearer ...` for a Prometheus scraper
 
     def sqlalchemy_url(self) -> str:
         if self.database_url:

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import tempfile
+from enum import StrEnum
 from typing import TYPE_CHECKING, Annotated
 
 import typer
@@ -14,6 +16,22 @@ if TYPE_CHECKING:
     from app.services.participant import SessionManager
 
 MAX_SERVE_WORKERS = 16  # each worker holds its own torch and agent cache (a few hundred MB)
+# On SIGTERM uvicorn stops accepting and waits for the requests in flight; an open monitor stream
+# (SSE) never ends by itself, so after this long the remaining ones are cancelled. An answer whose
+# training is still running then is not committed (its client sees the connection close, not an ack).
+GRACEFUL_SHUTDOWN_SECONDS = 3
+
+
+class LogLevel(StrEnum):
+    debug = "debug"
+    info = "info"
+    warning = "warning"
+    error = "error"
+
+
+class LogFormatChoice(StrEnum):
+    text = "text"
+    json = "json"
 
 
 def serve(
@@ -36,12 +54,22 @@ def serve(
             "sets the header itself)."
         ),
     ] = "",
+    log_level: Annotated[
+        LogLevel, typer.Option(case_sensitive=False, help="Least severe log line written (info: one per request).")
+    ] = LogLevel.warning,
+    log_format: Annotated[
+        LogFormatChoice, typer.Option(case_sensitive=False, help="text, or json: one JSON object per line.")
+    ] = LogFormatChoice.text,
 ) -> None:
     """Migrate the database to the newest schema and serve the web app (uvicorn)."""
     import torch
     import uvicorn
 
+    from app import logs
     from app.web.app import create_app
+
+    logs.configure(log_level.value, log_format.value)
+    os.environ["JPAL_LOG_LEVEL"], os.environ["JPAL_LOG_FORMAT"] = log_level.value, log_format.value  # for workers
 
     # One intra-op thread per training request, as in the simulations: many participants train
     # at once in the thread pool, and results must not depend on the thread count.
@@ -71,7 +99,9 @@ def serve(
             create_app(settings, manager),
             host=host,
             port=port,
-            log_level="warning",
+            log_config=None,
+            access_log=False,
+            timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_SECONDS,
             proxy_headers=bool(proxy),
             forwarded_allow_ips=proxy,
         )
@@ -97,13 +127,17 @@ def _serve_workers(
     engine = manager.session_factory.kw.get("bind")
     if engine is not None:
         engine.dispose()  # the workers open their own connections
-    uvicorn.run(
-        "app.web.app:app_from_environment",
-        factory=True,
-        workers=workers,
-        host=host,
-        port=port,
-        log_level="warning",
-        proxy_headers=bool(proxy),
-        forwarded_allow_ips=proxy,
-    )
+    with tempfile.TemporaryDirectory(prefix="jpal-metrics-") as metrics_dir:
+        os.environ["PROMETHEUS_MULTIPROC_DIR"] = metrics_dir  # each worker's metrics, summed by /metrics
+        uvicorn.run(
+            "app.web.app:app_from_environment",
+            factory=True,
+            workers=workers,
+            host=host,
+            port=port,
+            log_config=None,
+            access_log=False,
+            timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_SECONDS,
+            proxy_headers=bool(proxy),
+            forwarded_allow_ips=proxy,
+        )

@@ -17,7 +17,7 @@ from app.db import sessions as stored_sessions
 from app.db import studies as db_studies
 from app.db.models import ParticipantSession, utc_now
 from app.errors import Conflict
-from app.services import quality
+from app.services import quality, telemetry
 from app.services.participant import SessionNotFound
 from app.services.studies import URL_PARAM_NAMES, StudyNotFound
 
@@ -110,6 +110,7 @@ def abandon(factory: sessionmaker[Session], session_id: int) -> dict[str, Any]:
             raise SessionFinished(f"session {session_id} is finished; it cannot be abandoned")
         if participant_session.status in ABANDONABLE:
             participant_session.status = "abandoned"
+            telemetry.session_abandoned(session_id)  # logged before the commit: it may yet fail
         return _brief(participant_session)
 
 

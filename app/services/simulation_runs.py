@@ -40,6 +40,7 @@ from app.db import MAX_SEED
 from app.db import simulations as db_runs
 from app.db.models import SimulationRun, SimulationTrial, utc_now
 from app.errors import Conflict, Invalid, NotFound
+from app.services import telemetry
 from app.services.simulation import SimulationPlan, TrialBackend, run_simulation
 
 DASHBOARD_ALGORITHMS: tuple[str, ...] = tuple(a.value for a in Algorithm)
@@ -254,6 +255,7 @@ def execute_run(
         recorder.flush()
     except BaseException as error:  # also Ctrl-C: the row must not stay "running"
         _finish(factory, run_id, "failed", time.perf_counter() - started, _one_line(error))
+        telemetry.run_failed(run_id, _one_line(error))
         raise
     _finish(factory, run_id, "finished", time.perf_counter() - started)
     return results

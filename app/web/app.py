@@ -7,7 +7,6 @@ from __future__ import annotations
 import logging
 import secrets
 import time
-from pathlib import Path
 
 from fastapi import FastAPI, Request
 from fastapi.exception_handlers import http_exception_handler
@@ -25,18 +24,18 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from app.config import Settings, get_settings
 from app.db.engine import make_engine, make_session_factory
 from app.errors import AppError
+from app.resources import static_dir, version
 from app.services.answer_limits import RateLimitedAnswers
 from app.services.login_limits import LoginRateLimiter
 from app.services.participant import SessionManager
-from app.web import analysis, dashboard, export, login, participant, replay, study_data
+from app.web import analysis, api_docs, dashboard, export, login, metrics, participant, replay, study_data
+from app.web.access_log import AccessLog
 from app.web.api_errors import app_error_response
 from app.web.auth import LoginRequired
 from app.web.limits import BodySizeLimit
 from app.web.schemas import Health
 
 logger = logging.getLogger(__name__)
-PROJECT_ROOT = Path(__file__).resolve().parents[2]
-STATIC_DIR = PROJECT_ROOT / "static"
 
 SECURITY_HEADERS = {
     "Content-Security-Policy": (
@@ -59,6 +58,7 @@ ROUTERS = (
     replay.router,
     login.router,
     dashboard.router,
+    metrics.router,
 )
 
 
@@ -105,7 +105,9 @@ class _App(FastAPI):
     ``ServerErrorMiddleware``, whose 500 replies would otherwise go out without the headers."""
 
     def build_middleware_stack(self) -> ASGIApp:
-        return ResponseHeaders(super().build_middleware_stack(), self.state.worker)
+        # The access log just inside the headers, so it sees every reply (413s and 500s too).
+        logged = AccessLog(super().build_middleware_stack(), worker=self.state.worker, routes=self.router.routes)
+        return ResponseHeaders(logged, self.state.worker)
 
 
 def _one_line_validation_error(_request: Request, error: Exception) -> JSONResponse:
@@ -169,7 +171,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     settings = settings or get_settings()
     if manager is None:
         manager = SessionManager(make_session_factory(make_engine(settings.sqlalchemy_url())))
-    app = _App(title="JPAL-HA Lab", version="0.1.0", redirect_slashes=False)
+    app = _App(title="JPAL-HA Lab", version=version(), redirect_slashes=False, docs_url=None, redoc_url=None)
     app.state.worker = secrets.token_hex(4)
     app.state.settings = settings
     manager.rate_limit = RateLimitedAnswers(settings.answer_rate, settings.answer_burst)
@@ -191,14 +193,15 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.add_exception_handler(LoginRequired, _login_redirect)
     app.add_exception_handler(OperationalError, _database_busy)
     app.add_exception_handler(Exception, _internal_error)
-    app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+    app.mount("/static", StaticFiles(directory=static_dir()), name="static")
     for router in ROUTERS:
         app.include_router(router)
+    api_docs.install(app)  # /docs: Swagger UI from our own origin
 
     @app.get("/health", tags=["ops"], response_model=Health)
     async def health() -> dict[str, str]:
         # async: answered on the event loop, not queued behind training in the thread pool
-        return {"status": "ok"}
+        return {"status": "ok", "version": app.version}
 
     return app
 
@@ -207,7 +210,14 @@ def app_from_environment() -> FastAPI:
     """One server worker's app (``jpal serve --workers N`` has uvicorn call this in each worker
     process): settings from the ``JPAL_*`` environment, its own engine, agent cache and caches.
     The parent process has already migrated the database and made the cookie secret."""
+    import os
+
     import torch
 
+    from app import logs
+
     torch.set_num_threads(1)  # as `jpal serve`: one intra-op thread per training request
+    logs.configure(
+        os.environ.get("JPAL_LOG_LEVEL", "warning"), "json" if os.environ.get("JPAL_LOG_FORMAT") == "json" else "text"
+    )
     return create_app(get_settings())

@@ -6,16 +6,13 @@ write numbers one way.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from fastapi.templating import Jinja2Templates
 
+from app.resources import templates_dir
 from app.services import reports
 from app.services.group_statistics import metric_label
 
-TEMPLATE_DIR = Path(__file__).resolve().parents[2] / "templates"
-
-TEMPLATES = Jinja2Templates(directory=str(TEMPLATE_DIR))
+TEMPLATES = Jinja2Templates(directory=templates_dir())
 TEMPLATES.env.filters.update(
     number=reports.format_number,
     pvalue=reports.format_p_value,

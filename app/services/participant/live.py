@@ -27,6 +27,7 @@ from app.core.numerics import NUMERICS
 from app.core.randomness import TrialRandomness
 from app.db import sessions as stored_sessions
 from app.db.models import ParticipantSession, SessionAnswer
+from app.services import telemetry
 from app.services.participant.errors import SessionBroken, SessionNotFound
 from app.services.participant.tokens import hash_token
 from app.services.participant.transactions import transaction
@@ -181,6 +182,7 @@ class LiveAgents(Mapping[int, Agent]):
             stored = stored_sessions.session_by_id(db, session_id, lock=True)
             if stored is not None:
                 stored.status = "failed"
+        telemetry.session_failed(session_id)
 
     def forget(self, session_id: int) -> None:
         """Drop the session's cached agent (it is ahead of the database, or damaged)."""

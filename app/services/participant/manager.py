@@ -16,6 +16,7 @@ would be (same reply if it is the same answer, a conflict if it is a different o
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 from sqlalchemy.exc import IntegrityError
@@ -28,6 +29,7 @@ from app.core.queries import Answer, Query
 from app.core.trial import simulated_human_for
 from app.db import sessions as stored_sessions
 from app.db.models import ParticipantSession, SessionAnswer, utc_now
+from app.services import telemetry
 from app.services.answer_limits import RateLimitedAnswers
 from app.services.participant import events, state
 from app.services.participant.creation import SessionPlan, new_session
@@ -171,7 +173,9 @@ class SessionManager:
         index, session_id = participant_session.answers_count, participant_session.id
         try:
             with self._live.compute:
+                training_started = time.perf_counter()
                 agent.answer(answer)  # trains: outside any transaction
+                telemetry.training_done(time.perf_counter() - training_started)
             agent_events = agent.drain_events()
             with transaction(self._factory) as db:
                 # Fresh and locked: another process may have stored this question's answer while
@@ -218,6 +222,9 @@ class SessionManager:
         except BaseException:
             self._live.forget(session_id)
             raise
+        telemetry.answer_stored(session_id, index)
+        if participant_session.status == "finished":
+            telemetry.session_finished(session_id, index + 1)
         moves = [events.move_json(e) for e in agent_events if isinstance(e, StepTaken)]
         return {
             "accepted": True,
@@ -250,6 +257,7 @@ class SessionManager:
                 db.flush()
         except IntegrityError as error:  # the unique (session, seq) of the log: another writer came first
             raise _AnsweredMeanwhile from error
+        telemetry.answer_refused(participant_session.id, index)
         message = CAPPED_MESSAGE if capped else RETRY_MESSAGE
         return {"accepted": False, "message": message, "moves": [], "state": state.session_state(stored, agent)}
 
