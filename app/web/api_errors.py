@@ -18,6 +18,7 @@ from app.errors import AppError, Conflict, Invalid, NotFound, TooSoon, Unavailab
 
 DESCRIPTIONS = {
     401: "Not logged in",
+    403: "The account's role may not do this",
     404: "No such resource",
     409: "Conflicts with the resource's current state",
     413: "Request body too large",
