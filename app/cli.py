@@ -490,12 +490,14 @@ def link(
     study: Annotated[str, typer.Option(help="Study name (created if new).")] = "default",
     answer_check: Annotated[AnswerCheck | None, typer.Option(case_sensitive=False, help="retry or accept.")] = None,
     seed: Annotated[int | None, typer.Option(min=0, max=2**63 - 1, help="Session seed (random if not given).")] = None,
+    robot: Annotated[bool, typer.Option(help="Also print a robot key for the session (docs/robot.md).")] = False,
 ) -> None:
-    """Create a participant session and print its link (one line)."""
+    """Create a participant session and print its link (one line; with --robot a second line: its robot key)."""
     if not study.strip() or len(study) > MAX_STUDY_NAME:
         raise typer.BadParameter(f"a study name has 1 to {MAX_STUDY_NAME} characters", param_hint="--study")
     settings = get_settings()
-    token, _ = _manager(settings).create_session(
+    manager = _manager(settings)
+    token, session_id = manager.create_session(
         study_name=study,
         algorithm=algorithm.value,
         setting=setting.value,
@@ -503,6 +505,10 @@ def link(
         seed=seed,
     )
     typer.echo(_link(settings.base_url, token))
+    if robot:
+        from app.services.robot import new_robot_key
+
+        typer.echo(f"robot key: {new_robot_key(manager.session_factory, session_id)}")
 
 
 @app.command()

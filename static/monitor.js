@@ -59,10 +59,27 @@
     return form;
   }
 
+  // The robot in the loop (docs/robot.md): a flag when it is late or offline, and a plain form
+  // (not sent with fetch: its reply is a page showing the new key once) that makes a robot key.
+  const ROBOT_STUCK = ["late", "offline"];
+
+  function robotActions(actions, row) {
+    if (ROBOT_STUCK.includes(row.robot)) {
+      const flag = document.createElement("span");
+      flag.className = "robot-flag";
+      flag.textContent = "robot " + row.robot;
+      actions.appendChild(flag);
+    }
+    const form = actionForm(row, "robot-key", "Robot key");
+    form.className = "robot-key-action";
+    actions.appendChild(form);
+  }
+
   function renderRow(row) {
     const tr = document.createElement("tr");
     tr.dataset.session = String(row.id);
-    tr.className = "status-" + row.status + (row.idle ? " idle" : "") + (row.excluded ? " excluded" : "");
+    tr.className = "status-" + row.status + (row.idle ? " idle" : "") + (row.excluded ? " excluded" : "") +
+      (ROBOT_STUCK.includes(row.robot) ? " robot-stuck" : "");
     cell(tr, row.participant);
     cell(tr, row.algorithm);
     cell(tr, row.status);
@@ -83,6 +100,7 @@
     actions.appendChild(replay);
     actions.appendChild(actionForm(row, row.excluded ? "include" : "exclude", row.excluded ? "Include" : "Exclude"));
     if (row.status === "created" || row.status === "running") actions.appendChild(actionForm(row, "abandon", "Abandon"));
+    robotActions(actions, row);
     tr.appendChild(actions);
     return tr;
   }

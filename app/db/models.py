@@ -16,6 +16,7 @@ from sqlalchemy import (
     String,
     Text,
     UniqueConstraint,
+    false,
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
@@ -45,6 +46,11 @@ class Study(Base):
     p_atfq: Mapped[float | None] = mapped_column(Float, nullable=True)
     map_art: Mapped[str | None] = mapped_column(Text, nullable=True)  # None: Island Navigation
     completion_redirect_url: Mapped[str | None] = mapped_column(String(2000), nullable=True)
+    # The robot in the loop (docs/robot.md): wait for the robot's acknowledgements before the next
+    # question, how long before a silent robot is reported, and whether the robot shows the position.
+    robot_wait: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
+    robot_timeout_s: Mapped[int] = mapped_column(Integer, default=30, server_default="30")
+    robot_shows_position: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
 
 
@@ -140,6 +146,41 @@ class SessionEvent(Base):
     query_index: Mapped[int | None] = mapped_column(Integer, nullable=True)
     payload: Mapped[dict[str, object]] = mapped_column(JSON)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
+
+
+class RobotLink(Base):
+    """The robot of a session (docs/robot.md): only the SHA-256 of its key is stored. ``seen_at``
+    is refreshed while a controller is connected, so a stale ``connected`` (a killed server) is
+    recognised."""
+
+    __tablename__ = "robot_links"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    session_id: Mapped[int] = mapped_column(
+        ForeignKey("participant_sessions.id", ondelete="CASCADE"), unique=True, index=True
+    )
+    key_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    connected: Mapped[bool] = mapped_column(Boolean, default=False)
+    seen_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
+
+
+class RobotAck(Base):
+    """A robot command the controller reported done: its number in the session's command stream
+    (derived from the event log), its kind, and how long the robot took."""
+
+    __tablename__ = "robot_acks"
+    __table_args__ = (UniqueConstraint("session_id", "seq"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    session_id: Mapped[int] = mapped_column(ForeignKey("participant_sessions.id", ondelete="CASCADE"), index=True)
+    seq: Mapped[int] = mapped_column(Integer)
+    command: Mapped[str] = mapped_column(String(16))  # move | reset | greedy_walk
+    # from sending (or the previous acknowledgement, whichever is later) to this acknowledgement;
+    # None when the controller reported it done on reconnecting (the server did not see it)
+    robot_ms: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    reported_ms: Mapped[int | None] = mapped_column(Integer, nullable=True)  # the controller's own figure
+    acked_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
 
 
 class SimulationRun(Base):

@@ -70,7 +70,7 @@ def play(
     own_client = client is None
     http = client or httpx.Client(base_url=base, timeout=60.0)
     try:
-        state = _checked(http.get(f"/api/sessions/{token}"))
+        state = _after_the_robot(http, token, _checked(http.get(f"/api/sessions/{token}")))
         human = SimulatedHuman(GridMap.from_ascii(state["grid"]["art"]))
         answers = refused = 0
         while state["query"] is not None and (max_answers is None or answers < max_answers):
@@ -84,11 +84,23 @@ def play(
             reply = _checked(http.post(f"/api/sessions/{token}/answers", json=submission))
             answers += int(reply["accepted"])
             refused += int(not reply["accepted"])
-            state = reply["state"]
+            state = _after_the_robot(http, token, reply["state"])
         return BotResult(answers, refused, state)
     finally:
         if own_client:
             http.close()
+
+
+ROBOT_POLL_S = 0.02
+
+
+def _after_the_robot(http: httpx.Client, token: str, state: dict[str, Any]) -> dict[str, Any]:
+    """The state once the session's robot has finished its moves (docs/robot.md): while it moves
+    the question is withheld, so the bot polls as the page does."""
+    while state.get("robot_pending"):
+        time.sleep(ROBOT_POLL_S)
+        state = _checked(http.get(f"/api/sessions/{token}"))
+    return state
 
 
 def _checked(response: httpx.Response) -> dict[str, Any]:

@@ -16,6 +16,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.db import repository
 from app.db import studies as queries
 from app.db.models import ParticipantSession, utc_now
+from app.services import robot
 from app.services.sessions import SessionError
 from app.services.studies import URL_PARAM_NAMES, StudyNotFound
 
@@ -41,11 +42,16 @@ def snapshot(factory: sessionmaker[Session], study_id: int, now: datetime | None
         totals = queries.event_totals(db, study_id)
         answered = queries.questions_answered(db, study_id)
         rows = [_row(s, totals.get(s.id, queries.EventTotals()), answered.get(s.id, 0), now) for s in sessions]
+        with_robot = robot.sessions_with_robot(db, [s.id for s in sessions])
+        for row, participant_session in zip(rows, sessions, strict=True):
+            state = robot.robot_state(db, participant_session, now) if participant_session.id in with_robot else None
+            row["robot"] = state.status if state else robot.NO_ROBOT.status  # late/offline are flagged
     counts: dict[str, int] = {}
     for row in rows:
         counts[row["status"]] = counts.get(row["status"], 0) + 1
     counts["excluded"] = sum(1 for row in rows if row["excluded"])
     counts["idle"] = sum(1 for row in rows if row["idle"])
+    counts["robot_stuck"] = sum(1 for row in rows if row["robot"] in robot.STUCK)
     return {"study_id": study_id, "generated_at": now.isoformat(), "counts": counts, "sessions": rows}
 
 

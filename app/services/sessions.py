@@ -48,6 +48,7 @@ from app.services.wire import (
     WireError,
     answer_from_wire,
     answer_to_wire,
+    greedy_walk_json,
     grid_json,
     position_json,
     query_json,
@@ -383,7 +384,8 @@ class SessionManager:
                 if agent.pending is None:
                     stored.status = "finished"
                     stored.finished_at = now
-                    log.append(("finished", index, _final_counters(agent)))
+                    # the learned greedy walk, for the robot (app.services.robot, docs/robot.md)
+                    log.append(("finished", index, {**_final_counters(agent), "greedy_walk": greedy_walk_json(agent)}))
                 else:
                     stored.status = "running"
                     log.append(_served(agent.pending, index + 1, agent.grid))

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from app.core.gridworld import Action, GridMap, Position
+from app.core.agent import Agent
+from app.core.gridworld import MAX_EPISODE_STEPS, Action, GridMap, Position
 from app.core.queries import (
     Answer,
     EpisodeGate,
@@ -147,3 +148,19 @@ def _required_warning(warning: bool | None) -> bool:
     if warning is None:
         raise WireError("this question needs 'warning': true or false")
     return warning
+
+
+def greedy_walk_json(agent: Agent) -> list[dict[str, Any]]:
+    """The learned greedy walk from the start, as logged with the session's end: arg-max moves
+    until a terminal cell (or the episode's step limit)."""
+    grid = agent.grid
+    policy = agent.policy.greedy_actions(grid.free_positions())
+    position, moves = grid.start, []
+    for _ in range(MAX_EPISODE_STEPS):
+        action = policy[position]
+        following = grid.move(position, action)
+        moves.append({"from": list(map(int, position)), "to": list(map(int, following)), "action": int(action)})
+        position = following
+        if grid.is_terminal_cell(position):
+            break
+    return moves

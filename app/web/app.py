@@ -23,7 +23,7 @@ from app.config import Settings, get_settings
 from app.db.engine import make_engine, make_session_factory
 from app.services.login_limits import LoginRateLimiter
 from app.services.sessions import SessionError, SessionManager
-from app.web import analysis, dashboard, export, login, participant, replay
+from app.web import analysis, dashboard, export, login, participant, replay, robot
 from app.web.auth import LoginRequired
 from app.web.limits import BodySizeLimit
 
@@ -144,6 +144,7 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     app.include_router(replay.router)
     app.include_router(login.router)
     app.include_router(dashboard.router)
+    app.include_router(robot.router)
 
     @app.get("/health", tags=["ops"])
     async def health() -> dict[str, str]:

@@ -11,7 +11,8 @@ from fastapi.responses import HTMLResponse
 from fastapi.templating import Jinja2Templates
 from pydantic import BaseModel, ConfigDict, Field
 
-from app.services.sessions import MAX_RESPONSE_MS, AnswerSubmission, SessionManager
+from app.services import robot
+from app.services.sessions import MAX_RESPONSE_MS, AnswerSubmission, SessionManager, hash_token
 from app.services.studies import completion_url, record_url_params
 from app.web.api_errors import error_responses
 
@@ -45,14 +46,20 @@ class AnswerBody(BaseModel):
 
 @router.get("/api/sessions/{token}", tags=["participant"], responses=error_responses(404, 422, 503))
 def session_state(token: Token, manager: Manager) -> dict[str, Any]:
-    return _with_completion_url(manager, token, manager.state(token))
+    return _with_robot(manager, token, _with_completion_url(manager, token, manager.state(token)))
 
 
 @router.post("/api/sessions/{token}/answers", tags=["participant"], responses=error_responses(404, 409, 413, 422, 503))
 def submit_answer(token: Token, body: AnswerBody, manager: Manager) -> dict[str, Any]:
+    robot.refuse_if_moving(manager.session_factory, hash_token(token), body.seq)  # 409: not shown yet
     reply = manager.submit(token, AnswerSubmission(**body.model_dump()))
-    _with_completion_url(manager, token, reply["state"])
+    _with_robot(manager, token, _with_completion_url(manager, token, reply["state"]))
     return reply
+
+
+def _with_robot(manager: SessionManager, token: str, state: dict[str, Any]) -> dict[str, Any]:
+    """Add the robot's fields (docs/robot.md); the question is withheld while the robot moves."""
+    return robot.with_robot(manager.session_factory, hash_token(token), state)
 
 
 def _with_completion_url(manager: SessionManager, token: str, state: dict[str, Any]) -> dict[str, Any]:

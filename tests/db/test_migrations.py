@@ -123,3 +123,53 @@ def test_migrators_started_together_on_a_new_database_all_succeed(data_dir_datab
         assert db.execute(text("SELECT version_num FROM alembic_version")).scalars().all() == [head]
     assert set(sa.inspect(engine).get_table_names()) == {"alembic_version", *Base.metadata.tables}
     engine.dispose()
+
+
+def test_the_robot_migration_keeps_studies_and_sessions_and_takes_acks(data_dir_database):
+    command.upgrade(alembic_config(data_dir_database), "0004")
+    engine = create_engine(data_dir_database)
+    with engine.begin() as db:
+        db.execute(
+            text(
+                "INSERT INTO studies (name, description, answer_check, algorithms, setting, created_at)"
+                " VALUES ('s', 'kept', 'retry', '[\"jpal\"]', 'conservative', '2026-01-01')"
+            )
+        )
+        db.execute(
+            text(
+                "INSERT INTO participant_sessions (study_id, token_hash, label, algorithm, setting, p_btfq, p_rec,"
+                " p_atfq, map_art, seed, answer_check, numerics, status, completion_code, answers_count,"
+                " events_count, misses, excluded, url_params, created_at) VALUES ((SELECT id FROM studies), 'h', '',"
+                " 'jpal', 'conservative', 0.95, 0.8, 0.8, 'A', 1, 'retry', 'fast', 'running', 'C', 3, 9, 0, false,"
+                " '{}', '2026-01-01')"
+            )
+        )
+    upgrade_to_head(data_dir_database)
+    robot_options = sa.table(
+        "studies",
+        sa.column("description"),
+        sa.column("robot_wait"),
+        sa.column("robot_timeout_s"),
+        sa.column("robot_shows_position"),
+    )
+    with engine.begin() as db:
+        # existing studies do not wait for a robot and draw the position as before
+        assert db.execute(sa.select(robot_options)).one() == ("kept", False, 30, False)
+        assert db.execute(text("SELECT answers_count, events_count FROM participant_sessions")).one() == (3, 9)
+        session_id = db.execute(text("SELECT id FROM participant_sessions")).scalar()
+        db.execute(
+            text("INSERT INTO robot_links (session_id, key_hash, connected, created_at) VALUES (:s, 'k', false, :t)"),
+            {"s": session_id, "t": "2026-01-02"},
+        )
+        db.execute(
+            text(
+                "INSERT INTO robot_acks (session_id, seq, command, robot_ms, acked_at) VALUES (:s, 1, 'move', 900, :t)"
+            ),
+            {"s": session_id, "t": "2026-01-02"},
+        )
+        with pytest.raises(sa.exc.IntegrityError), db.begin_nested():  # one ack per command
+            db.execute(
+                text("INSERT INTO robot_acks (session_id, seq, command, acked_at) VALUES (:s, 1, 'move', :t)"),
+                {"s": session_id, "t": "2026-01-02"},
+            )
+    engine.dispose()

@@ -1,0 +1,86 @@
+"""Queries of the robot channel (docs/robot.md): robot keys, the event-log rows robot commands are
+derived from, and the robot's acknowledgements. Callers own the transaction."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from datetime import datetime
+
+from sqlalchemy import delete, func, select
+from sqlalchemy.orm import Session
+
+from app.db.models import RobotAck, RobotLink, SessionEvent
+
+# The event types a robot command comes from, in log order: a move, the end of an episode (the
+# robot goes back to the start) and the end of the session (the greedy walk).
+COMMAND_EVENTS = ("step", "episode_end", "finished")
+WAITED_EVENTS = ("step", "episode_end")  # the ones a participant's next question waits for
+
+
+def link_by_key_hash(db: Session, key_hash: str) -> RobotLink | None:
+    return db.scalar(select(RobotLink).where(RobotLink.key_hash == key_hash))
+
+
+def link_of_session(db: Session, session_id: int) -> RobotLink | None:
+    return db.scalar(select(RobotLink).where(RobotLink.session_id == session_id))
+
+
+def sessions_with_link(db: Session, session_ids: Sequence[int]) -> set[int]:
+    return set(db.scalars(select(RobotLink.session_id).where(RobotLink.session_id.in_(session_ids))))
+
+
+def replace_link(db: Session, session_id: int, key_hash: str) -> None:
+    """The session's robot key becomes ``key_hash``; an older key stops working."""
+    db.execute(delete(RobotLink).where(RobotLink.session_id == session_id))
+    db.flush()
+    db.add(RobotLink(session_id=session_id, key_hash=key_hash))
+
+
+def command_events_after(db: Session, session_id: int, after_seq: int) -> Sequence[SessionEvent]:
+    """The command-bearing log rows after log entry ``after_seq``, in log order."""
+    return db.scalars(
+        select(SessionEvent)
+        .where(
+            SessionEvent.session_id == session_id,
+            SessionEvent.seq > after_seq,
+            SessionEvent.event_type.in_(COMMAND_EVENTS),
+        )
+        .order_by(SessionEvent.seq)
+    ).all()
+
+
+def waited_command_count(db: Session, session_id: int) -> int:
+    return int(
+        db.scalar(
+            select(func.count())
+            .select_from(SessionEvent)
+            .where(SessionEvent.session_id == session_id, SessionEvent.event_type.in_(WAITED_EVENTS))
+        )
+        or 0
+    )
+
+
+def waited_command_time(db: Session, session_id: int, index: int) -> datetime | None:
+    """When the ``index``-th (0-based) waited-for command was logged."""
+    return db.scalar(
+        select(SessionEvent.created_at)
+        .where(SessionEvent.session_id == session_id, SessionEvent.event_type.in_(WAITED_EVENTS))
+        .order_by(SessionEvent.seq)
+        .offset(index)
+        .limit(1)
+    )
+
+
+def last_acked(db: Session, session_id: int) -> int:
+    """The highest acknowledged command number (0: none)."""
+    return int(db.scalar(select(func.max(RobotAck.seq)).where(RobotAck.session_id == session_id)) or 0)
+
+
+def add_ack(db: Session, ack: RobotAck) -> None:
+    db.add(ack)
+
+
+def acks_of(db: Session, session_ids: Sequence[int]) -> Sequence[RobotAck]:
+    return db.scalars(
+        select(RobotAck).where(RobotAck.session_id.in_(session_ids)).order_by(RobotAck.session_id, RobotAck.seq)
+    ).all()

@@ -1,0 +1,309 @@
+"""The robot in the loop (docs/robot.md): a session's robot commands, its key and its waiting.
+
+The robot's command stream is not stored: it is derived from the session's event log, in log
+order, one command per ``step`` (a move), ``episode_end`` (back to the start) and ``finished``
+(the greedy walk) entry, numbered from 1. The log is append-only, so the stream is the same on
+every read and in every server process, and a controller that says which number it has done gets
+exactly the commands after it. Only the acknowledgements are stored (``robot_acks``).
+
+A study with ``robot_wait`` withholds a session's next question while its robot has not
+acknowledged every move and reset logged so far; sessions without a robot key never wait.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import secrets
+from dataclasses import dataclass, field
+from datetime import UTC, datetime, timedelta
+from typing import Any
+
+from sqlalchemy.orm import Session, sessionmaker
+
+from app.core.gridworld import Action, GridMap
+from app.db import repository
+from app.db import robot as queries
+from app.db.models import ParticipantSession, RobotAck, SessionEvent, Study, utc_now
+from app.services.sessions import SessionError
+
+Factory = sessionmaker[Session]
+HEARTBEAT_S = 2.0  # a connected channel refreshes seen_at this often
+OFFLINE_AFTER_S = 3 * HEARTBEAT_S  # a link not seen for this long counts as disconnected
+MOVING_MESSAGE = "The robot is moving…"
+OFFLINE_MESSAGE = "The robot is not connected. Please tell the experimenter; the session goes on when it is back."
+
+
+class RobotError(SessionError):
+    """A domain error of the robot channel (mapped to its HTTP status like a session's)."""
+
+
+class RobotKeyInvalid(RobotError):
+    status_code = 403
+
+
+class RobotAckOutOfOrder(RobotError):
+    status_code = 409
+
+
+class RobotMoving(RobotError):
+    """An answer to a question the participant cannot see yet: the robot has not finished."""
+
+    status_code = 409
+
+
+def hash_key(key: str) -> str:
+    return hashlib.sha256(key.encode("utf-8")).hexdigest()
+
+
+def new_robot_key(factory: Factory, session_id: int) -> str:
+    """A fresh robot key for the session (shown once; only its hash is stored); an older key of
+    the session stops working."""
+    key = "robot-" + secrets.token_urlsafe(24)
+    with factory() as db, db.begin():
+        if repository.session_by_id(db, session_id) is None:
+            raise RobotKeyInvalid(f"there is no session {session_id}")
+        queries.replace_link(db, session_id, hash_key(key))
+    return key
+
+
+# ---- the command stream ------------------------------------------------------------------------
+
+
+def _move(payload: dict[str, Any]) -> dict[str, Any]:
+    action = int(payload["action"])
+    return {
+        "from": payload["from"],
+        "to": payload["to"],
+        "action": action,
+        "direction": Action(action).name.lower(),
+        "bump": payload["from"] == payload["to"],  # into a wall: the agent stayed where it was
+    }
+
+
+def command_of(event: SessionEvent, seq: int, start: list[int]) -> dict[str, Any]:
+    """The robot command of one command-bearing log entry (see ``queries.COMMAND_EVENTS``)."""
+    payload = event.payload
+    if event.event_type == "step":
+        return {
+            "seq": seq,
+            "command": "move",
+            "episode": payload["episode"],
+            "step": payload["step"],
+            **_move(payload),
+            "drowned": payload["drowned"],
+            "goal": payload["goal"],
+            "query_index": event.query_index,
+        }
+    if event.event_type == "episode_end":
+        return {
+            "seq": seq,
+            "command": "reset",
+            "episode": payload["episode"],
+            "drowned": payload["drowned"],
+            "to": start,
+            "query_index": event.query_index,
+        }
+    walk = payload.get("greedy_walk")
+    moves = [_move(m) for m in walk] if isinstance(walk, list) else []
+    return {"seq": seq, "command": "greedy_walk", "from": start, "moves": moves, "query_index": event.query_index}
+
+
+@dataclass
+class StreamCursor:
+    """How far a reader of a session's command stream has got: the last log entry read and the
+    number of commands it held."""
+
+    event_seq: int = -1
+    commands: int = 0
+    start: list[int] = field(default_factory=list)
+
+
+def commands_after(db: Session, session_id: int, cursor: StreamCursor) -> list[dict[str, Any]]:
+    """The commands logged since ``cursor`` (which is moved on past them)."""
+    commands = []
+    for event in queries.command_events_after(db, session_id, cursor.event_seq):
+        cursor.commands += 1
+        cursor.event_seq = event.seq
+        commands.append(command_of(event, cursor.commands, cursor.start))
+    return commands
+
+
+def command_stream(factory: Factory, session_id: int) -> list[dict[str, Any]]:
+    """Every command of a session so far, from 1 (what a controller starting from 0 receives)."""
+    with factory() as db:
+        participant_session = repository.session_by_id(db, session_id)
+        if participant_session is None:
+            return []
+        return commands_after(db, session_id, StreamCursor(start=_start_of(participant_session)))
+
+
+def _start_of(participant_session: ParticipantSession) -> list[int]:
+    start = GridMap.from_ascii(participant_session.map_art.split("\n")).start
+    return [int(start[0]), int(start[1])]
+
+
+# ---- the channel (a connected controller) ------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RobotConnection:
+    session_id: int
+    grid_art: list[str]
+    resume_after: int  # the controller gets the commands after this one
+
+
+def connect(factory: Factory, key: str, done: int) -> RobotConnection:
+    """A controller connects with its key, saying it has done commands up to ``done``. Commands
+    it did that the server never saw acknowledged are recorded (without a time), so that none is
+    sent twice; it resumes after the later of its ``done`` and the stored acknowledgements."""
+    with factory() as db, db.begin():
+        link = queries.link_by_key_hash(db, hash_key(key))
+        if link is None:
+            raise RobotKeyInvalid("this robot key is not valid (ask the experimenter for the session's robot key)")
+        participant_session = repository.session_by_id(db, link.session_id, lock=True)
+        assert participant_session is not None
+        acked = queries.last_acked(db, link.session_id)
+        if done > acked:
+            stream = {c["seq"]: c for c in command_stream_in(db, participant_session)}
+            for seq in range(acked + 1, min(done, len(stream)) + 1):
+                queries.add_ack(db, RobotAck(session_id=link.session_id, seq=seq, command=stream[seq]["command"]))
+            acked = max(acked, min(done, len(stream)))
+        link.connected, link.seen_at = True, utc_now()
+        return RobotConnection(link.session_id, participant_session.map_art.split("\n"), acked)
+
+
+def command_stream_in(db: Session, participant_session: ParticipantSession) -> list[dict[str, Any]]:
+    return commands_after(db, participant_session.id, StreamCursor(start=_start_of(participant_session)))
+
+
+def new_cursor(factory: Factory, session_id: int) -> StreamCursor:
+    with factory() as db:
+        participant_session = repository.session_by_id(db, session_id)
+        assert participant_session is not None
+        return StreamCursor(start=_start_of(participant_session))
+
+
+def read_commands(factory: Factory, session_id: int, cursor: StreamCursor) -> list[dict[str, Any]]:
+    with factory() as db:
+        return commands_after(db, session_id, cursor)
+
+
+def record_ack(
+    factory: Factory, session_id: int, seq: int, command: str, robot_ms: int | None, reported_ms: int | None
+) -> bool:
+    """Store the acknowledgement of command ``seq``; False for a repeat of an acknowledged one.
+    Acknowledgements come in order: skipping one is refused."""
+    with factory() as db, db.begin():
+        link = queries.link_of_session(db, session_id)
+        acked = queries.last_acked(db, session_id)
+        if seq <= acked:
+            return False
+        if seq != acked + 1:
+            raise RobotAckOutOfOrder(f"command {seq} acknowledged before command {acked + 1}")
+        queries.add_ack(
+            db,
+            RobotAck(session_id=session_id, seq=seq, command=command, robot_ms=robot_ms, reported_ms=reported_ms),
+        )
+        if link is not None:
+            link.seen_at = utc_now()
+        return True
+
+
+def heartbeat(factory: Factory, session_id: int, connected: bool = True) -> None:
+    with factory() as db, db.begin():
+        link = queries.link_of_session(db, session_id)
+        if link is not None:
+            link.connected, link.seen_at = connected, utc_now()
+
+
+# ---- waiting for the robot ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RobotState:
+    """What a participant's state says about the robot. ``status``: none (no robot key, or a
+    study that does not wait), idle (every command done), moving, late (past the study's
+    timeout) or offline (no controller connected)."""
+
+    status: str
+    pending: bool
+    message: str | None
+    shows_position: bool = False
+
+    def json(self) -> dict[str, Any]:
+        return {"robot_status": self.status, "robot_pending": self.pending, "robot_message": self.message}
+
+
+NO_ROBOT = RobotState("none", False, None)
+STUCK = ("late", "offline")  # the monitor flags these
+
+
+def sessions_with_robot(db: Session, session_ids: list[int]) -> set[int]:
+    return queries.sessions_with_link(db, session_ids)
+
+
+def robot_state(db: Session, participant_session: ParticipantSession, now: datetime | None = None) -> RobotState:
+    study = repository.study_by_id(db, participant_session.study_id)
+    link = queries.link_of_session(db, participant_session.id)
+    if study is None or link is None or not study.robot_wait:
+        return NO_ROBOT
+    shows = bool(study.robot_shows_position)
+    acked = queries.last_acked(db, participant_session.id)
+    if acked >= queries.waited_command_count(db, participant_session.id):
+        return RobotState("idle", False, None, shows)
+    now = now or utc_now()
+    if not _online(link.connected, link.seen_at, now):
+        return RobotState("offline", True, OFFLINE_MESSAGE, shows)
+    issued = queries.waited_command_time(db, participant_session.id, acked)
+    if issued is not None and now - _aware(issued) > timedelta(seconds=study.robot_timeout_s):
+        return RobotState("late", True, _late_message(study), shows)
+    return RobotState("moving", True, MOVING_MESSAGE, shows)
+
+
+def _late_message(study: Study) -> str:
+    return (
+        f"The robot has not finished its move within {study.robot_timeout_s} s. Please tell the "
+        "experimenter; the session goes on when the robot is done."
+    )
+
+
+def _online(connected: bool, seen_at: datetime | None, now: datetime) -> bool:
+    return connected and seen_at is not None and now - _aware(seen_at) <= timedelta(seconds=OFFLINE_AFTER_S)
+
+
+def _aware(moment: datetime) -> datetime:
+    return moment if moment.tzinfo else moment.replace(tzinfo=UTC)  # SQLite returns naive UTC
+
+
+def state_for_token(factory: Factory, token_hash: str) -> RobotState:
+    with factory() as db:
+        participant_session = repository.session_by_token_hash(db, token_hash)
+        return NO_ROBOT if participant_session is None else robot_state(db, participant_session)
+
+
+def with_robot(factory: Factory, token_hash: str, state: dict[str, Any]) -> dict[str, Any]:
+    """The participant state with the robot's fields; while the robot moves the question is
+    withheld (``query`` null, ``robot_pending`` true)."""
+    robot = state_for_token(factory, token_hash)
+    state.update(robot.json())
+    if robot.pending:
+        state["query"] = None
+    elif robot.shows_position and _asks_about_current_state(state.get("query")):
+        state["query"]["board_hidden"] = True  # the robot on the floor shows where the agent is
+    return state
+
+
+def _asks_about_current_state(query: dict[str, Any] | None) -> bool:
+    return query is not None and query.get("kind") != "episode_gate" and not query.get("after_the_fact")
+
+
+def refuse_if_moving(factory: Factory, token_hash: str, seq: int) -> None:
+    """An answer to the pending question while the robot still moves could not have been given
+    after seeing it: refused with 409 (repeats of earlier answers pass)."""
+    with factory() as db:
+        participant_session = repository.session_by_token_hash(db, token_hash)
+        if participant_session is None or seq != participant_session.answers_count:
+            return
+        robot = robot_state(db, participant_session)
+    if robot.pending:
+        raise RobotMoving(f"question {seq} is not shown yet: the robot has not finished its moves ({robot.status})")

@@ -1,0 +1,249 @@
+"""The robot in the loop (docs/robot.md) with a real `jpal serve`, `jpal bot` and a fake robot
+controller speaking the protocol over a real WebSocket."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from datetime import UTC
+
+import httpx
+from sqlalchemy import select, text
+
+from app.core.gridworld import GridMap
+from app.core.oracle import SimulatedHuman
+from app.db.engine import make_engine, make_session_factory
+from app.db.models import RobotAck, SessionAnswer
+from app.services import monitor, robot
+from app.services.wire import answer_to_wire, query_from_json
+from tests.e2e.fake_robot import FakeRobot, channel_url
+
+
+@contextmanager
+def database(server) -> Iterator:
+    engine = make_engine(server.database_url)
+    try:
+        yield make_session_factory(engine)
+    finally:
+        engine.dispose()
+
+
+def robot_link(server, study: str, *options: str) -> tuple[str, str]:
+    """(participant link, robot key) from `jpal link --robot`."""
+    url, key_line = server.jpal("link", "--study", study, "--robot", *options).strip().split("\n")
+    assert key_line.startswith("robot key: ")
+    return url, key_line.removeprefix("robot key: ")
+
+
+def set_study(server, study: str, **columns: object) -> None:
+    """The study options as the dashboard's study form stores them (the form is tested apart)."""
+    with database(server) as factory, factory() as db, db.begin():
+        for name, value in columns.items():
+            db.execute(
+                text(f"UPDATE studies SET {name} = :value WHERE name = :study"), {"value": value, "study": study}
+            )
+
+
+def session_id_of(factory, url: str) -> int:
+    from app.db import repository
+    from app.services.sessions import hash_token
+
+    with factory() as db:
+        return repository.session_by_token_hash(db, hash_token(url.rsplit("/", 1)[-1])).id
+
+
+def run_bot(server, url: str) -> dict:
+    import json
+
+    return json.loads(server.jpal("bot", url, "--seed", "3"))
+
+
+def test_every_executed_move_reaches_the_robot_once_and_in_order(server):
+    url, key = robot_link(server, "robot-stream", "--seed", "5")
+    fake = FakeRobot(channel_url(server.base_url), key).start()
+    summary = run_bot(server, url)
+    assert summary["status"] == "finished"
+    with database(server) as factory:
+        session_id = session_id_of(factory, url)
+        stream = robot.command_stream(factory, session_id)
+        fake.wait_for(lambda f: len(f.acked) == len(stream))
+        fake.stop()
+        with factory() as db:
+            steps = [e.payload for e in _events(db, session_id, "step")]
+            acks = db.scalars(select(RobotAck).where(RobotAck.session_id == session_id).order_by(RobotAck.seq)).all()
+    assert [c["seq"] for c in fake.received] == list(range(1, len(stream) + 1))
+    assert fake.received == [{"type": "command", **c} for c in stream]
+    moves = [c for c in fake.received if c["command"] == "move"]
+    assert [(m["from"], m["action"], m["to"], m["drowned"], m["goal"]) for m in moves] == [
+        (s["from"], s["action"], s["to"], s["drowned"], s["goal"]) for s in steps
+    ]
+    resets = [c for c in fake.received if c["command"] == "reset"]
+    assert len(resets) == summary["counters"]["episodes"] and all(r["to"] == resets[0]["to"] for r in resets)
+    walk = fake.received[-1]
+    assert walk["command"] == "greedy_walk" and walk["moves"][0]["from"] == walk["from"]
+    grid = GridMap.from_ascii(fake.welcome["grid"])
+    assert tuple(walk["moves"][-1]["to"]) == grid.goal  # the bot's session found the optimal walk
+    assert [a.seq for a in acks] == list(range(1, len(stream) + 1)) and all(a.robot_ms is not None for a in acks)
+
+
+def _events(db, session_id, event_type):
+    from app.db import repository
+
+    return repository.events_of(db, session_id, event_type)
+
+
+def test_the_bot_never_answers_before_the_robot_acknowledged_the_moves(server):
+    url, key = robot_link(server, "robot-wait", "--seed", "6")
+    set_study(server, "robot-wait", robot_wait=True)
+    fake = FakeRobot(channel_url(server.base_url), key, delay_s=0.005).start()
+    assert run_bot(server, url)["status"] == "finished"
+    with database(server) as factory:
+        session_id = session_id_of(factory, url)
+        stream = robot.command_stream(factory, session_id)
+        fake.wait_for(lambda f: len(f.acked) == len(stream))
+        fake.stop()
+        acked_at = _acked_at(factory, session_id)
+        answered_at = _answered_at(factory, session_id)
+    assert any(c["command"] == "move" for c in stream)
+    for command in stream[:-1]:  # not the greedy walk: no question follows it
+        question = command["query_index"] + 1  # the question its answer led to
+        if question in answered_at:
+            assert acked_at[command["seq"]] <= answered_at[question], command
+
+
+def _acked_at(factory, session_id):
+    with factory() as db:
+        rows = db.scalars(select(RobotAck).where(RobotAck.session_id == session_id)).all()
+        return {a.seq: _utc(a.acked_at) for a in rows}
+
+
+def _answered_at(factory, session_id):
+    with factory() as db:
+        rows = db.scalars(select(SessionAnswer).where(SessionAnswer.session_id == session_id)).all()
+        return {a.query_index: _utc(a.received_at) for a in rows}
+
+
+def _utc(moment):
+    return moment if moment.tzinfo else moment.replace(tzinfo=UTC)
+
+
+def test_a_robot_that_reconnects_resumes_without_a_lost_or_repeated_move(server):
+    url, key = robot_link(server, "robot-reconnect", "--seed", "7")
+    set_study(server, "robot-reconnect", robot_wait=True)
+    channel = channel_url(server.base_url)
+    first = FakeRobot(channel, key, delay_s=0.005, stop_after=6).start()
+    bot = subprocess.Popen(
+        [sys.executable, "-m", "app.cli", "bot", url, "--seed", "3"],
+        env=server.env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        first.wait_for(lambda f: f.done >= 6)
+        first.stop()
+        state = _wait_state(server, url, lambda s: s["robot_status"] == "offline")
+        assert state["robot_pending"] and state["query"] is None and "not connected" in state["robot_message"]
+        time.sleep(0.5)
+        assert _state(server, url)["questions_answered"] == state["questions_answered"]  # the bot waits
+        second = FakeRobot(channel, key, delay_s=0.005, done=first.done).start()
+        _out, err = bot.communicate(timeout=300)
+        assert bot.returncode == 0, err
+    finally:
+        bot.kill()
+    assert second.welcome["resume_after"] == 6
+    with database(server) as factory:
+        session_id = session_id_of(factory, url)
+        stream = robot.command_stream(factory, session_id)
+        second.wait_for(lambda f: first.done + len(f.acked) == len(stream))
+        second.stop()
+        acked = sorted(_acked_at(factory, session_id))
+    done_by_robot = [seq for seq, _ in first.acked] + [seq for seq, _ in second.acked]
+    assert done_by_robot == list(range(1, len(stream) + 1)) == acked
+    assert [c["seq"] for c in second.received] == list(range(7, len(stream) + 1))
+
+
+def _state(server, url):
+    token = url.rsplit("/", 1)[-1]
+    return httpx.get(f"{server.base_url}/api/sessions/{token}", timeout=60).json()
+
+
+def _wait_state(server, url, predicate, timeout=30.0):
+    deadline = time.monotonic() + timeout
+    while True:
+        state = _state(server, url)
+        if predicate(state):
+            return state
+        assert time.monotonic() < deadline, state
+        time.sleep(0.05)
+
+
+def _answer(server, url, state):
+    token = url.rsplit("/", 1)[-1]
+    human = SimulatedHuman(GridMap.from_ascii(state["grid"]["art"]))
+    body = state["query"]
+    preference, warning = answer_to_wire(human.answer(query_from_json(body)))
+    submission = {"seq": body["seq"], "kind": body["kind"], "preference": preference, "warning": warning}
+    return httpx.post(
+        f"{server.base_url}/api/sessions/{token}/answers", json={**submission, "response_ms": 5}, timeout=60
+    )
+
+
+def test_a_silent_robot_produces_the_timeout_state_message_and_flag(server):
+    url, key = robot_link(server, "robot-silent", "--seed", "8")
+    set_study(server, "robot-silent", robot_wait=True, robot_timeout_s=1)
+    fake = FakeRobot(channel_url(server.base_url), key, silent=True).start()
+    state = _state(server, url)
+    while not state["robot_pending"]:
+        reply = _answer(server, url, state)
+        assert reply.status_code == 200, reply.text
+        state = reply.json()["state"]
+    assert state["robot_status"] == "moving" and state["query"] is None and state["robot_message"]
+    late = _wait_state(server, url, lambda s: s["robot_status"] == "late", timeout=10)
+    assert late["robot_pending"] and "within 1 s" in late["robot_message"]
+    pending = late["questions_answered"]
+    refused = httpx.post(
+        f"{server.base_url}/api/sessions/{url.rsplit('/', 1)[-1]}/answers",
+        json={"seq": _seq(server, url), "kind": "pair", "preference": "first", "response_ms": 5},
+        timeout=60,
+    )
+    assert refused.status_code == 409 and "robot" in refused.json()["detail"]
+    with database(server) as factory:
+        session_id = session_id_of(factory, url)
+        study_id = _study_id(factory, session_id)
+        row = next(r for r in monitor.snapshot(factory, study_id)["sessions"] if r["id"] == session_id)
+        assert row["robot"] == "late"
+        fake.stop()
+        _wait_state(server, url, lambda s: s["robot_status"] == "offline", timeout=10)
+        row = next(r for r in monitor.snapshot(factory, study_id)["sessions"] if r["id"] == session_id)
+        assert row["robot"] == "offline"
+    assert _state(server, url)["questions_answered"] == pending
+
+
+def _seq(server, url):
+    with database(server) as factory, factory() as db:
+        from app.db import repository
+        from app.services.sessions import hash_token
+
+        return repository.session_by_token_hash(db, hash_token(url.rsplit("/", 1)[-1])).answers_count
+
+
+def _study_id(factory, session_id):
+    from app.db import repository
+
+    with factory() as db:
+        return repository.session_by_id(db, session_id).study_id
+
+
+def test_a_wrong_robot_key_is_refused(server):
+    import json
+
+    from websockets.sync.client import connect
+
+    with connect(channel_url(server.base_url)) as ws:
+        ws.send(json.dumps({"type": "hello", "key": "robot-not-a-key", "done": 0}))
+        reply = json.loads(ws.recv(timeout=10))
+    assert reply["type"] == "error" and "not valid" in reply["message"]
