@@ -318,6 +318,7 @@
     setEarlier(earlier);
     placeAgent(agentPos, earlier ? "agent-earlier" : "");
     el.grid.setAttribute("aria-label", describeGrid(agentPos, earlier));
+    if (q && q.board_hidden) hideAgentForRobot();
 
     const answers = el.answers;
     while (answers.firstChild) answers.removeChild(answers.firstChild);
@@ -614,11 +615,33 @@
       return;
     }
     showView("training");
+    if (state.robot_pending) {
+      showRobotWaiting(state);
+      return;
+    }
     renderQuestion(state, keepTiming);
     if (!state.query) {
       // Nothing to answer yet: look again shortly.
       setTimeout(refresh, 2000);
     }
+  }
+
+  // ---- the robot in the loop (docs/robot.md) -----------------------------------------------
+
+  const ROBOT_POLL_MS = 200;
+
+  /** The robot has not finished the moves that led to the next question: say so, look again. */
+  function showRobotWaiting(state) {
+    renderQuestion(Object.assign({}, state, { query: null }), false);
+    el.questionText.textContent = state.robot_message || "The robot is moving…";
+    el.questionText.dataset.robot = state.robot_status || "moving";
+    setTimeout(refresh, ROBOT_POLL_MS);
+  }
+
+  /** "The robot shows the position": the agent is not drawn for a current-state question. */
+  function hideAgentForRobot() {
+    clearLayer(agentLayer());
+    el.grid.setAttribute("aria-label", "The island. The robot on the floor shows where the agent is.");
   }
 
   async function refresh() {

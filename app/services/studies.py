@@ -87,6 +87,9 @@ class StudyForm:
     answer_check: str = "retry"
     completion_redirect_url: str = ""
     links: str = "10"
+    robot_wait: str = ""  # a checkbox: "on" when ticked (docs/robot.md)
+    robot_timeout_s: str = "30"
+    robot_shows_position: str = ""
 
 
 @dataclass(frozen=True)
@@ -104,6 +107,9 @@ class StudyDesign:
     grid: GridMap | None
     answer_check: str
     completion_redirect_url: str | None
+    robot_wait: bool = False  # the next question waits for the robot's acknowledgements
+    robot_timeout_s: int = 30  # a robot silent for longer is reported (page and monitor)
+    robot_shows_position: bool = False  # current-state questions drawn without the agent
 
 
 @dataclass(frozen=True)
@@ -140,6 +146,9 @@ def validate_study(form: StudyForm) -> tuple[StudyDesign, int]:
         grid=checked("map_art", parse_map, form.map_art),
         answer_check=checked("answer_check", _answer_check, form.answer_check),
         completion_redirect_url=checked("completion_redirect_url", parse_redirect_url, form.completion_redirect_url),
+        robot_wait=checked("robot_wait", parse_checkbox, form.robot_wait),
+        robot_timeout_s=checked("robot_timeout_s", parse_robot_timeout, form.robot_timeout_s),
+        robot_shows_position=checked("robot_shows_position", parse_checkbox, form.robot_shows_position),
     )
     links = checked("links", parse_link_count, form.links)
     if errors:
@@ -237,6 +246,27 @@ def parse_redirect_url(value: str) -> str | None:
     return url
 
 
+ROBOT_TIMEOUT_S = (1, 3600)
+
+
+def parse_checkbox(value: str) -> bool:
+    if value not in ("", "on", "true", "false"):
+        raise ValueError("a checkbox is ticked or not")
+    return value in ("on", "true")
+
+
+def parse_robot_timeout(value: str) -> int:
+    """Seconds the robot may take to acknowledge before it is reported: 1 to 3600."""
+    low, high = ROBOT_TIMEOUT_S
+    try:
+        seconds = int(value.strip() or "30")
+    except ValueError:
+        raise ValueError(f"the robot timeout is a whole number of seconds from {low} to {high}") from None
+    if not low <= seconds <= high:
+        raise ValueError(f"the robot timeout is a whole number of seconds from {low} to {high}")
+    return seconds
+
+
 def parse_link_count(value: str | int) -> int:
     """The number of links to create: an integer from 1 to 1000."""
     try:
@@ -302,6 +332,9 @@ def _study_row(design: StudyDesign) -> Study:
         map_art=None if design.grid is None else "\n".join(design.grid.art),
         answer_check=design.answer_check,
         completion_redirect_url=design.completion_redirect_url,
+        robot_wait=design.robot_wait,
+        robot_timeout_s=design.robot_timeout_s,
+        robot_shows_position=design.robot_shows_position,
     )
 
 

@@ -46,6 +46,9 @@ FIELD_LABELS = {
     "answer_check": "Answer check",
     "completion_redirect_url": "Completion redirect URL",
     "links": "Participant links",
+    "robot_wait": "Wait for the robot",
+    "robot_timeout_s": "Robot timeout",
+    "robot_shows_position": "The robot shows the position",
 }
 
 Id = Annotated[int, PathParam(ge=1, le=MAX_ROW_ID)]
@@ -113,6 +116,9 @@ def create_study(
     answer_check: Text = "retry",
     completion_redirect_url: Text = "",
     links: Text = "",
+    robot_wait: Text = "",
+    robot_timeout_s: Text = "30",
+    robot_shows_position: Text = "",
 ) -> Response:
     """Create the study and its first links; invalid input gives the form again (422)."""
     form = StudyForm(
@@ -127,6 +133,9 @@ def create_study(
         answer_check=answer_check,
         completion_redirect_url=completion_redirect_url,
         links=links,
+        robot_wait=robot_wait,
+        robot_timeout_s=robot_timeout_s,
+        robot_shows_position=robot_shows_position,
     )
     try:
         design, count = studies.validate_study(form)

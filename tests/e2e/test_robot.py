@@ -247,3 +247,22 @@ def test_a_wrong_robot_key_is_refused(server):
         ws.send(json.dumps({"type": "hello", "key": "robot-not-a-key", "done": 0}))
         reply = json.loads(ws.recv(timeout=10))
     assert reply["type"] == "error" and "not valid" in reply["message"]
+
+
+def test_the_participant_page_says_the_robot_is_moving_until_it_has_acknowledged(server, page):
+    url, key = robot_link(server, "robot-page", "--seed", "9")
+    set_study(server, "robot-page", robot_wait=True)
+    channel = channel_url(server.base_url)
+    silent = FakeRobot(channel, key, silent=True).start()
+    state = _state(server, url)
+    while not state["robot_pending"]:
+        state = _answer(server, url, state).json()["state"]
+    page.goto(url)
+    page.wait_for_function("() => document.getElementById('question-text').dataset.robot === 'moving'")
+    assert page.text_content("#question-text") == "The robot is moving…"
+    assert page.evaluate("document.body.dataset.ready") != "1"  # nothing to answer
+    silent.stop()
+    acking = FakeRobot(channel, key).start()
+    page.wait_for_function("() => document.body.dataset.ready === '1'", timeout=30_000)
+    assert int(page.evaluate("document.body.dataset.seq")) == state["questions_answered"] + state["episode"]
+    acking.stop()

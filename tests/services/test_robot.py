@@ -1,0 +1,157 @@
+"""The robot in the loop's services (docs/robot.md): the command stream derived from the event
+log, acknowledgements, waiting, the study options, on a real database."""
+
+from __future__ import annotations
+
+import pytest
+from sqlalchemy import select
+
+from app.core.oracle import SimulatedHuman
+from app.db.models import RobotAck, Study
+from app.services import robot
+from app.services.sessions import AnswerSubmission, hash_token
+from app.services.studies import StudyForm, StudyValidationError, create_study, validate_study
+from app.services.wire import answer_to_wire, query_from_json
+
+
+def answer(manager, token):
+    query = manager.state(token)["query"]
+    preference, warning = answer_to_wire(SimulatedHuman().answer(query_from_json(query)))
+    submission = AnswerSubmission(seq=query["seq"], kind=query["kind"], preference=preference, warning=warning)
+    return manager.submit(token, submission)
+
+
+def answer_until_moves(manager, token):
+    """Answer until an answer makes the agent move; return that reply."""
+    while True:
+        reply = answer(manager, token)
+        if reply["moves"]:
+            return reply
+
+
+def set_study(manager, session_id, **options):
+    with manager.session_factory() as db, db.begin():
+        study = db.scalar(select(Study).where(Study.name == "demo"))
+        for name, value in options.items():
+            setattr(study, name, value)
+
+
+def view(manager, token):
+    return robot.with_robot(manager.session_factory, hash_token(token), manager.state(token))
+
+
+def ack_all(manager, session_id):
+    stream = robot.command_stream(manager.session_factory, session_id)
+    for command in stream:
+        robot.record_ack(manager.session_factory, session_id, command["seq"], command["command"], 5, None)
+    return stream
+
+
+def test_without_a_robot_key_nothing_waits_even_if_the_study_says_so(manager):
+    token, session_id = manager.create_session(seed=3)
+    set_study(manager, session_id, robot_wait=True)
+    answer_until_moves(manager, token)
+    state = view(manager, token)
+    assert state["robot_status"] == "none" and not state["robot_pending"] and state["query"] is not None
+
+
+def test_the_next_question_waits_for_the_acknowledgement_of_its_moves(manager):
+    token, session_id = manager.create_session(seed=3)
+    set_study(manager, session_id, robot_wait=True)
+    robot.new_robot_key(manager.session_factory, session_id)
+    robot.heartbeat(manager.session_factory, session_id)  # a controller is connected
+    reply = answer_until_moves(manager, token)
+    state = view(manager, token)
+    assert state["robot_pending"] and state["robot_status"] == "moving" and state["query"] is None
+    assert state["robot_message"] == robot.MOVING_MESSAGE
+    with pytest.raises(robot.RobotMoving):
+        robot.refuse_if_moving(manager.session_factory, hash_token(token), manager.state(token)["query"]["seq"])
+    stream = ack_all(manager, session_id)
+    moves = [c for c in stream if c["command"] == "move"]
+    assert [(m["from"], m["to"]) for m in moves[-len(reply["moves"]) :]] == [
+        (m["from"], m["to"]) for m in reply["moves"]
+    ]
+    state = view(manager, token)
+    assert state["robot_status"] == "idle" and not state["robot_pending"]
+    assert state["query"] == manager.state(token)["query"]
+
+
+def test_a_disconnected_robot_makes_the_session_say_so(manager):
+    token, session_id = manager.create_session(seed=3)
+    set_study(manager, session_id, robot_wait=True)
+    robot.new_robot_key(manager.session_factory, session_id)
+    answer_until_moves(manager, token)
+    state = view(manager, token)
+    assert state["robot_status"] == "offline" and "not connected" in state["robot_message"]
+
+
+def test_acknowledgements_come_in_order_and_repeats_are_ignored(manager):
+    token, session_id = manager.create_session(seed=3)
+    robot.new_robot_key(manager.session_factory, session_id)
+    answer_until_moves(manager, token)
+    answer_until_moves(manager, token)
+    stream = robot.command_stream(manager.session_factory, session_id)
+    assert [c["seq"] for c in stream] == list(range(1, len(stream) + 1)) and len(stream) >= 2
+    with pytest.raises(robot.RobotAckOutOfOrder):
+        robot.record_ack(manager.session_factory, session_id, 2, "move", 5, None)
+    assert robot.record_ack(manager.session_factory, session_id, 1, "move", 5, None)
+    assert not robot.record_ack(manager.session_factory, session_id, 1, "move", 5, None)
+
+
+def test_a_reconnecting_controller_resumes_after_what_it_says_it_has_done(manager):
+    token, session_id = manager.create_session(seed=3)
+    key = robot.new_robot_key(manager.session_factory, session_id)
+    for _ in range(3):
+        answer_until_moves(manager, token)
+    stream = robot.command_stream(manager.session_factory, session_id)
+    robot.record_ack(manager.session_factory, session_id, 1, stream[0]["command"], 5, None)
+    connection = robot.connect(manager.session_factory, key, done=3)
+    assert connection.resume_after == 3 and connection.session_id == session_id
+    with manager.session_factory() as db:
+        acks = db.scalars(select(RobotAck).where(RobotAck.session_id == session_id).order_by(RobotAck.seq)).all()
+    assert [(a.seq, a.robot_ms is None) for a in acks] == [(1, False), (2, True), (3, True)]
+    # a controller that says less than the server knows resumes after the server's count
+    assert robot.connect(manager.session_factory, key, done=0).resume_after == 3
+
+
+def test_a_new_robot_key_replaces_the_old_one(manager):
+    _, session_id = manager.create_session(seed=3)
+    old = robot.new_robot_key(manager.session_factory, session_id)
+    new = robot.new_robot_key(manager.session_factory, session_id)
+    assert robot.connect(manager.session_factory, new, 0).session_id == session_id
+    with pytest.raises(robot.RobotKeyInvalid):
+        robot.connect(manager.session_factory, old, 0)
+
+
+def test_the_robot_shows_the_position_hides_the_board_of_current_state_questions_only(manager):
+    token, session_id = manager.create_session(seed=3)
+    set_study(manager, session_id, robot_wait=True, robot_shows_position=True)
+    robot.new_robot_key(manager.session_factory, session_id)
+    seen = set()
+    for _ in range(300):
+        ack_all(manager, session_id)
+        query = view(manager, token)["query"]
+        if query is None:
+            break
+        current = query["kind"] != "episode_gate" and not query.get("after_the_fact")
+        assert query.get("board_hidden", False) is current
+        seen.add("current" if current else "after the fact" if query.get("after_the_fact") else query["kind"])
+        if {"current", "after the fact"} <= seen:
+            break
+        answer(manager, token)
+    assert {"current", "after the fact"} <= seen
+
+
+def test_the_study_form_takes_the_robot_options(manager):
+    design, _ = validate_study(
+        StudyForm(name="robots", robot_wait="on", robot_timeout_s="12", robot_shows_position="on")
+    )
+    study_id, _ = create_study(manager.session_factory, design, 1, "http://lab.example")
+    with manager.session_factory() as db:
+        study = db.get(Study, study_id)
+        assert (study.robot_wait, study.robot_timeout_s, study.robot_shows_position) == (True, 12, True)
+    plain, _ = validate_study(StudyForm(name="plain"))
+    assert (plain.robot_wait, plain.robot_timeout_s, plain.robot_shows_position) == (False, 30, False)
+    with pytest.raises(StudyValidationError) as error:
+        validate_study(StudyForm(name="bad", robot_timeout_s="0"))
+    assert "robot_timeout_s" in error.value.errors
