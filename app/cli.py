@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -536,6 +537,44 @@ def bot(
         "counters": state["counters"],
     }
     typer.echo(json.dumps(summary, indent=2))
+
+
+# ---- jpal robot: the robot's controller (docs/robot.md) ------------------------------------------
+
+
+class RobotDriverName(StrEnum):
+    print = "print"
+    thymio = "thymio"
+
+
+@app.command("robot")
+def robot_command(
+    url: Annotated[str | None, typer.Argument(help="The robot channel: ws(s)://HOST/api/robot")] = None,
+    driver: Annotated[RobotDriverName, typer.Option(case_sensitive=False)] = RobotDriverName.print,
+    calibration: Annotated[Path | None, typer.Option(help="Thymio calibration file (JSON; made if missing).")] = None,
+    calibrate: Annotated[bool, typer.Option(help="Drive one cell and one quarter turn with the calibration.")] = False,
+    done: Annotated[int, typer.Option(min=0, help="The last command this robot has finished (on a restart).")] = 0,
+) -> None:
+    """Drive a session's robot: receive its commands, drive them, acknowledge each (key: JPAL_ROBOT_KEY)."""
+    from app.services import robot_controller as rc
+
+    settings = rc.Calibration.load(calibration)
+    if calibration is not None and not calibration.exists():
+        settings.save(calibration)
+    if calibrate:
+        with rc.thymio_session() as (node, run, sleep):
+            rc.calibration_drive(rc.ThymioDriver(node, run, sleep, settings))
+        return
+    if url is None or not url.startswith(("ws://", "wss://")):
+        raise typer.BadParameter("give the channel's ws:// or wss:// URL (the dashboard shows it)", param_hint="URL")
+    key = os.environ.get("JPAL_ROBOT_KEY", "")  # not a flag: a key on the command line shows in ps
+    if not key:
+        raise ValueError("set JPAL_ROBOT_KEY to the session's robot key (dashboard or `jpal link --robot`)")
+    if driver is RobotDriverName.print:
+        rc.Controller(url, key, rc.PrintDriver(lambda line: typer.echo(line)), done).run()
+        return
+    with rc.thymio_session() as (node, run, sleep):
+        rc.Controller(url, key, rc.ThymioDriver(node, run, sleep, settings), done).run()
 
 
 @app.command("export")
