@@ -266,3 +266,27 @@ def test_the_participant_page_says_the_robot_is_moving_until_it_has_acknowledged
     page.wait_for_function("() => document.body.dataset.ready === '1'", timeout=30_000)
     assert int(page.evaluate("document.body.dataset.seq")) == state["questions_answered"] + state["episode"]
     acking.stop()
+
+
+def test_jpal_robot_with_the_print_driver_drives_a_whole_session(server):
+    url, key = robot_link(server, "robot-print", "--seed", "10")
+    set_study(server, "robot-print", robot_wait=True)
+    controller = subprocess.Popen(
+        [sys.executable, "-m", "app.cli", "robot", channel_url(server.base_url), "--driver", "print"],
+        env={**server.env, "JPAL_ROBOT_KEY": key},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert run_bot(server, url)["status"] == "finished"
+        out, err = controller.communicate(timeout=120)  # it ends after the greedy walk
+    finally:
+        controller.kill()
+    assert controller.returncode == 0, err
+    with database(server) as factory:
+        stream = robot.command_stream(factory, session_id_of(factory, url))
+        acked = sorted(_acked_at(factory, session_id_of(factory, url)))
+    lines = [line for line in out.splitlines() if line.startswith("#")]
+    assert [int(line.split()[0][1:]) for line in lines] == [c["seq"] for c in stream] == acked
+    assert lines[-1].startswith(f"#{len(stream)} greedy walk")
