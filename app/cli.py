@@ -582,7 +582,7 @@ def export_csv(
     out: Annotated[Path, typer.Option(help="Directory for the CSV files (created if missing).", file_okay=False)],
     study: Annotated[int | None, typer.Option(min=1, max=MAX_ROW_ID, help="Study id (default: all studies).")] = None,
 ) -> None:
-    """Write sessions.csv, events.csv and codebook.csv (docs/codebook.md) and print their row counts."""
+    """Write sessions.csv, events.csv, robot_moves.csv and codebook.csv (docs/codebook.md); print their row counts."""
     from app.services.export import export_to_directory
 
     counts = export_to_directory(_manager(get_settings()).session_factory, out, study)

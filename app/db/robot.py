@@ -9,7 +9,7 @@ from datetime import datetime
 from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
 
-from app.db.models import RobotAck, RobotLink, SessionEvent
+from app.db.models import ParticipantSession, RobotAck, RobotLink, SessionEvent
 
 # The event types a robot command comes from, in log order: a move, the end of an episode (the
 # robot goes back to the start) and the end of the session (the greedy walk).
@@ -80,7 +80,11 @@ def add_ack(db: Session, ack: RobotAck) -> None:
     db.add(ack)
 
 
-def acks_of(db: Session, session_ids: Sequence[int]) -> Sequence[RobotAck]:
-    return db.scalars(
-        select(RobotAck).where(RobotAck.session_id.in_(session_ids)).order_by(RobotAck.session_id, RobotAck.seq)
-    ).all()
+def acks_of_study(db: Session, study_id: int | None) -> Sequence[RobotAck]:
+    """The acknowledgements of a study's sessions (of every study if None), by session and number."""
+    query = select(RobotAck)
+    if study_id is not None:
+        query = query.join(ParticipantSession, ParticipantSession.id == RobotAck.session_id).where(
+            ParticipantSession.study_id == study_id
+        )
+    return db.scalars(query.order_by(RobotAck.session_id, RobotAck.seq)).all()

@@ -26,6 +26,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.metrics import COUNTER_NAMES
 from app.db import exports
+from app.db import robot as robot_queries
 from app.db.models import ParticipantSession, SessionEvent
 from app.services.wire import QUERY_KINDS
 
@@ -192,13 +193,31 @@ EVENT_COLUMNS: tuple[Column, ...] = (
 )
 
 CODEBOOK_COLUMNS: tuple[Column, ...] = (
-    Column("file", "string", "sessions.csv or events.csv."),
+    Column("file", "string", "sessions.csv, events.csv or robot_moves.csv."),
     Column("column", "string", "Column name."),
     Column("type", "string", "integer, number, boolean, string, datetime or json."),
     Column("description", "string", "What the column holds."),
 )
 
-FILES: dict[str, tuple[Column, ...]] = {"sessions.csv": SESSION_COLUMNS, "events.csv": EVENT_COLUMNS}
+ROBOT_MOVE_COLUMNS: tuple[Column, ...] = (
+    Column("session_id", "integer", "The participant session (sessions.csv)."),
+    Column("seq", "integer", "The command's number in the session's robot stream (docs/robot.md), from 1."),
+    Column("command", "string", "move, reset (back to the start) or greedy_walk."),
+    Column(
+        "robot_ms",
+        "integer",
+        "Time the robot took: from sending the command (or the previous acknowledgement, if later) to its "
+        "acknowledgement. Empty for commands the robot reported done on reconnecting.",
+    ),
+    Column("reported_ms", "integer", "The controller's own time for the command, if it sent one."),
+    Column("acked_at", "datetime", "When the acknowledgement was stored (UTC)."),
+)
+
+FILES: dict[str, tuple[Column, ...]] = {
+    "sessions.csv": SESSION_COLUMNS,
+    "events.csv": EVENT_COLUMNS,
+    "robot_moves.csv": ROBOT_MOVE_COLUMNS,
+}
 _EVENT_FIELDS = frozenset(c.name for c in EVENT_COLUMNS[5:-1])  # payload fields with a column of their own
 
 Record = Mapping[str, Any]
@@ -386,6 +405,14 @@ def _flat_payload(payload: dict[str, Any]) -> dict[str, Any]:
     return flat
 
 
+def robot_move_records(factory: Factory, study_id: int | None = None) -> Iterator[Record]:
+    """One record per acknowledged robot command (app.services.robot), by session and number."""
+    with factory() as db:
+        acks = robot_queries.acks_of_study(db, study_id)
+        records = [{name: getattr(ack, name) for name in (c.name for c in ROBOT_MOVE_COLUMNS)} for ack in acks]
+    yield from records
+
+
 def codebook_records() -> Iterator[Record]:
     """One record per column of sessions.csv and events.csv."""
     for file, columns in FILES.items():
@@ -436,12 +463,13 @@ def export_files(factory: Factory, study_id: int | None = None) -> dict[str, Exp
     return {
         "sessions.csv": (SESSION_COLUMNS, lambda: session_records(factory, study_id)),
         "events.csv": (EVENT_COLUMNS, lambda: event_records(factory, study_id)),
+        "robot_moves.csv": (ROBOT_MOVE_COLUMNS, lambda: robot_move_records(factory, study_id)),
         "codebook.csv": (CODEBOOK_COLUMNS, codebook_records),
     }
 
 
 def export_to_directory(factory: Factory, out_dir: Path, study_id: int | None = None) -> dict[str, int]:
-    """Write sessions.csv, events.csv and codebook.csv into ``out_dir`` (created if missing);
+    """Write sessions.csv, events.csv, robot_moves.csv and codebook.csv into ``out_dir`` (created if missing);
     return the number of data rows of each."""
     if study_id is not None:
         study_label(factory, study_id)

@@ -41,6 +41,10 @@ class RobotKeyInvalid(RobotError):
     status_code = 403
 
 
+class RobotSessionNotFound(RobotError):
+    status_code = 404
+
+
 class RobotAckOutOfOrder(RobotError):
     status_code = 409
 
@@ -61,7 +65,7 @@ def new_robot_key(factory: Factory, session_id: int) -> str:
     key = "robot-" + secrets.token_urlsafe(24)
     with factory() as db, db.begin():
         if repository.session_by_id(db, session_id) is None:
-            raise RobotKeyInvalid(f"there is no session {session_id}")
+            raise RobotSessionNotFound(f"no session has id {session_id}")
         queries.replace_link(db, session_id, hash_key(key))
     return key
 
@@ -307,3 +311,54 @@ def refuse_if_moving(factory: Factory, token_hash: str, seq: int) -> None:
         robot = robot_state(db, participant_session)
     if robot.pending:
         raise RobotMoving(f"question {seq} is not shown yet: the robot has not finished its moves ({robot.status})")
+
+
+# ---- the robot's time (analysis) ---------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RobotTime:
+    """One session's robot time: how many commands it acknowledged, their total and per-move
+    median time, and the session's duration from its first answer to its end (or last activity)."""
+
+    session_id: int
+    algorithm: str
+    status: str
+    commands: int
+    robot_s: float
+    move_median_ms: float | None
+    session_s: float | None
+
+
+def robot_times(factory: Factory, study_id: int) -> list[RobotTime]:
+    """Per session of the study with acknowledged robot commands (the paper's "time to complete
+    training with the robot" is ``session_s`` of the finished ones)."""
+    with factory() as db:
+        acks = queries.acks_of_study(db, study_id)
+        by_session: dict[int, list[RobotAck]] = {}
+        for ack in acks:
+            by_session.setdefault(ack.session_id, []).append(ack)
+        rows = []
+        for session_id, session_acks in by_session.items():
+            participant_session = repository.session_by_id(db, session_id)
+            assert participant_session is not None
+            rows.append(_robot_time(participant_session, session_acks))
+    return rows
+
+
+def _robot_time(participant_session: ParticipantSession, acks: list[RobotAck]) -> RobotTime:
+    timed = [a.robot_ms for a in acks if a.robot_ms is not None]
+    moves = sorted(a.robot_ms for a in acks if a.robot_ms is not None and a.command == "move")
+    median = None if not moves else (moves[(len(moves) - 1) // 2] + moves[len(moves) // 2]) / 2
+    started = participant_session.started_at
+    ended = participant_session.finished_at or participant_session.last_activity_at
+    duration = None if started is None or ended is None else (_aware(ended) - _aware(started)).total_seconds()
+    return RobotTime(
+        participant_session.id,
+        participant_session.algorithm,
+        participant_session.status,
+        len(acks),
+        sum(timed) / 1000,
+        median,
+        duration,
+    )

@@ -18,7 +18,7 @@ from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from fastapi.templating import Jinja2Templates
 
 from app.db import MAX_ROW_ID
-from app.services import plots, study_analysis
+from app.services import plots, robot, study_analysis
 from app.services import simulation_runs as runs_service
 from app.services.analysis import Summary
 from app.services.simulation_runs import DashboardRunner, RunError
@@ -263,6 +263,7 @@ def study_analysis_page(request: Request, study_id: StudyId, experimenter: Curre
         "comparisons": compare_groups(groups, TABLE1_METRICS),
         "plots": [(f"{base}/{name}.svg", alt) for name, alt in names.items()]
         + [(f"{base}/{name}.svg", metric_label(name)) for name in METRIC_PLOTS],
+        "robot_times": robot.robot_times(factory, study_id),  # docs/robot.md
     }
     return _page(request, experimenter, "analysis.html", context)
 

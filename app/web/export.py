@@ -24,6 +24,7 @@ Id = Annotated[int, PathParam(ge=1, le=MAX_ROW_ID)]
 class ExportFile(StrEnum):
     sessions = "sessions"
     events = "events"
+    robot_moves = "robot_moves"
     codebook = "codebook"
 
 

@@ -155,3 +155,21 @@ def test_the_study_form_takes_the_robot_options(manager):
     with pytest.raises(StudyValidationError) as error:
         validate_study(StudyForm(name="bad", robot_timeout_s="0"))
     assert "robot_timeout_s" in error.value.errors
+
+
+def test_the_robot_times_are_exported_per_command(manager, tmp_path):
+    import csv
+
+    from app.services import export
+
+    token, session_id = manager.create_session(seed=3)
+    robot.new_robot_key(manager.session_factory, session_id)
+    answer_until_moves(manager, token)
+    stream = ack_all(manager, session_id)
+    counts = export.export_to_directory(manager.session_factory, tmp_path)
+    with (tmp_path / "robot_moves.csv").open(encoding="utf-8") as handle:
+        rows = list(csv.DictReader(handle))
+    assert counts["robot_moves.csv"] == len(rows) == len(stream)
+    assert [(r["session_id"], r["seq"], r["command"], r["robot_ms"]) for r in rows] == [
+        (str(session_id), str(c["seq"]), c["command"], "5") for c in stream
+    ]
