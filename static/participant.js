@@ -644,6 +644,19 @@
     el.grid.setAttribute("aria-label", "The island. The robot on the floor shows where the agent is.");
   }
 
+  /** "Show me!" on the completion page: the learned greedy walk, animated (and driven by the robot). */
+  async function showMe() {
+    const res = await request("POST", API + "/show-me", "{}");
+    if (res.status !== 200 || !res.data || !Array.isArray(res.data.moves)) return;
+    showView("training");
+    buildGrid(S.state.grid);
+    el.questionText.textContent = "The way the agent learned:";
+    body.dataset.showMe = "moving";
+    await animateMoves(res.data.moves, S.state);
+    body.dataset.showMe = "done";
+    showView("completion");
+  }
+
   async function refresh() {
     const state = await fetchState();
     if (state) applyState(state, false);
@@ -871,6 +884,7 @@
     el.answers.addEventListener("click", onAnswerClick);
     el.start.addEventListener("click", startTraining);
     if (el.copyCode) el.copyCode.addEventListener("click", copyCode);
+    if ($("show-me")) $("show-me").addEventListener("click", showMe);
     el.completionCode.addEventListener("click", () => {
       const range = document.createRange();
       range.selectNodeContents(el.completionCode);

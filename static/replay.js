@@ -258,7 +258,25 @@
     el.error.hidden = false;
   }
 
+  // "Show me!" (docs/robot.md): the learned greedy walk, animated; the session's robot drives it too.
+  async function showMe() {
+    stop();
+    const response = await fetch(`/dashboard/sessions/${root.dataset.sessionId}/show-me`, {
+      method: "POST", headers: { Accept: "application/json", "X-CSRF-Token": document.body.dataset.csrf || "" },
+    });
+    if (!response.ok) { showError(`Show me! failed (${response.status}).`); return; }
+    const { moves } = await response.json();
+    root.dataset.showMe = "moving";
+    for (const move of moves) {
+      drawAgent({ agent: move.to, death: false, type: "step", detail: {} });
+      await new Promise((resolve) => setTimeout(resolve, 300));
+    }
+    $("show-me-status").textContent = `The learned walk: ${moves.length} moves.`;
+    root.dataset.showMe = "done";
+  }
+
   function wire() {
+    if ($("replay-show-me")) $("replay-show-me").addEventListener("click", showMe);
     el.range.addEventListener("input", () => { stop(); show(Number(el.range.value)); });
     el.prev.addEventListener("click", () => { stop(); show(S.index - 1); });
     el.next.addEventListener("click", () => { stop(); show(S.index + 1); });

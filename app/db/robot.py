@@ -13,7 +13,7 @@ from app.db.models import ParticipantSession, RobotAck, RobotLink, SessionEvent
 
 # The event types a robot command comes from, in log order: a move, the end of an episode (the
 # robot goes back to the start) and the end of the session (the greedy walk).
-COMMAND_EVENTS = ("step", "episode_end", "finished")
+COMMAND_EVENTS = ("step", "episode_end", "finished", "show_me")  # show_me: "Show me!" drives the walk again
 WAITED_EVENTS = ("step", "episode_end")  # the ones a participant's next question waits for
 
 
@@ -68,6 +68,12 @@ def waited_command_time(db: Session, session_id: int, index: int) -> datetime | 
         .order_by(SessionEvent.seq)
         .offset(index)
         .limit(1)
+    )
+
+
+def finished_event(db: Session, session_id: int) -> SessionEvent | None:
+    return db.scalar(
+        select(SessionEvent).where(SessionEvent.session_id == session_id, SessionEvent.event_type == "finished")
     )
 
 

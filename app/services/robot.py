@@ -84,8 +84,9 @@ def _move(payload: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def command_of(event: SessionEvent, seq: int, start: list[int]) -> dict[str, Any]:
-    """The robot command of one command-bearing log entry (see ``queries.COMMAND_EVENTS``)."""
+def command_of(event: SessionEvent, seq: int, start: list[int], walk_of_finished: Any = None) -> dict[str, Any]:
+    """The robot command of one command-bearing log entry (see ``queries.COMMAND_EVENTS``); a
+    "Show me!" drives the greedy walk logged with the session's end (``walk_of_finished``)."""
     payload = event.payload
     if event.event_type == "step":
         return {
@@ -107,7 +108,7 @@ def command_of(event: SessionEvent, seq: int, start: list[int]) -> dict[str, Any
             "to": start,
             "query_index": event.query_index,
         }
-    walk = payload.get("greedy_walk")
+    walk = payload.get("greedy_walk") if event.event_type == "finished" else walk_of_finished
     moves = [_move(m) for m in walk] if isinstance(walk, list) else []
     return {"seq": seq, "command": "greedy_walk", "from": start, "moves": moves, "query_index": event.query_index}
 
@@ -120,6 +121,7 @@ class StreamCursor:
     event_seq: int = -1
     commands: int = 0
     start: list[int] = field(default_factory=list)
+    greedy_walk: Any = None  # of the finished entry, once read
 
 
 def commands_after(db: Session, session_id: int, cursor: StreamCursor) -> list[dict[str, Any]]:
@@ -128,7 +130,9 @@ def commands_after(db: Session, session_id: int, cursor: StreamCursor) -> list[d
     for event in queries.command_events_after(db, session_id, cursor.event_seq):
         cursor.commands += 1
         cursor.event_seq = event.seq
-        commands.append(command_of(event, cursor.commands, cursor.start))
+        if event.event_type == "finished":
+            cursor.greedy_walk = event.payload.get("greedy_walk")
+        commands.append(command_of(event, cursor.commands, cursor.start, cursor.greedy_walk))
     return commands
 
 
@@ -144,6 +148,34 @@ def command_stream(factory: Factory, session_id: int) -> list[dict[str, Any]]:
 def _start_of(participant_session: ParticipantSession) -> list[int]:
     start = GridMap.from_ascii(participant_session.map_art.split("\n")).start
     return [int(start[0]), int(start[1])]
+
+
+class NothingToShow(RobotError):
+    status_code = 409
+
+
+def show_me(factory: Factory, session_id: int) -> list[dict[str, Any]]:
+    """ "Show me!": the finished session's greedy walk, logged again (``show_me``) so that its
+    robot drives it once more; returns the walk's moves for the screen."""
+    with factory() as db, db.begin():
+        participant_session = repository.session_for_update(db, session_id)
+        if participant_session is None:
+            raise RobotSessionNotFound(f"no session has id {session_id}")
+        finished = queries.finished_event(db, session_id)
+        walk = finished.payload.get("greedy_walk") if finished is not None else None
+        if not isinstance(walk, list):
+            raise NothingToShow("the session has no learned walk to show (it is not finished)")
+        repository.append_events(db, participant_session, [("show_me", None, {"requested_at": utc_now().isoformat()})])
+        return [_move(m) for m in walk]
+
+
+def show_me_for_token(factory: Factory, token_hash: str) -> list[dict[str, Any]]:
+    with factory() as db:
+        participant_session = repository.session_by_token_hash(db, token_hash)
+        if participant_session is None:
+            raise RobotSessionNotFound("no session has this link")
+        session_id = participant_session.id
+    return show_me(factory, session_id)
 
 
 # ---- the channel (a connected controller) ------------------------------------------------------

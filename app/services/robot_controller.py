@@ -30,6 +30,10 @@ class ControllerError(ValueError):
     ValueError so that the CLI reports it in one line."""
 
 
+class _WalkDriven(Exception):
+    """Internal: the session's greedy walk is driven; the controller's work is done."""
+
+
 class Driver(Protocol):
     def start(self, grid: GridMap) -> None: ...
     def drive(self, command: dict[str, Any]) -> None: ...
@@ -114,7 +118,10 @@ class ThymioDriver:
         self.grid: GridMap | None = None
 
     def start(self, grid: GridMap) -> None:
-        self.grid, self.position, self.heading = grid, grid.start, self.calibration.heading
+        """On the first connection the robot stands on the start cell; on a reconnection it is
+        where the last driven command left it."""
+        if self.grid is None:
+            self.grid, self.position, self.heading = grid, grid.start, self.calibration.heading
         self._motors(0, 0)
 
     def drive(self, command: dict[str, Any]) -> None:
@@ -125,7 +132,8 @@ class ThymioDriver:
             self._go_to(tuple(command["to"]))
             self._face(self.calibration.heading)
             self._leds(0, 0, 0)
-        else:
+        else:  # the greedy walk: from the start (again, after a "Show me!")
+            self._go_to(tuple(command["from"]))
             for move in command["moves"]:
                 self._move(move)
 
@@ -229,6 +237,7 @@ class Controller:
     driver: Driver
     done: int = 0
     log: Callable[[str], None] = print
+    stop_after_walk: bool = True  # False: stay for the "Show me!" walks
 
     def run(self, reconnect: bool = True) -> int:
         """Drive commands until the greedy walk; returns the last command done."""
@@ -251,26 +260,34 @@ class Controller:
 
         try:
             with connect(self.url) as ws:
-                ws.send(json.dumps({"type": "hello", "key": self.key, "done": self.done}))
-                welcome = json.loads(ws.recv(timeout=30))
-                if welcome.get("type") != "welcome":
-                    raise ControllerError(welcome.get("message", "the server refused the connection"))
-                self.done = max(self.done, int(welcome["resume_after"]))
-                self.driver.start(GridMap.from_ascii(welcome["grid"]))
-                self.log(f"connected to session {welcome['session']}; resuming after command {self.done}")
-                for raw in ws:
-                    message = json.loads(raw)
-                    fresh = message.get("type") == "command" and message["seq"] > self.done
-                    if fresh and self._drive(ws, message):
-                        return True
+                return self._session(ws)
         except ConnectionClosed:
             self.log("connection closed; reconnecting")
         return False
 
-    def _drive(self, ws: Any, command: dict[str, Any]) -> bool:
+    def _session(self, ws: Any) -> bool:
+        """One connection: hello, welcome, then drive and acknowledge; True once the walk is driven."""
+        ws.send(json.dumps({"type": "hello", "key": self.key, "done": self.done}))
+        welcome = json.loads(ws.recv(timeout=30))
+        if welcome.get("type") != "welcome":
+            raise ControllerError(welcome.get("message", "the server refused the connection"))
+        self.done = max(self.done, int(welcome["resume_after"]))
+        self.driver.start(GridMap.from_ascii(welcome["grid"]))
+        self.log(f"connected to session {welcome['session']}; resuming after command {self.done}")
+        try:
+            for raw in ws:
+                message = json.loads(raw)
+                if message.get("type") == "command" and message["seq"] > self.done:
+                    self._drive(ws, message)
+        except _WalkDriven:
+            return True
+        return False
+
+    def _drive(self, ws: Any, command: dict[str, Any]) -> None:
         began = time.monotonic()
         self.driver.drive(command)
         robot_ms = round((time.monotonic() - began) * 1000)
         ws.send(json.dumps({"type": "ack", "seq": command["seq"], "robot_ms": robot_ms}))
         self.done = command["seq"]
-        return bool(command["command"] == "greedy_walk")
+        if command["command"] == "greedy_walk" and self.stop_after_walk:
+            raise _WalkDriven

@@ -57,6 +57,12 @@ def submit_answer(token: Token, body: AnswerBody, manager: Manager) -> dict[str,
     return reply
 
 
+@router.post("/api/sessions/{token}/show-me", tags=["participant"], responses=error_responses(404, 409, 422))
+def show_me(token: Token, manager: Manager) -> dict[str, Any]:
+    """ "Show me!" once finished: the learned greedy walk (the session's robot drives it too)."""
+    return {"moves": robot.show_me_for_token(manager.session_factory, hash_token(token))}
+
+
 def _with_robot(manager: SessionManager, token: str, state: dict[str, Any]) -> dict[str, Any]:
     """Add the robot's fields (docs/robot.md); the question is withheld while the robot moves."""
     return robot.with_robot(manager.session_factory, hash_token(token), state)

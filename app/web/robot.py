@@ -41,6 +41,12 @@ def make_robot_key(request: Request, experimenter: CurrentExperimenter, session_
     return response
 
 
+@router.post("/dashboard/sessions/{session_id}/show-me", dependencies=[CsrfChecked])
+def show_me(request: Request, _experimenter: CurrentExperimenter, session_id: Id) -> dict[str, Any]:
+    """The replay's "Show me!": the finished session's greedy walk, driven by its robot too."""
+    return {"moves": robot.show_me(session_factory(request), session_id)}
+
+
 @router.websocket("/api/robot")
 async def robot_channel(websocket: WebSocket) -> None:
     """hello (key, done) → welcome, then commands in order; the controller acks each one."""

@@ -290,3 +290,20 @@ def test_jpal_robot_with_the_print_driver_drives_a_whole_session(server):
     lines = [line for line in out.splitlines() if line.startswith("#")]
     assert [int(line.split()[0][1:]) for line in lines] == [c["seq"] for c in stream] == acked
     assert lines[-1].startswith(f"#{len(stream)} greedy walk")
+
+
+def test_show_me_on_the_completion_page_animates_the_walk_and_drives_the_robot(server, page):
+    url, key = robot_link(server, "robot-show", "--seed", "11", "--algorithm", "parenting")
+    assert run_bot(server, url)["status"] == "finished"
+    fake = FakeRobot(channel_url(server.base_url), key).start()
+    fake.wait_for(lambda f: f.received and f.received[-1]["command"] == "greedy_walk")
+    page.goto(url)
+    page.wait_for_function("() => document.body.dataset.view === 'completion'")
+    page.click("#show-me")
+    page.wait_for_function("() => document.body.dataset.showMe === 'moving'")
+    page.wait_for_function("() => document.body.dataset.showMe === 'done'", timeout=60_000)
+    assert page.evaluate("document.body.dataset.view") == "completion"
+    fake.wait_for(lambda f: [c["command"] for c in f.received].count("greedy_walk") == 2)
+    first, again = [c for c in fake.received if c["command"] == "greedy_walk"]
+    assert again["moves"] == first["moves"] and again["seq"] == first["seq"] + 1
+    fake.stop()

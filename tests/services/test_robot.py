@@ -173,3 +173,15 @@ def test_the_robot_times_are_exported_per_command(manager, tmp_path):
     assert [(r["session_id"], r["seq"], r["command"], r["robot_ms"]) for r in rows] == [
         (str(session_id), str(c["seq"]), c["command"], "5") for c in stream
     ]
+
+
+def test_show_me_logs_the_greedy_walk_again_for_the_robot(manager):
+    token, session_id = manager.create_session(seed=3, algorithm="parenting")
+    with pytest.raises(robot.NothingToShow):
+        robot.show_me(manager.session_factory, session_id)
+    while manager.state(token)["query"] is not None:
+        answer(manager, token)
+    moves = robot.show_me_for_token(manager.session_factory, hash_token(token))
+    stream = robot.command_stream(manager.session_factory, session_id)
+    assert [c["command"] for c in stream[-2:]] == ["greedy_walk", "greedy_walk"]
+    assert stream[-1]["moves"] == stream[-2]["moves"] == moves and moves[0]["from"] == stream[-1]["from"]

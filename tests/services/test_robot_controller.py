@@ -123,3 +123,15 @@ def test_the_print_driver_logs_each_command():
         "#2 move down [1, 1] -> [2, 1] (drowned)",
         "#3 reset: back to the start [1, 1]",
     ]
+
+
+def test_a_show_me_walk_first_drives_back_to_the_start_and_a_reconnect_keeps_the_position(driven):
+    driver, log, c = driven
+    walk = [move(0, "right", [1, 1], [1, 2]), move(0, "right", [1, 2], [1, 3], goal=True)]
+    driver.drive({"seq": 9, "command": "greedy_walk", "from": [1, 1], "moves": walk})
+    driver.start(MAP)  # the connection dropped and came back: the robot is still on the goal
+    assert driver.position == MAP.goal
+    log.clear()
+    driver.drive({"seq": 10, "command": "greedy_walk", "from": [1, 1], "moves": walk})
+    back = turn(c) + turn(c) + forward(c) + forward(c)  # about turn, two cells left
+    assert log == back + turn(c) + turn(c) + forward(c) + forward(c) and driver.position == MAP.goal

@@ -35,3 +35,19 @@ def test_the_robot_key_button_shows_a_working_key_once(client, manager):
     assert client.post(f"/dashboard/sessions/{session_id}/robot-key").status_code == 403  # no CSRF token
     missing = client.post("/dashboard/sessions/99999/robot-key", data={"csrf_token": csrf})
     assert missing.status_code == 404 and "no session has id 99999" in missing.text
+
+
+def test_the_replays_show_me_returns_the_walk_and_logs_it_for_the_robot(client, manager):
+    from app.services.bot import play
+
+    csrf = log_in_as(client)
+    token, session_id = manager.create_session(study_name="robots", algorithm="parenting", seed=3)
+    refused = client.post(f"/dashboard/sessions/{session_id}/show-me", headers={"X-CSRF-Token": csrf})
+    assert refused.status_code == 409 and "not finished" in refused.json()["detail"]
+    play(f"http://testserver/s/{token}", client=client)
+    replay = client.get(f"/dashboard/sessions/{session_id}/replay")
+    assert 'id="replay-show-me"' in replay.text
+    reply = client.post(f"/dashboard/sessions/{session_id}/show-me", headers={"X-CSRF-Token": csrf})
+    assert reply.status_code == 200
+    stream = robot.command_stream(manager.session_factory, session_id)
+    assert stream[-1]["command"] == "greedy_walk" and stream[-1]["moves"] == reply.json()["moves"]
