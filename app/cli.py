@@ -554,6 +554,7 @@ def robot_command(
     calibration: Annotated[Path | None, typer.Option(help="Thymio calibration file (JSON; made if missing).")] = None,
     calibrate: Annotated[bool, typer.Option(help="Drive one cell and one quarter turn with the calibration.")] = False,
     done: Annotated[int, typer.Option(min=0, help="The last command this robot has finished (on a restart).")] = 0,
+    stay: Annotated[bool, typer.Option(help="Stay after the greedy walk, for the 'Show me!' walks.")] = False,
 ) -> None:
     """Drive a session's robot: receive its commands, drive them, acknowledge each (key: JPAL_ROBOT_KEY)."""
     from app.services import robot_controller as rc
@@ -571,10 +572,10 @@ def robot_command(
     if not key:
         raise ValueError("set JPAL_ROBOT_KEY to the session's robot key (dashboard or `jpal link --robot`)")
     if driver is RobotDriverName.print:
-        rc.Controller(url, key, rc.PrintDriver(lambda line: typer.echo(line)), done).run()
+        rc.Controller(url, key, rc.PrintDriver(lambda line: typer.echo(line)), done, stop_after_walk=not stay).run()
         return
     with rc.thymio_session() as (node, run, sleep):
-        rc.Controller(url, key, rc.ThymioDriver(node, run, sleep, settings), done).run()
+        rc.Controller(url, key, rc.ThymioDriver(node, run, sleep, settings), done, stop_after_walk=not stay).run()
 
 
 @app.command("export")

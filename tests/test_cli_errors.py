@@ -42,6 +42,10 @@ CASES: dict[str, tuple[list[str], str]] = {
     "serve-no-workers": (["serve", "--workers", "0"], ""),
     "serve-too-many-workers": (["serve", "--workers", "17"], ""),
     "serve-workers-not-a-number": (["serve", "--workers", "two"], ""),
+    "robot-not-a-websocket-url": (["robot", "http://127.0.0.1:1/api/robot"], ""),
+    "robot-without-a-key": (["robot", "ws://127.0.0.1:1/api/robot"], ""),  # JPAL_* are not passed on
+    "robot-bad-driver": (["robot", "ws://127.0.0.1:1/api/robot", "--driver", "roomba"], ""),
+    "robot-negative-done": (["robot", "ws://127.0.0.1:1/api/robot", "--done", "-1"], ""),
 }
 
 
