@@ -27,6 +27,7 @@ FUZZED_PATHS = r"^/api/|^/dashboard/api/(?!studies/\{study_id\}/monitor/stream)"
 OPERATIONS = {
     "GET /api/sessions/{token}",
     "POST /api/sessions/{token}/answers",
+    "POST /api/sessions/{token}/show-me",  # docs/robot.md
     "GET /dashboard/api/studies/{study_id}/monitor",
     "GET /dashboard/api/sessions/{session_id}/timeline",
     "GET /dashboard/api/sessions/{session_id}/policy",
