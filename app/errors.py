@@ -24,6 +24,10 @@ class Conflict(AppError):
     """The request does not fit the current state of what it names (e.g. a closed session)."""
 
 
+class Forbidden(AppError):
+    """The request names something its sender may not use (e.g. a wrong robot key)."""
+
+
 class Invalid(AppError):
     """The request itself is malformed or out of range."""
 

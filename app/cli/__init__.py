@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 from typer.exceptions import Abort, TyperException
 
-from app.cli import admin, participants, serving, simulations
+from app.cli import admin, participants, robot, serving, simulations
 from app.cli.database import database_error
 
 app = typer.Typer(
@@ -42,6 +42,7 @@ app.command()(simulations.sweep)
 app.command()(serving.serve)
 app.command()(participants.link)
 app.command()(participants.bot)
+app.command("robot")(robot.robot_command)
 app.command("export")(participants.export_csv)
 app.command("replay")(participants.replay_session)
 app.add_typer(admin.admin_app, name="admin")

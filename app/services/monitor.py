@@ -17,7 +17,7 @@ from app.db import sessions as stored_sessions
 from app.db import studies as db_studies
 from app.db.models import ParticipantSession, utc_now
 from app.errors import Conflict
-from app.services import quality, telemetry
+from app.services import quality, robot, telemetry
 from app.services.participant import SessionNotFound
 from app.services.studies import URL_PARAM_NAMES, StudyNotFound
 
@@ -39,6 +39,10 @@ def snapshot(factory: sessionmaker[Session], study_id: int, now: datetime | None
         totals = db_studies.event_totals(db, study_id)
         answered = db_studies.questions_answered(db, study_id)
         rows = [_row(s, totals.get(s.id, db_studies.EventTotals()), answered.get(s.id, 0), now) for s in sessions]
+        with_robot = robot.sessions_with_robot(db, [s.id for s in sessions])
+        for row, participant_session in zip(rows, sessions, strict=True):
+            state = robot.robot_state(db, participant_session, now) if participant_session.id in with_robot else None
+            row["robot"] = state.status if state else robot.NO_ROBOT.status  # late/offline are flagged
     flags = quality.study_flags(factory, study_id, sum(s.events_count for s in sessions))
     for row in rows:
         row["quality_flag"] = flags.get(row["id"])  # why the answers look careless (None: they do not)
@@ -47,6 +51,7 @@ def snapshot(factory: sessionmaker[Session], study_id: int, now: datetime | None
         counts[row["status"]] = counts.get(row["status"], 0) + 1
     counts["excluded"] = sum(1 for row in rows if row["excluded"])
     counts["idle"] = sum(1 for row in rows if row["idle"])
+    counts["robot_stuck"] = sum(1 for row in rows if row["robot"] in robot.STUCK)
     return {"study_id": study_id, "generated_at": now.isoformat(), "counts": counts, "sessions": rows}
 
 

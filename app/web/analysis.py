@@ -14,7 +14,7 @@ from fastapi import Path as PathParam
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 
 from app.db import MAX_ROW_ID
-from app.services import analysis_tables, plots, study_analysis
+from app.services import analysis_tables, plots, robot, study_analysis
 from app.services import simulation_runs as runs_service
 from app.services.group_statistics import TABLE1_METRICS, compare_groups, metric_label, samples_of, summary_table
 from app.services.simulation_runs import RunError
@@ -221,6 +221,7 @@ def study_analysis_page(request: Request, study_id: StudyId, experimenter: Curre
         + [(f"{base}/{name}.svg", metric_label(name)) for name in METRIC_PLOTS],
         "extra_tables": analysis_tables.study_tables(factory, study_id, groups),
         "table_link": lambda name: f"/dashboard/studies/{study_id}/analysis/tables/{name}.csv",
+        "robot_times": robot.robot_times(factory, study_id),  # docs/robot.md
     }
     return _page(request, experimenter, "analysis.html", context)
 

@@ -14,7 +14,7 @@ from fastapi import Request
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict
 
-from app.errors import AppError, Conflict, Invalid, NotFound, TooSoon, Unavailable
+from app.errors import AppError, Conflict, Forbidden, Invalid, NotFound, TooSoon, Unavailable
 
 DESCRIPTIONS = {
     401: "Not logged in",
@@ -27,6 +27,7 @@ DESCRIPTIONS = {
     503: "The database is busy; retry",
 }
 STATUS_OF_KIND: dict[type[AppError], int] = {
+    Forbidden: 403,
     NotFound: 404,
     Conflict: 409,
     Invalid: 422,

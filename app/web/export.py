@@ -32,6 +32,7 @@ class ExportFile(StrEnum):
     events = "events"
     answers = "answers"
     quality = "quality"
+    robot_moves = "robot_moves"
     codebook = "codebook"
 
 

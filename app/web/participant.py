@@ -9,11 +9,12 @@ from fastapi import Path as PathParam
 from fastapi.responses import HTMLResponse
 from pydantic import BaseModel, ConfigDict, Field
 
-from app.services.participant import MAX_RESPONSE_MS, AnswerSubmission, SessionManager
+from app.services import robot
+from app.services.participant import MAX_RESPONSE_MS, AnswerSubmission, SessionManager, hash_token
 from app.services.studies import completion_url, record_url_params
 from app.web.api_errors import error_responses
 from app.web.deps import Manager
-from app.web.schemas import AnswerReply, SessionState
+from app.web.schemas import AnswerReply, SessionState, ShowMe
 from app.web.templates import TEMPLATES
 
 router = APIRouter()
@@ -43,7 +44,7 @@ class AnswerBody(BaseModel):
     responses=error_responses(404, 409, 422, 503),
 )
 def session_state(token: Token, manager: Manager) -> dict[str, Any]:
-    return _with_completion_url(manager, token, manager.state(token))
+    return _with_robot(manager, token, _with_completion_url(manager, token, manager.state(token)))
 
 
 @router.post(
@@ -53,9 +54,26 @@ def session_state(token: Token, manager: Manager) -> dict[str, Any]:
     responses=error_responses(404, 409, 413, 422, 429, 503),
 )
 def submit_answer(token: Token, body: AnswerBody, manager: Manager) -> dict[str, Any]:
+    robot.refuse_if_moving(manager.session_factory, hash_token(token), body.seq)  # 409: not shown yet
     reply = manager.submit(token, AnswerSubmission(**body.model_dump()))
-    _with_completion_url(manager, token, reply["state"])
+    _with_robot(manager, token, _with_completion_url(manager, token, reply["state"]))
     return reply
+
+
+@router.post(
+    "/api/sessions/{token}/show-me",
+    tags=["participant"],
+    response_model=ShowMe,
+    responses=error_responses(404, 409, 422),
+)
+def show_me(token: Token, manager: Manager) -> dict[str, Any]:
+    """ "Show me!" once finished: the learned greedy walk (the session's robot drives it too)."""
+    return {"moves": robot.show_me_for_token(manager.session_factory, hash_token(token))}
+
+
+def _with_robot(manager: SessionManager, token: str, state: dict[str, Any]) -> dict[str, Any]:
+    """Add the robot's fields (docs/robot.md); the question is withheld while the robot moves."""
+    return robot.with_robot(manager.session_factory, hash_token(token), state)
 
 
 def _with_completion_url(manager: SessionManager, token: str, state: dict[str, Any]) -> dict[str, Any]:

@@ -53,6 +53,7 @@ class PairQuery(Shape):
     first: Move
     second: Move
     after_the_fact: bool
+    board_hidden: bool = Field(description="the agent is not drawn: the study's robot shows the position")
 
 
 class JustifiedPairQuery(Shape):
@@ -64,6 +65,7 @@ class JustifiedPairQuery(Shape):
     first: Move
     second: Move
     after_the_fact: bool
+    board_hidden: bool = Field(description="the agent is not drawn: the study's robot shows the position")
 
 
 class HypotheticalQuery(Shape):
@@ -75,6 +77,7 @@ class HypotheticalQuery(Shape):
     action: Move
     origin: Origin
     after_the_fact: bool
+    board_hidden: bool = Field(description="the agent is not drawn: the study's robot shows the position")
 
 
 class ExtraPreferenceQuery(Shape):
@@ -87,6 +90,7 @@ class ExtraPreferenceQuery(Shape):
     second: Move
     origin: Origin
     after_the_fact: bool
+    board_hidden: bool = Field(description="the agent is not drawn: the study's robot shows the position")
 
 
 Query = Annotated[
@@ -159,6 +163,15 @@ class SessionState(Shape):
     agent: Position
     query: Query | None
     counters: FinalCounters | None
+    robot_status: Literal["none", "idle", "moving", "late", "offline"]
+    robot_pending: bool
+    robot_message: str | None
+
+
+class ShowMe(Shape):
+    """ "Show me!": the learned greedy walk of a finished session."""
+
+    moves: list[dict[str, Any]]
 
 
 class Step(Shape):

@@ -1,4 +1,4 @@
-"""Migration 0005_security on a database with data: accounts keep what they could do (admin),
+"""Migration 0005 on a database with data: accounts keep what they could do (admin),
 studies keep their sessions and answers (SQLite must not copy and drop the studies table: its
 sessions would go with it), and the new columns are filled."""
 
