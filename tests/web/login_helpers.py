@@ -21,7 +21,7 @@ def _test_login(request: Request, experimenter_id: int) -> dict[str, str]:
         experimenter = db.get(Experimenter, experimenter_id)
     if experimenter is None:
         raise HTTPException(status_code=404, detail="no such experimenter")
-    log_in(request, experimenter)
+    log_in(request, request.app.state.session_factory, experimenter)
     return {"csrf": csrf_token(request)}
 
 

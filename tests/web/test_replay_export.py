@@ -39,7 +39,7 @@ def log_in_client(client, manager) -> None:
 
     def test_login(request: Request) -> dict[str, bool]:
         with manager.session_factory() as db:
-            log_in(request, db.get(Experimenter, experimenter_id))
+            log_in(request, request.app.state.session_factory, db.get(Experimenter, experimenter_id))
         return {"ok": True}
 
     client.app.add_api_route("/__test_login", test_login, methods=["POST"])
