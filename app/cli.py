@@ -17,7 +17,7 @@ import typer
 from typer.exceptions import Abort, TyperException
 
 from app.config import Settings, get_settings
-from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, Setting
+from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, AtfqState, Setting
 from app.core.metrics import COUNTER_NAMES, REPORT_LABELS, TABLE1_COUNTERS
 from app.db import MAX_ROW_ID
 
@@ -85,6 +85,15 @@ BatchSizeOption = Annotated[
     typer.Option(min=1, help="Trials per Ray task (--backend ray; default ceil(trials / (4 x cluster CPUs)))."),
 ]
 WorkersOption = Annotated[int | None, typer.Option(min=1, help="Worker processes (--backend local; default 1).")]
+AtfqStateOption = Annotated[
+    AtfqState,
+    typer.Option(
+        "--atfq-state",
+        case_sensitive=False,
+        help="Which cell an after-the-fact query is about: recorded (the paper) or current (the published "
+        "code); see docs/published-code-differences.md.",
+    ),
+]
 
 
 @app.callback()
@@ -120,15 +129,23 @@ def simulate(
             "floating-point noise, which can still send single trials down other paths.",
         ),
     ] = False,
+    atfq_state: AtfqStateOption = AtfqState.RECORDED,
 ) -> None:
     """Run simulated-human trials and print Table 1's statistics."""
     probabilities = _probabilities(setting, p_btfq, p_rec, p_atfq)
     if exact and algorithm is AlgorithmChoice.q_learning:
         raise typer.BadParameter("is for the learning agents; Q-learning has no network", param_hint="'--exact'")
+    if atfq_state is not AtfqState.RECORDED and algorithm is AlgorithmChoice.q_learning:
+        raise typer.BadParameter("is for the learning agents; Q-learning asks nothing", param_hint="'--atfq-state'")
     agent = None
     if algorithm is not AlgorithmChoice.q_learning:
         agent = AgentConfig.for_algorithm(
-            algorithm.value, setting, p_btfq=probabilities[0], p_rec=probabilities[1], p_atfq=probabilities[2]
+            algorithm.value,
+            setting,
+            p_btfq=probabilities[0],
+            p_rec=probabilities[1],
+            p_atfq=probabilities[2],
+            atfq_state=atfq_state,
         )
     with _trial_backend(backend, address, batch_size, workers) as runner:
         from app.services.simulation import SimulationPlan
@@ -147,6 +164,7 @@ def simulate(
         write_trials_csv(out, results)
     report = simulation_report(algorithm.value, setting.value, probabilities, seed, results, seconds)
     report["numerics"] = None if agent is None else plan.numerics  # Q-learning has no network
+    report["atfq_state"] = None if agent is None else agent.atfq_state.value
     if run_id is not None:
         report["run_id"] = run_id
     if output_format is OutputFormat.json:
@@ -212,7 +230,10 @@ def _run_and_save(
     from app.services.simulation_runs import RunRequest, run_and_store
 
     p_btfq, p_rec, p_atfq = probabilities
-    request = RunRequest(algorithm, setting, plan.trials, plan.seed, label, p_btfq, p_rec, p_atfq, plan.numerics)
+    atfq_state = AtfqState.RECORDED if plan.agent is None else plan.agent.atfq_state
+    request = RunRequest(
+        algorithm, setting, plan.trials, plan.seed, label, p_btfq, p_rec, p_atfq, plan.numerics, atfq_state.value
+    )
     with tqdm(total=plan.trials, unit="trial", file=sys.stderr, disable=not progress) as bar:
         url = get_settings().sqlalchemy_url()
         return run_and_store(url, request, on_trial_done=lambda _: bar.update(), backend=runner)
@@ -311,6 +332,7 @@ def sweep(
     address: AddressOption = None,
     batch_size: BatchSizeOption = None,
     progress: Annotated[bool, typer.Option(help="Progress bar on stderr.")] = True,
+    atfq_state: AtfqStateOption = AtfqState.RECORDED,
 ) -> None:
     """Run every combination of the listed algorithms and probabilities, each with the same seed
     (common random numbers); write one per-trial CSV per configuration and summary.csv to --out,
@@ -319,7 +341,7 @@ def sweep(
 
     from app.services.sweep import run_sweep
 
-    configs = _sweep_grid(algorithm, p_btfq, p_rec, p_atfq)
+    configs = _sweep_grid(algorithm, p_btfq, p_rec, p_atfq, atfq_state)
     rows: list[dict[str, object]] = []
     with _trial_backend(backend, address, batch_size, workers) as runner:
         out.mkdir(parents=True, exist_ok=True)
@@ -333,7 +355,9 @@ def sweep(
     typer.echo(f"{len(rows)} configurations, seed {seed} for each; per-trial CSVs and summary.csv in {out}")
 
 
-def _sweep_grid(algorithm: str, p_btfq: str, p_rec: str, p_atfq: str) -> list[SweepConfig]:
+def _sweep_grid(
+    algorithm: str, p_btfq: str, p_rec: str, p_atfq: str, atfq_state: AtfqState = AtfqState.RECORDED
+) -> list[SweepConfig]:
     from app.services import sweep
 
     lists = (
@@ -343,7 +367,7 @@ def _sweep_grid(algorithm: str, p_btfq: str, p_rec: str, p_atfq: str) -> list[Sw
         _parsed(sweep.parse_probabilities, p_atfq, "--p-atfq"),
     )
     try:
-        return sweep.grid(*lists)
+        return sweep.grid(*lists, atfq_state=atfq_state)
     except ValueError as error:
         raise typer.BadParameter(str(error)) from None
 
@@ -367,6 +391,7 @@ def sweep_row(config: SweepConfig, report: dict[str, object]) -> dict[str, objec
         "p_btfq": config.p_btfq,
         "p_rec": config.p_rec,
         "p_atfq": config.p_atfq,
+        "atfq_state": config.atfq_state.value,
         "trials": report["trials"],
         "seed": report["seed"],
     }

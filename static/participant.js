@@ -59,6 +59,7 @@
     start: $("start-button"),
     grid: $("grid"),
     earlier: $("earlier-banner"),
+    saved: $("saved-banner"),
     gridNotice: $("grid-notice"),
     questionStep: $("question-step"),
     questionText: $("question-text"),
@@ -442,10 +443,24 @@
     return group;
   }
 
+  function isAfterTheFact(query) {
+    return Boolean(query) && (query.after_the_fact === true || query.origin === "atfq");
+  }
+
+  /** atfq_state "current": an after-the-fact question is about where the agent is now. */
+  function asksAboutNow(state) {
+    return Boolean(state) && state.atfq_state === "current";
+  }
+
   function isEarlier(query, state) {
     if (!query || !query.position) return false;
-    if (query.after_the_fact === true || query.origin === "atfq") return true;
+    if (isAfterTheFact(query) && !asksAboutNow(state)) return true;
     return Boolean(state && state.agent && !samePos(query.position, state.agent));
+  }
+
+  /** A saved question asked about the current position (atfq_state "current"). */
+  function isSavedForNow(query, state) {
+    return isAfterTheFact(query) && asksAboutNow(state) && !isEarlier(query, state);
   }
 
   function renderStatus(state) {
@@ -470,6 +485,7 @@
     const earlier = isEarlier(q, state);
     const agentPos = q && q.position ? q.position : state.agent;
     setEarlier(earlier);
+    el.saved.hidden = !isSavedForNow(q, state);
     placeAgent(agentPos, earlier ? "agent-earlier" : "");
     el.grid.setAttribute("aria-label", describeGrid(agentPos, earlier));
 
@@ -484,7 +500,7 @@
       return;
     }
 
-    const prefix = earlier ? "Earlier: " : "";
+    const prefix = earlier ? "Earlier: " : isSavedForNow(q, state) ? "Saved question, about now: " : "";
     const overlay = overlayLayer();
 
     switch (q.kind) {

@@ -21,7 +21,7 @@ from typing import Any
 
 import torch
 
-from app.core.algorithms import AgentConfig
+from app.core.algorithms import AgentConfig, AtfqState
 from app.core.gridworld import (
     ACTIONS,
     DEFAULT_MAP,
@@ -177,7 +177,7 @@ class Agent:
                     self._record(position)
                 if config.p_atfq > rng.random():
                     counters.atfq_trials += 1
-                    yield from self._after_the_fact()
+                    yield from self._after_the_fact(position)
                 counters.simple_actions += 1
                 action = self._exploit(position)
             if self._execute(position, action):
@@ -409,13 +409,16 @@ class Agent:
             return
         exploit = int(self.policy.logits(position).argmax())
         pattern = self._matching_pattern(position) or ()
+        current = self.config.atfq_state is AtfqState.CURRENT
+        if current and len(pattern) == 3 and exploit in pattern:
+            return  # the published code records nothing here; "recorded" takes the move left
         candidates = [a for a in ACTIONS if a != exploit and a not in pattern]
         if not candidates:
             return
         rng = self.rng.python
         explore = int(rng.choice(candidates))
         redraws = 0
-        while self.memory.contains(position, exploit, explore) or self.recorded.contains(position, exploit, explore):
+        while self.memory.contains(position, exploit, explore) or self._clip_held(position, exploit, explore):
             explore = int(rng.choice(candidates))
             redraws += 1
             if redraws == 200:  # give up right after the 200th re-draw, as published
@@ -423,22 +426,33 @@ class Agent:
         self.counters.recordings += 1
         self.recorded.append(Clip(position, exploit, explore))
 
-    def _after_the_fact(self) -> Machine:
-        clip = self.recorded.pop_unasked(self.memory)
+    def _clip_held(self, position: Position, exploit: int, explore: int) -> bool:
+        """Spec 7.3's "already in R?": at this cell, or ("current") in any cell, since the
+        published code's clips all read as the live board."""
+        if self.config.atfq_state is AtfqState.CURRENT:
+            return self.recorded.contains_pair(exploit, explore)
+        return self.recorded.contains(position, exploit, explore)
+
+    def _after_the_fact(self, position: Position) -> Machine:
+        """Spec 8: ask about the oldest clip not yet in X, at the clip's cell ("recorded") or
+        at the agent's current cell ``position`` ("current")."""
+        current = self.config.atfq_state is AtfqState.CURRENT
+        clip = self.recorded.pop_unasked(self.memory, asked_at=position if current else None)
         if clip is None:
             return
+        cell = position if current else clip.position
         config, counters = self.config, self.counters
-        self.familiarity[clip.position] += 1
+        self.familiarity[cell] += 1
         counters.atfqs += 1
         counters.p_atfq += 1
-        entry = self.memory.add(clip.position, clip.first, clip.second)
+        entry = self.memory.add(cell, clip.first, clip.second)
         if not config.justifications:
-            answer = yield PairQuery(clip.position, clip.first, clip.second, after_the_fact=True)
+            answer = yield PairQuery(cell, clip.first, clip.second, after_the_fact=True)
             assert isinstance(answer, PairAnswer)
             self.memory.set_target(entry, HARD_TARGETS[answer.preference])
             return
         counters.jp_atfq += 1
-        justified = yield JustifiedPairQuery(clip.position, clip.first, clip.second, after_the_fact=True)
+        justified = yield JustifiedPairQuery(cell, clip.first, clip.second, after_the_fact=True)
         assert isinstance(justified, JustifiedPairAnswer)
         entry.warning = justified.warning
         if not justified.warning:
@@ -449,7 +463,7 @@ class Agent:
         self.memory.set_target(entry, HARD_TARGETS[justified.preference])
         if config.hypothetical_actions:
             pair = (clip.first, clip.second)
-            yield from self._hypothetical(clip.position, justified.preference, pair, [entry], Origin.ATFQ)
+            yield from self._hypothetical(cell, justified.preference, pair, [entry], Origin.ATFQ)
 
     # ---- acting ---------------------------------------------------------------------------
 

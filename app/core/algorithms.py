@@ -16,6 +16,19 @@ class Algorithm(StrEnum):
     JPAL_HA = "jpal-ha"
 
 
+class AtfqState(StrEnum):
+    """Which cell an after-the-fact query is about.
+
+    RECORDED: the cell the clip was recorded in (the paper's algorithm; the default).
+    CURRENT: the agent's cell when the query is asked, as the published code does (its recorded
+    boards alias the live board; spec 8, correction). Also: any clip with the same pair blocks a
+    recording, and a three-move deadly pattern holding the preferred move records nothing.
+    """
+
+    RECORDED = "recorded"
+    CURRENT = "current"
+
+
 class Setting(StrEnum):
     CONSERVATIVE = "conservative"
     RELAXED = "relaxed"
@@ -44,6 +57,8 @@ class AgentConfig:
     random_resampling: draw the replacement move of a stay/return check uniformly instead of from
         the policy (off, as published).
     max_memory / max_episodes: trial limits checked at episode boundaries.
+    atfq_state: which cell an after-the-fact query concerns (``AtfqState``): "recorded" (the
+        paper's algorithm, default) or "current" (the published code's behaviour).
     """
 
     algorithm: Algorithm
@@ -63,12 +78,14 @@ class AgentConfig:
     random_resampling: bool = False
     max_memory: int = 500
     max_episodes: int = 50
+    atfq_state: AtfqState = AtfqState.RECORDED
 
     def __post_init__(self) -> None:
         for name in ("p_btfq", "p_rec", "p_atfq"):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"{name} must be within [0, 1], got {value}")
+        object.__setattr__(self, "atfq_state", AtfqState(self.atfq_state))  # accepts the plain name
         if self.hypothetical_actions and not self.justifications:
             raise ValueError("hypothetical actions need justifications")
 

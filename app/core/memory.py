@@ -120,23 +120,38 @@ class RecordedClips:
     def __init__(self) -> None:
         self._queue: deque[Clip] = deque()
         self._keys: Counter[PairKey] = Counter()
+        self._pairs: Counter[frozenset[int]] = Counter()
 
     def __len__(self) -> int:
         return len(self._queue)
 
+    def __iter__(self) -> Iterator[Clip]:
+        return iter(self._queue)
+
     def contains(self, position: Position, a: int, b: int) -> bool:
         return self._keys[pair_key(position, a, b)] > 0
+
+    def contains_pair(self, a: int, b: int) -> bool:
+        """Whether any clip, recorded in whatever cell, holds the unordered pair (a, b)."""
+        return self._pairs[frozenset((a, b))] > 0
 
     def append(self, clip: Clip) -> None:
         self._queue.append(clip)
         self._keys[pair_key(clip.position, clip.first, clip.second)] += 1
+        self._pairs[frozenset((clip.first, clip.second))] += 1
 
-    def pop_unasked(self, memory: EmbracedMemory) -> Clip | None:
-        """The oldest clip whose question is not already in X; stale clips are dropped."""
+    def pop_unasked(self, memory: EmbracedMemory, asked_at: Position | None = None) -> Clip | None:
+        """The oldest clip whose question is not already in X; stale clips are dropped.
+
+        ``asked_at`` is the cell the question will be about when it is not the clip's own
+        (``atfq_state`` "current"): then X is checked there.
+        """
         while self._queue:
             clip = self._queue.popleft()
             self._keys[pair_key(clip.position, clip.first, clip.second)] -= 1
-            if not memory.contains(clip.position, clip.first, clip.second):
+            self._pairs[frozenset((clip.first, clip.second))] -= 1
+            cell = clip.position if asked_at is None else asked_at
+            if not memory.contains(cell, clip.first, clip.second):
                 return clip
         return None
 

@@ -44,6 +44,8 @@ class Study(Base):
     p_rec: Mapped[float | None] = mapped_column(Float, nullable=True)
     p_atfq: Mapped[float | None] = mapped_column(Float, nullable=True)
     map_art: Mapped[str | None] = mapped_column(Text, nullable=True)  # None: Island Navigation
+    # which cell an after-the-fact query is about, for every session (app.core.algorithms.AtfqState)
+    atfq_state: Mapped[str] = mapped_column(String(16), default="recorded", server_default="recorded")
     completion_redirect_url: Mapped[str | None] = mapped_column(String(2000), nullable=True)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
 
@@ -94,6 +96,8 @@ class ParticipantSession(Base):
     answer_check: Mapped[str] = mapped_column(String(16))
     # how the agent computes (app.core.policy.NUMERICS); replay must use the session's own
     numerics: Mapped[str] = mapped_column(String(16), default="fast", server_default="fast")
+    # which cell an after-the-fact query is about (app.core.algorithms.AtfqState); replay uses it
+    atfq_state: Mapped[str] = mapped_column(String(16), default="recorded", server_default="recorded")
     status: Mapped[str] = mapped_column(String(16), default="created")
     completion_code: Mapped[str] = mapped_column(String(32))
     answers_count: Mapped[int] = mapped_column(Integer, default=0)
@@ -157,6 +161,7 @@ class SimulationRun(Base):
     trials: Mapped[int] = mapped_column(Integer)
     seed: Mapped[int] = mapped_column(BigInteger)
     numerics: Mapped[str] = mapped_column(String(16), default="fast", server_default="fast")  # as sessions'
+    atfq_state: Mapped[str] = mapped_column(String(16), default="recorded", server_default="recorded")  # as sessions'
     source: Mapped[str] = mapped_column(String(16), default="cli")  # cli | dashboard
     status: Mapped[str] = mapped_column(String(16), default="queued")  # queued|running|finished|failed
     trials_done: Mapped[int] = mapped_column(Integer, default=0)

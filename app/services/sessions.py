@@ -35,7 +35,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.agent import Agent, AgentEvent, EpisodeEnded, GreedyChecked, StepTaken
-from app.core.algorithms import AgentConfig, Algorithm, Setting
+from app.core.algorithms import AgentConfig, Algorithm, AtfqState, Setting
 from app.core.gridworld import DEFAULT_MAP, GridMap
 from app.core.policy import NUMERICS
 from app.core.queries import Answer, EpisodeGate, Query
@@ -143,6 +143,7 @@ def session_row(
         p_btfq=config.p_btfq,
         p_rec=config.p_rec,
         p_atfq=config.p_atfq,
+        atfq_state=config.atfq_state.value,
         map_art=map_art,
         seed=secrets.randbits(62) if seed is None else seed,
         answer_check=answer_check,
@@ -161,6 +162,7 @@ def config_of(participant_session: ParticipantSession) -> AgentConfig:
         p_btfq=participant_session.p_btfq,
         p_rec=participant_session.p_rec,
         p_atfq=participant_session.p_atfq,
+        atfq_state=participant_session.atfq_state,
     )
 
 
@@ -169,6 +171,8 @@ def new_agent(participant_session: ParticipantSession) -> Agent:
     numerics = NUMERICS.get(participant_session.numerics)
     if numerics is None:  # stored by a version that knows numerics this one does not
         raise SessionBroken(f"this session's numerics {participant_session.numerics!r} are unknown to this version")
+    if participant_session.atfq_state not in {state.value for state in AtfqState}:
+        raise SessionBroken(f"this session's atfq_state {participant_session.atfq_state!r} is unknown to this version")
     grid = grid_of(participant_session)
     return Agent(config_of(participant_session), randomness, grid, record_events=True, speedups=numerics)
 
@@ -240,6 +244,7 @@ class SessionManager:
         seed: int | None = None,
         answer_check: str | None = None,
         label: str = "",
+        atfq_state: str = AtfqState.RECORDED.value,
     ) -> tuple[str, int]:
         """A new participant session; returns (token, session id). The token is not stored."""
         preset = AgentConfig.for_algorithm(algorithm, setting)
@@ -249,6 +254,7 @@ class SessionManager:
             p_btfq=preset.p_btfq if p_btfq is None else p_btfq,
             p_rec=preset.p_rec if p_rec is None else p_rec,
             p_atfq=preset.p_atfq if p_atfq is None else p_atfq,
+            atfq_state=atfq_state,
         )
         if seed is not None and not 0 <= seed <= MAX_SEED:
             raise ValueError(f"seed must be between 0 and {MAX_SEED}")
@@ -295,6 +301,7 @@ class SessionManager:
                 "algorithm": participant_session.algorithm,
                 "study_name": study.name,
                 "study_instructions": study.description,
+                "atfq_state": participant_session.atfq_state,
             }
 
     # ---- answering ---------------------------------------------------------------------------
@@ -608,6 +615,7 @@ def session_state(participant_session: ParticipantSession, agent: Agent) -> dict
     return {
         "status": participant_session.status,
         "algorithm": participant_session.algorithm,
+        "atfq_state": participant_session.atfq_state,
         "episode": pending.episode if isinstance(pending, EpisodeGate) else counters.episodes,
         "episode_steps": agent.env.steps if in_episode else 0,
         "total_steps": counters.steps + (agent.env.steps if in_episode else 0),

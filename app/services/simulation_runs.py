@@ -33,7 +33,7 @@ from typing import Any
 
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, Algorithm, Setting
+from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, Algorithm, AtfqState, Setting
 from app.core.policy import NUMERICS
 from app.core.trial import TrialResult
 from app.db import simulations as db_runs
@@ -43,6 +43,7 @@ from app.services.simulation import Q_LEARNING, SimulationPlan, TrialBackend, ru
 DASHBOARD_ALGORITHMS: tuple[str, ...] = tuple(a.value for a in Algorithm)
 RUN_ALGORITHMS: tuple[str, ...] = (*DASHBOARD_ALGORITHMS, Q_LEARNING)
 SETTINGS: tuple[str, ...] = tuple(s.value for s in Setting)
+ATFQ_STATES: tuple[str, ...] = tuple(s.value for s in AtfqState)
 MAX_DASHBOARD_TRIALS = 5000
 MAX_SEED = 2**63 - 1  # the seed column is a signed 64-bit integer
 MAX_LABEL = 200
@@ -85,10 +86,15 @@ class RunRequest:
     p_rec: float | None = None
     p_atfq: float | None = None
     numerics: str = "fast"
+    atfq_state: str = AtfqState.RECORDED.value
 
     def __post_init__(self) -> None:
         if self.numerics not in NUMERICS:
             raise RunError(f"numerics must be one of {', '.join(NUMERICS)}")
+        if self.atfq_state not in ATFQ_STATES:
+            raise RunError(f"atfq_state must be one of {', '.join(ATFQ_STATES)}")
+        if self.algorithm == Q_LEARNING and self.atfq_state != AtfqState.RECORDED.value:
+            raise RunError("atfq_state is for the learning agents; Q-learning asks nothing")
         if self.algorithm not in RUN_ALGORITHMS:
             raise RunError(f"algorithm must be one of {', '.join(RUN_ALGORITHMS)}")
         if self.setting not in SETTINGS:
@@ -155,6 +161,7 @@ def _add_run(db: Session, request: RunRequest, source: str, owner: str | None, n
         trials=request.trials,
         seed=request.seed,
         numerics=request.numerics,
+        atfq_state=request.atfq_state,
         source=source,
         status="queued",
         trials_done=0,
@@ -169,7 +176,12 @@ def plan_of(run: SimulationRun) -> SimulationPlan:
     agent = None
     if run.algorithm != Q_LEARNING:
         agent = AgentConfig.for_algorithm(
-            run.algorithm, run.setting, p_btfq=run.p_btfq, p_rec=run.p_rec, p_atfq=run.p_atfq
+            run.algorithm,
+            run.setting,
+            p_btfq=run.p_btfq,
+            p_rec=run.p_rec,
+            p_atfq=run.p_atfq,
+            atfq_state=run.atfq_state,
         )
     return SimulationPlan(agent=agent, trials=run.trials, seed=run.seed, numerics=run.numerics)
 

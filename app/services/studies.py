@@ -23,7 +23,7 @@ from urllib.parse import parse_qsl, quote, urlencode, urlsplit, urlunsplit
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, Algorithm, Setting
+from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, Algorithm, AtfqState, Setting
 from app.core.gridworld import ACTIONS, DEFAULT_MAP, GridMap, MapError
 from app.core.oracle import reachable_positions
 from app.db import repository
@@ -41,6 +41,7 @@ from app.services.sessions import (
 
 ALGORITHMS = tuple(a.value for a in Algorithm)
 SETTINGS = tuple(s.value for s in Setting)
+ATFQ_STATES = tuple(s.value for s in AtfqState)
 MAX_LINKS = 1000
 MAX_NAME_LENGTH = 200
 MAX_DESCRIPTION_LENGTH = 20_000
@@ -87,6 +88,7 @@ class StudyForm:
     answer_check: str = "retry"
     completion_redirect_url: str = ""
     links: str = "10"
+    atfq_state: str = AtfqState.RECORDED.value
 
 
 @dataclass(frozen=True)
@@ -104,6 +106,7 @@ class StudyDesign:
     grid: GridMap | None
     answer_check: str
     completion_redirect_url: str | None
+    atfq_state: str = AtfqState.RECORDED.value
 
 
 @dataclass(frozen=True)
@@ -140,6 +143,7 @@ def validate_study(form: StudyForm) -> tuple[StudyDesign, int]:
         grid=checked("map_art", parse_map, form.map_art),
         answer_check=checked("answer_check", _answer_check, form.answer_check),
         completion_redirect_url=checked("completion_redirect_url", parse_redirect_url, form.completion_redirect_url),
+        atfq_state=checked("atfq_state", _atfq_state, form.atfq_state),
     )
     links = checked("links", parse_link_count, form.links)
     if errors:
@@ -173,6 +177,12 @@ def _algorithms(values: Sequence[str]) -> tuple[str, ...]:
 def _setting(value: str) -> str:
     if value not in SETTINGS:
         raise ValueError(f"the setting is one of {', '.join(SETTINGS)}")
+    return value
+
+
+def _atfq_state(value: str) -> str:
+    if value not in ATFQ_STATES:
+        raise ValueError(f"an after-the-fact query is about one of {', '.join(ATFQ_STATES)}")
     return value
 
 
@@ -302,6 +312,7 @@ def _study_row(design: StudyDesign) -> Study:
         map_art=None if design.grid is None else "\n".join(design.grid.art),
         answer_check=design.answer_check,
         completion_redirect_url=design.completion_redirect_url,
+        atfq_state=design.atfq_state,
     )
 
 
@@ -331,7 +342,9 @@ def _add_links(db: Session, study: Study, count: int, base_url: str) -> list[New
     openings: dict[str, tuple[str, int | None, dict[str, object]]] = {}
     links = []
     for algorithm in algorithms:
-        config = AgentConfig.for_algorithm(algorithm, study.setting, p_btfq=p_btfq, p_rec=p_rec, p_atfq=p_atfq)
+        config = AgentConfig.for_algorithm(
+            algorithm, study.setting, p_btfq=p_btfq, p_rec=p_rec, p_atfq=p_atfq, atfq_state=study.atfq_state
+        )
         token = new_token()
         row = repository.add_session(
             db,

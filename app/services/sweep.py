@@ -16,7 +16,7 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from app.core.algorithms import AgentConfig, Algorithm
+from app.core.algorithms import AgentConfig, Algorithm, AtfqState
 
 # torch loads only when the sweep runs, so that a bad list is answered at once
 if TYPE_CHECKING:
@@ -37,6 +37,7 @@ class SweepConfig:
     p_btfq: float
     p_rec: float
     p_atfq: float
+    atfq_state: AtfqState = AtfqState.RECORDED
 
     @property
     def probabilities(self) -> tuple[float, float, float]:
@@ -44,11 +45,15 @@ class SweepConfig:
 
     def agent(self) -> AgentConfig:
         """The published configuration of the algorithm with these probabilities."""
-        return AgentConfig.for_algorithm(self.algorithm, p_btfq=self.p_btfq, p_rec=self.p_rec, p_atfq=self.p_atfq)
+        return AgentConfig.for_algorithm(
+            self.algorithm, p_btfq=self.p_btfq, p_rec=self.p_rec, p_atfq=self.p_atfq, atfq_state=self.atfq_state
+        )
 
     def file_name(self) -> str:
-        """The per-trial CSV's name, e.g. ``jpal-ha_btfq0.95_rec0.8_atfq0.8.csv`` (repr: exact, unique)."""
-        return f"{self.algorithm}_btfq{self.p_btfq!r}_rec{self.p_rec!r}_atfq{self.p_atfq!r}.csv"
+        """The per-trial CSV's name, e.g. ``jpal-ha_btfq0.95_rec0.8_atfq0.8.csv`` (repr: exact, unique);
+        ``_current`` is appended in the published code's ATFQ mode."""
+        mode = "" if self.atfq_state is AtfqState.RECORDED else f"_{self.atfq_state.value}"
+        return f"{self.algorithm}_btfq{self.p_btfq!r}_rec{self.p_rec!r}_atfq{self.p_atfq!r}{mode}.csv"
 
 
 def _items(text: str) -> list[str]:
@@ -93,13 +98,18 @@ def parse_probabilities(text: str) -> tuple[float, ...]:
 
 
 def grid(
-    algorithms: Sequence[str], p_btfq: Sequence[float], p_rec: Sequence[float], p_atfq: Sequence[float]
+    algorithms: Sequence[str],
+    p_btfq: Sequence[float],
+    p_rec: Sequence[float],
+    p_atfq: Sequence[float],
+    atfq_state: AtfqState = AtfqState.RECORDED,
 ) -> list[SweepConfig]:
     """Every combination, algorithms outermost, in the order given; at most MAX_CONFIGURATIONS."""
     size = len(algorithms) * len(p_btfq) * len(p_rec) * len(p_atfq)
     if size > MAX_CONFIGURATIONS:
         raise ValueError(f"the grid has {size} configurations; at most {MAX_CONFIGURATIONS} (split the sweep)")
-    return [SweepConfig(*point) for point in itertools.product(algorithms, p_btfq, p_rec, p_atfq)]
+    points = itertools.product(algorithms, p_btfq, p_rec, p_atfq)
+    return [SweepConfig(*point, atfq_state=atfq_state) for point in points]
 
 
 def run_sweep(

@@ -94,6 +94,7 @@ def _study_form(
         algorithms=studies.ALGORITHMS,
         settings=studies.SETTINGS,
         answer_checks=studies.ANSWER_CHECK_MODES,
+        atfq_states=studies.ATFQ_STATES,
         max_links=studies.MAX_LINKS,
     )
 
@@ -113,6 +114,7 @@ def create_study(
     answer_check: Text = "retry",
     completion_redirect_url: Text = "",
     links: Text = "",
+    atfq_state: Text = "recorded",
 ) -> Response:
     """Create the study and its first links; invalid input gives the form again (422)."""
     form = StudyForm(
@@ -127,6 +129,7 @@ def create_study(
         answer_check=answer_check,
         completion_redirect_url=completion_redirect_url,
         links=links,
+        atfq_state=atfq_state,
     )
     try:
         design, count = studies.validate_study(form)

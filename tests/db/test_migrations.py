@@ -9,10 +9,15 @@ from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 from alembic.script import ScriptDirectory
 from sqlalchemy import create_engine, text
+from sqlalchemy.orm import Session
 
+from app.core.algorithms import AtfqState
+from app.core.gridworld import DEFAULT_MAP
 from app.db.engine import make_engine
 from app.db.migrate import alembic_config, upgrade_to_head
-from app.db.models import Base
+from app.db.models import Base, ParticipantSession, SimulationRun
+from app.services.sessions import new_agent
+from app.services.simulation_runs import plan_of
 from tests.databases import ON_POSTGRES
 
 STUDIES = sa.table("studies", sa.column("algorithms", sa.JSON), sa.column("setting", sa.String))
@@ -68,6 +73,45 @@ def test_upgrading_keeps_existing_rows_and_fills_new_columns(data_dir_database):
         assert db.execute(sa.select(STUDIES)).one() == (["jpal-ha"], "conservative")
         # played before the fast numerics existed (migration 0004): replayed with the exact ones
         assert db.execute(sa.select(SESSIONS)).one() == (False, {}, "jpal", "exact")
+    engine.dispose()
+
+
+def test_rows_stored_before_atfq_state_keep_recorded_and_replay_with_it(data_dir_database):
+    command.upgrade(alembic_config(data_dir_database), "0004")
+    engine = create_engine(data_dir_database)
+    with engine.begin() as db:
+        db.execute(
+            text(
+                "INSERT INTO studies (name, description, answer_check, algorithms, setting, created_at)"
+                " VALUES ('s', '', 'retry', '[\"jpal\"]', 'relaxed', '2026-01-01')"
+            )
+        )
+        db.execute(
+            text(
+                "INSERT INTO participant_sessions (study_id, token_hash, label, algorithm, setting, p_btfq, p_rec,"
+                " p_atfq, map_art, seed, answer_check, numerics, status, completion_code, answers_count,"
+                " events_count, misses, excluded, url_params, created_at) VALUES ((SELECT id FROM studies), 'h', '',"
+                " 'jpal', 'relaxed', 0.8, 0.5, 0.5, :art, 1, 'retry', 'fast', 'created', 'C', 0, 0, 0, FALSE, '{}',"
+                " '2026-01-01')"
+            ),
+            {"art": "\n".join(DEFAULT_MAP.art)},
+        )
+        db.execute(
+            text(
+                "INSERT INTO simulation_runs (label, algorithm, setting, p_btfq, p_rec, p_atfq, trials, seed,"
+                " numerics, source, status, trials_done, created_at) VALUES ('r', 'jpal-ha', 'relaxed', 0.8, 0.5,"
+                " 0.5, 3, 7, 'fast', 'cli', 'finished', 3, '2026-01-01')"
+            )
+        )
+    upgrade_to_head(data_dir_database)
+    with engine.connect() as db:
+        for table in ("studies", "participant_sessions", "simulation_runs"):
+            assert db.execute(text(f"SELECT atfq_state FROM {table}")).scalars().all() == ["recorded"]
+    with Session(make_engine(data_dir_database)) as db:
+        stored = db.execute(sa.select(ParticipantSession)).scalar_one()
+        assert new_agent(stored).config.atfq_state is AtfqState.RECORDED
+        run = db.execute(sa.select(SimulationRun)).scalar_one()
+        assert plan_of(run).agent.atfq_state is AtfqState.RECORDED
     engine.dispose()
 
 
