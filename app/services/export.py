@@ -135,6 +135,12 @@ SESSION_COLUMNS: tuple[Column, ...] = (
         "string",
         "fast or exact: how the agent computed (exact: the first release's numerics, bit for bit); replay uses it.",
     ),
+    Column(
+        "atfq_state",
+        "string",
+        "recorded or current: whether an after-the-fact query was about the clip's recorded position (the paper)"
+        " or the agent's position when asked (the published code); replay uses it.",
+    ),
     Column("map", "string", "The map as ASCII rows joined with '/' (# wall, W water, . road, A start, G goal)."),
     Column("status", "string", "created, running, finished, abandoned or failed."),
     Column("excluded", "boolean", "Excluded from analysis by the experimenter."),
@@ -310,6 +316,7 @@ _SESSION_ATTRIBUTES = (
     "seed",
     "answer_check",
     "numerics",
+    "atfq_state",
     "status",
     "excluded",
     "completion_code",
