@@ -301,6 +301,8 @@ def format_table(report: dict[str, object]) -> str:
     assert isinstance(metrics, dict)
     learner = f"{report['algorithm']}, {report['setting']} (p_BTFQ {report['p_btfq']}, p_REC {report['p_rec']}, "
     learner += f"p_ATFQ {report['p_atfq']})"
+    if report.get("atfq_state") == AtfqState.CURRENT.value:
+        learner += ", ATFQs about the current cell (--atfq-state current)"
     if report["algorithm"] == AlgorithmChoice.q_learning.value:
         learner = "q-learning (no human: the query probabilities do not apply)"
     lines = [
