@@ -11,14 +11,14 @@ import csv
 import math
 from pathlib import Path
 
-from scipy.stats import norm
+from scipy.stats import mannwhitneyu, norm, wilcoxon
 
 from app.services.stats import dunn_holm, kruskal_wallis
 
 ROOT = Path(__file__).resolve().parents[2]
 TABLE1 = ROOT / "results" / "table1"
 HERE = ROOT / "results" / "atfq_state"
-COUNTERS = ("deaths", "btfqs", "recordings", "atfqs", "steps", "episodes", "recording_trials", "atfq_trials")
+NOT_COUNTERS = {"trial", "seed", "optimal_found", "seconds"}
 TABLE1_COUNTERS = ("deaths", "btfqs", "recordings", "atfqs", "steps")
 # The paper's Table 1 (conservative, 1000 trials): mean of each counter (README, "Reproducing").
 PAPER = {
@@ -56,13 +56,22 @@ def relaxed_rows() -> None:
             continue
         everything = list(csv.DictReader(path.open()))
         rows = optimal_rows(path)
-        cells = [f"{c} {mean_and_se(values(rows, c))[0]:.3f} ± {mean_and_se(values(rows, c))[1]:.3f}" for c in COUNTERS]
+        counters = [name for name in rows[0] if name not in NOT_COUNTERS]
+        cells = [f"{c} {mean_and_se(values(rows, c))[0]:.3f} ± {mean_and_se(values(rows, c))[1]:.3f}" for c in counters]
         asked, attempts = sum(values(rows, "atfqs")), sum(values(rows, "atfq_trials"))
         per_trial = [float(r["atfqs"]) / float(r["atfq_trials"]) for r in rows if float(r["atfq_trials"]) > 0]
         print(f"{mode} (n={len(rows)} of {len(everything)}): " + "; ".join(cells))
         print(
             f"  asked per attempt: {asked / attempts:.3f} (total atfqs / total atfq_trials), "
             f"{sum(per_trial) / len(per_trial):.3f} (mean of per-trial ratios over {len(per_trial)} trials with an attempt)"
+        )
+    if (HERE / "jpal-ha-relaxed-current.csv").exists():
+        recorded = values(list(csv.DictReader(sources["recorded"].open())), "atfqs")
+        current = values(list(csv.DictReader(sources["current"].open())), "atfqs")
+        # trial i of both runs starts from the same generators (seed, i): paired samples
+        print(
+            f"ATFQs recorded vs current: Mann-Whitney p {mannwhitneyu(recorded, current).pvalue:.3g}, "
+            f"Wilcoxon signed-rank (paired by trial) p {wilcoxon(recorded, current).pvalue:.3g}"
         )
 
 
