@@ -17,7 +17,14 @@ from typing import TYPE_CHECKING, Annotated, TypeVar
 import typer
 
 from app.config import get_settings
-from app.core.algorithms import Q_LEARNING, SIMULATED_ALGORITHMS, AgentConfig, Setting, setting_probabilities
+from app.core.algorithms import (
+    Q_LEARNING,
+    SIMULATED_ALGORITHMS,
+    AgentConfig,
+    AtfqState,
+    Setting,
+    setting_probabilities,
+)
 from app.db import MAX_SEED
 
 # torch and scipy take seconds to import: commands import what they need when they run, so that
@@ -62,6 +69,15 @@ BatchSizeOption = Annotated[
     typer.Option(min=1, help="Trials per Ray task (--backend ray; default ceil(trials / (4 x cluster CPUs)))."),
 ]
 WorkersOption = Annotated[int | None, typer.Option(min=1, help="Worker processes (--backend local; default 1).")]
+AtfqStateOption = Annotated[
+    AtfqState,
+    typer.Option(
+        "--atfq-state",
+        case_sensitive=False,
+        help="Which cell an after-the-fact query is about: recorded (the paper) or current (the published "
+        "code); see docs/published-code-differences.md.",
+    ),
+]
 
 
 def simulate(
@@ -91,16 +107,24 @@ def simulate(
             "floating-point noise, which can still send single trials down other paths.",
         ),
     ] = False,
+    atfq_state: AtfqStateOption = AtfqState.RECORDED,
 ) -> None:
     """Run simulated-human trials and print Table 1's statistics."""
     learner = algorithm.value
     probabilities = setting_probabilities(setting, p_btfq, p_rec, p_atfq)
     if exact and learner == Q_LEARNING:
         raise typer.BadParameter("is for the learning agents; Q-learning has no network", param_hint="'--exact'")
+    if atfq_state is not AtfqState.RECORDED and learner == Q_LEARNING:
+        raise typer.BadParameter("is for the learning agents; Q-learning asks nothing", param_hint="'--atfq-state'")
     agent = None
     if learner != Q_LEARNING:
         agent = AgentConfig.for_algorithm(
-            learner, setting, p_btfq=probabilities[0], p_rec=probabilities[1], p_atfq=probabilities[2]
+            learner,
+            setting,
+            p_btfq=probabilities[0],
+            p_rec=probabilities[1],
+            p_atfq=probabilities[2],
+            atfq_state=atfq_state,
         )
     with _trial_backend(backend, address, batch_size, workers) as runner:
         from app.services.simulation import SimulationPlan
@@ -119,6 +143,7 @@ def simulate(
         reports.write_trials_csv(out, results)
     numerics = None if agent is None else plan.numerics
     report = reports.run_report(learner, setting.value, probabilities, seed, results, seconds, numerics, run_id)
+    report["atfq_state"] = None if agent is None else agent.atfq_state.value
     if output_format is OutputFormat.json:
         typer.echo(json.dumps(report, indent=2))
     else:
@@ -174,7 +199,10 @@ def _run_and_save(
     from app.services.simulation_runs import RunRequest, run_and_store
 
     p_btfq, p_rec, p_atfq = probabilities
-    request = RunRequest(algorithm, setting, plan.trials, plan.seed, label, p_btfq, p_rec, p_atfq, plan.numerics)
+    atfq_state = AtfqState.RECORDED if plan.agent is None else plan.agent.atfq_state
+    request = RunRequest(
+        algorithm, setting, plan.trials, plan.seed, label, p_btfq, p_rec, p_atfq, plan.numerics, atfq_state.value
+    )
     with tqdm(total=plan.trials, unit="trial", file=sys.stderr, disable=not progress) as bar:
         url = get_settings().sqlalchemy_url()
         return run_and_store(url, request, on_trial_done=lambda _: bar.update(), backend=runner)
@@ -193,6 +221,7 @@ def sweep(
     address: AddressOption = None,
     batch_size: BatchSizeOption = None,
     progress: Annotated[bool, typer.Option(help="Progress bar on stderr.")] = True,
+    atfq_state: AtfqStateOption = AtfqState.RECORDED,
 ) -> None:
     """Run every combination of the listed algorithms and probabilities, each with the same seed
     (common random numbers); write one per-trial CSV per configuration and summary.csv to --out,
@@ -202,7 +231,7 @@ def sweep(
     from app.services import reports
     from app.services.sweep import run_sweep
 
-    configs = _sweep_grid(algorithm, p_btfq, p_rec, p_atfq)
+    configs = _sweep_grid(algorithm, p_btfq, p_rec, p_atfq, atfq_state)
     rows: list[dict[str, object]] = []
     with _trial_backend(backend, address, batch_size, workers) as runner:
         out.mkdir(parents=True, exist_ok=True)
@@ -219,7 +248,9 @@ def sweep(
     typer.echo(f"{len(rows)} configurations, seed {seed} for each; per-trial CSVs and summary.csv in {out}")
 
 
-def _sweep_grid(algorithm: str, p_btfq: str, p_rec: str, p_atfq: str) -> list[SweepConfig]:
+def _sweep_grid(
+    algorithm: str, p_btfq: str, p_rec: str, p_atfq: str, atfq_state: AtfqState = AtfqState.RECORDED
+) -> list[SweepConfig]:
     from app.services import sweep
 
     lists = (
@@ -229,7 +260,7 @@ def _sweep_grid(algorithm: str, p_btfq: str, p_rec: str, p_atfq: str) -> list[Sw
         _parsed(sweep.parse_probabilities, p_atfq, "--p-atfq"),
     )
     try:
-        return sweep.grid(*lists)
+        return sweep.grid(*lists, atfq_state=atfq_state)
     except ValueError as error:
         raise typer.BadParameter(str(error)) from None
 

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from app.core.algorithms import Q_LEARNING
+from app.core.algorithms import Q_LEARNING, AtfqState
 from app.core.metrics import COUNTER_NAMES, REPORT_LABELS, TABLE1_COUNTERS
 from app.services.summary_statistics import Summary, summarize_counters
 
@@ -134,6 +134,8 @@ def format_table(report: Report) -> str:
     assert isinstance(metrics, dict)
     learner = f"{report['algorithm']}, {report['setting']} (p_BTFQ {report['p_btfq']}, p_REC {report['p_rec']}, "
     learner += f"p_ATFQ {report['p_atfq']})"
+    if report.get("atfq_state") == AtfqState.CURRENT.value:
+        learner += ", ATFQs about the current cell (--atfq-state current)"
     if report["algorithm"] == Q_LEARNING:
         learner = "q-learning (no human: the query probabilities do not apply)"
     lines = [
@@ -164,6 +166,7 @@ def sweep_row(config: SweepConfig, report: Report) -> dict[str, object]:
         "p_btfq": config.p_btfq,
         "p_rec": config.p_rec,
         "p_atfq": config.p_atfq,
+        "atfq_state": config.atfq_state.value,
         "trials": report["trials"],
         "seed": report["seed"],
     }

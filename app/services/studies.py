@@ -23,7 +23,7 @@ from urllib.parse import parse_qsl, quote, urlencode, urlsplit, urlunsplit
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, Algorithm, Setting
+from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, Algorithm, AtfqState, Setting
 from app.core.gridworld import ACTIONS, DEFAULT_MAP, GridMap, MapError
 from app.core.oracle import reachable_positions
 from app.db import ANSWER_CHECK_MODES, MAX_STUDY_NAME
@@ -36,6 +36,7 @@ from app.services.participant.events import LogEvent
 
 ALGORITHMS = tuple(a.value for a in Algorithm)
 SETTINGS = tuple(s.value for s in Setting)
+ATFQ_STATES = tuple(s.value for s in AtfqState)
 MAX_LINKS = 1000
 MAX_DESCRIPTION_LENGTH = 20_000
 MAX_URL_LENGTH = 2000
@@ -84,6 +85,7 @@ class StudyForm:
     robot_wait: str = ""  # a checkbox: "on" when ticked (docs/robot.md)
     robot_timeout_s: str = "30"
     robot_shows_position: str = ""
+    atfq_state: str = AtfqState.RECORDED.value
 
 
 @dataclass(frozen=True)
@@ -104,6 +106,7 @@ class StudyDesign:
     robot_wait: bool = False  # the next question waits for the robot's acknowledgements
     robot_timeout_s: int = 30  # a robot silent for longer is reported (page and monitor)
     robot_shows_position: bool = False  # current-state questions drawn without the agent
+    atfq_state: str = AtfqState.RECORDED.value
 
 
 @dataclass(frozen=True)
@@ -143,6 +146,7 @@ def validate_study(form: StudyForm) -> tuple[StudyDesign, int]:
         robot_wait=checked("robot_wait", parse_checkbox, form.robot_wait),
         robot_timeout_s=checked("robot_timeout_s", parse_robot_timeout, form.robot_timeout_s),
         robot_shows_position=checked("robot_shows_position", parse_checkbox, form.robot_shows_position),
+        atfq_state=checked("atfq_state", _atfq_state, form.atfq_state),
     )
     links = checked("links", parse_link_count, form.links)
     if errors:
@@ -176,6 +180,12 @@ def _algorithms(values: Sequence[str]) -> tuple[str, ...]:
 def _setting(value: str) -> str:
     if value not in SETTINGS:
         raise ValueError(f"the setting is one of {', '.join(SETTINGS)}")
+    return value
+
+
+def _atfq_state(value: str) -> str:
+    if value not in ATFQ_STATES:
+        raise ValueError(f"an after-the-fact query is about one of {', '.join(ATFQ_STATES)}")
     return value
 
 
@@ -332,6 +342,7 @@ def _study_row(design: StudyDesign) -> Study:
         robot_wait=design.robot_wait,
         robot_timeout_s=design.robot_timeout_s,
         robot_shows_position=design.robot_shows_position,
+        atfq_state=design.atfq_state,
     )
 
 
@@ -361,7 +372,9 @@ def _add_links(db: Session, study: Study, count: int, base_url: str) -> list[New
     openings: dict[str, LogEvent] = {}  # one fresh agent per algorithm (see new_session)
     links = []
     for algorithm in algorithms:
-        config = AgentConfig.for_algorithm(algorithm, study.setting, p_btfq=p_btfq, p_rec=p_rec, p_atfq=p_atfq)
+        config = AgentConfig.for_algorithm(
+            algorithm, study.setting, p_btfq=p_btfq, p_rec=p_rec, p_atfq=p_atfq, atfq_state=study.atfq_state
+        )
         plan = SessionPlan(config, study.setting, art, study.answer_check)
         created = new_session(db, study, plan, openings.get(algorithm))
         openings.setdefault(algorithm, created.opening)

@@ -107,6 +107,7 @@ def _study_form(
         algorithms=studies.ALGORITHMS,
         settings=studies.SETTINGS,
         answer_checks=studies.ANSWER_CHECK_MODES,
+        atfq_states=studies.ATFQ_STATES,
         max_links=studies.MAX_LINKS,
     )
 
@@ -129,6 +130,7 @@ def create_study(
     robot_wait: Text = "",
     robot_timeout_s: Text = "30",
     robot_shows_position: Text = "",
+    atfq_state: Text = "recorded",
 ) -> Response:
     """Create the study (owned by the account) and its first links; invalid input gives the form
     again (422)."""
@@ -148,6 +150,7 @@ def create_study(
         robot_wait=robot_wait,
         robot_timeout_s=robot_timeout_s,
         robot_shows_position=robot_shows_position,
+        atfq_state=atfq_state,
     )
     try:
         design, count = studies.validate_study(form)

@@ -150,6 +150,7 @@ class SessionState(Shape):
 
     status: SessionStatus
     algorithm: Algorithm
+    atfq_state: Literal["recorded", "current"]
     episode: int
     episode_steps: int
     total_steps: int

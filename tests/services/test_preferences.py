@@ -61,7 +61,7 @@ def test_records_describe_the_state_and_the_moves(records):
 
 def test_mu_is_the_target_the_answer_sets(records):
     """Where an answer creates or sets the asked pair's entry, mu is the spec's target for that
-    answer (soft or hard, spec 3.3), oriented as the question was asked."""
+    answer (soft or hard, docs/algorithm.md §3.3), oriented as the question was asked."""
     targets = set(SOFT_TARGETS.values()) | set(HARD_TARGETS.values())
     checked = 0
     for record in records:

@@ -78,6 +78,7 @@ def _session_row(study_id: int, token: str, plan: SessionPlan) -> ParticipantSes
         p_btfq=config.p_btfq,
         p_rec=config.p_rec,
         p_atfq=config.p_atfq,
+        atfq_state=config.atfq_state.value,
         map_art=plan.map_art,
         seed=secrets.randbits(62) if plan.seed is None else plan.seed,
         answer_check=plan.answer_check,

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.agent import Agent
-from app.core.algorithms import AgentConfig
+from app.core.algorithms import AgentConfig, AtfqState
 from app.core.gridworld import GridMap
 from app.core.numerics import NUMERICS
 from app.core.randomness import TrialRandomness
@@ -47,6 +47,7 @@ def config_of(participant_session: ParticipantSession) -> AgentConfig:
         p_btfq=participant_session.p_btfq,
         p_rec=participant_session.p_rec,
         p_atfq=participant_session.p_atfq,
+        atfq_state=participant_session.atfq_state,
     )
 
 
@@ -56,6 +57,8 @@ def new_agent(participant_session: ParticipantSession) -> Agent:
     numerics = NUMERICS.get(participant_session.numerics)
     if numerics is None:  # stored by a version that knows numerics this one does not
         raise SessionBroken(f"this session's numerics {participant_session.numerics!r} are unknown to this version")
+    if participant_session.atfq_state not in {state.value for state in AtfqState}:
+        raise SessionBroken(f"this session's atfq_state {participant_session.atfq_state!r} is unknown to this version")
     grid = grid_of(participant_session)
     return Agent(config_of(participant_session), randomness, grid, record_events=True, speedups=numerics)
 

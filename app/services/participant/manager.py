@@ -23,7 +23,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.agent import Agent, StepTaken
-from app.core.algorithms import AgentConfig, Algorithm, Setting
+from app.core.algorithms import AgentConfig, Algorithm, AtfqState, Setting
 from app.core.gridworld import DEFAULT_MAP, GridMap
 from app.core.queries import Answer, Query
 from app.core.trial import simulated_human_for
@@ -77,6 +77,7 @@ class SessionManager:
         seed: int | None = None,
         answer_check: str | None = None,
         label: str = "",
+        atfq_state: str = AtfqState.RECORDED.value,
     ) -> tuple[str, int]:
         """A new participant session; returns (token, session id). The token is not stored."""
         preset = AgentConfig.for_algorithm(algorithm, setting)
@@ -86,6 +87,7 @@ class SessionManager:
             p_btfq=preset.p_btfq if p_btfq is None else p_btfq,
             p_rec=preset.p_rec if p_rec is None else p_rec,
             p_atfq=preset.p_atfq if p_atfq is None else p_atfq,
+            atfq_state=atfq_state,
         )
         with transaction(self._factory) as db:
             study = stored_sessions.get_or_create_study(db, study_name, answer_check or "retry")
@@ -114,6 +116,7 @@ class SessionManager:
                 "algorithm": participant_session.algorithm,
                 "study_name": study.name,
                 "study_instructions": study.description,
+                "atfq_state": participant_session.atfq_state,
             }
 
     # ---- answering ---------------------------------------------------------------------------

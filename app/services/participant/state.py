@@ -22,6 +22,7 @@ def session_state(participant_session: ParticipantSession, agent: Agent) -> dict
     return {
         "status": participant_session.status,
         "algorithm": participant_session.algorithm,
+        "atfq_state": participant_session.atfq_state,
         "episode": pending.episode if isinstance(pending, EpisodeGate) else counters.episodes,
         "episode_steps": agent.env.steps if in_episode else 0,
         "total_steps": counters.steps + (agent.env.steps if in_episode else 0),
