@@ -8,7 +8,7 @@ from alembic import command
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 from alembic.script import ScriptDirectory
-from app.services.sessions import new_agent
+from app.services.participant import new_agent
 from sqlalchemy import create_engine, text
 from sqlalchemy.orm import Session
 

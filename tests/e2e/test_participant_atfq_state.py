@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import httpx
 import pytest
-from app.services.sessions import SessionManager
+from app.services.participant import SessionManager
 
 from app.core.oracle import SimulatedHuman
 from app.db.engine import make_engine, make_session_factory

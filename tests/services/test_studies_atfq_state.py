@@ -1,7 +1,7 @@
 """A study chooses what an after-the-fact query is about; its sessions store, show and replay it."""
 
 import pytest
-from app.services.sessions import new_agent
+from app.services.participant import new_agent
 from sqlalchemy import select
 
 from app.core.algorithms import AtfqState
