@@ -15,7 +15,6 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats as scipy_stats
 
 from app.core.metrics import REPORT_LABELS
 from app.services.summary_statistics import Summary, summarize
@@ -107,6 +106,9 @@ def kruskal_wallis(samples: Samples) -> KruskalResult:
     data, reason = _usable(samples)
     if reason:
         return KruskalResult(applicable=False, reason=reason)
+    # Imported here: scipy.stats adds seconds to every app start, for a test the analysis page runs.
+    from scipy import stats as scipy_stats
+
     h, p = scipy_stats.kruskal(*data.values())
     if not (math.isfinite(h) and math.isfinite(p)):
         return KruskalResult(applicable=False, reason="not applicable: the statistic is undefined for these data")

@@ -10,7 +10,9 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy import stats
+
+# scipy.stats.t.ppf is this function (its _ppf); scipy.special alone imports in a third of the time
+from scipy.special import stdtrit
 
 from app.core.metrics import COUNTER_NAMES
 
@@ -37,7 +39,7 @@ def summarize(values: Sequence[float]) -> Summary:
     mean = float(data.mean())
     if n == 1:
         return Summary(mean, 0.0, None, 1)
-    half = float(stats.t.ppf(0.975, n - 1) * data.std(ddof=1) / math.sqrt(n))
+    half = float(stdtrit(n - 1, 0.975) * data.std(ddof=1) / math.sqrt(n))
     return Summary(mean, float(data.std(ddof=0)), (mean - half, mean + half), n)
 
 
