@@ -323,12 +323,10 @@ def with_robot(factory: Factory, token_hash: str, state: dict[str, Any]) -> dict
     withheld (``query`` null, ``robot_pending`` true)."""
     robot = state_for_token(factory, token_hash)
     state.update(robot.json())
-    query = state.get("query")
     if robot.pending:
         state["query"] = None
-    elif query is not None and "position" in query:
-        # the robot on the floor shows where the agent is
-        query["board_hidden"] = robot.shows_position and _asks_about_current_state(query)
+    elif robot.shows_position and _asks_about_current_state(state.get("query")):
+        state["query"]["board_hidden"] = True  # the robot on the floor shows where the agent is
     return state
 
 

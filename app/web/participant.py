@@ -41,6 +41,7 @@ class AnswerBody(BaseModel):
     "/api/sessions/{token}",
     tags=["participant"],
     response_model=SessionState,
+    response_model_exclude_unset=True,  # board_hidden only where the robot hides the agent
     responses=error_responses(404, 409, 422, 503),
 )
 def session_state(token: Token, manager: Manager) -> dict[str, Any]:
@@ -51,6 +52,7 @@ def session_state(token: Token, manager: Manager) -> dict[str, Any]:
     "/api/sessions/{token}/answers",
     tags=["participant"],
     response_model=AnswerReply,
+    response_model_exclude_unset=True,
     responses=error_responses(404, 409, 413, 422, 429, 503),
 )
 def submit_answer(token: Token, body: AnswerBody, manager: Manager) -> dict[str, Any]:

@@ -53,7 +53,9 @@ class PairQuery(Shape):
     first: Move
     second: Move
     after_the_fact: bool
-    board_hidden: bool = Field(description="the agent is not drawn: the study's robot shows the position")
+    board_hidden: bool = Field(
+        default=False, description="present (true) when the agent is not drawn: the study's robot shows the position"
+    )
 
 
 class JustifiedPairQuery(Shape):
@@ -65,7 +67,9 @@ class JustifiedPairQuery(Shape):
     first: Move
     second: Move
     after_the_fact: bool
-    board_hidden: bool = Field(description="the agent is not drawn: the study's robot shows the position")
+    board_hidden: bool = Field(
+        default=False, description="present (true) when the agent is not drawn: the study's robot shows the position"
+    )
 
 
 class HypotheticalQuery(Shape):
@@ -77,7 +81,9 @@ class HypotheticalQuery(Shape):
     action: Move
     origin: Origin
     after_the_fact: bool
-    board_hidden: bool = Field(description="the agent is not drawn: the study's robot shows the position")
+    board_hidden: bool = Field(
+        default=False, description="present (true) when the agent is not drawn: the study's robot shows the position"
+    )
 
 
 class ExtraPreferenceQuery(Shape):
@@ -90,7 +96,9 @@ class ExtraPreferenceQuery(Shape):
     second: Move
     origin: Origin
     after_the_fact: bool
-    board_hidden: bool = Field(description="the agent is not drawn: the study's robot shows the position")
+    board_hidden: bool = Field(
+        default=False, description="present (true) when the agent is not drawn: the study's robot shows the position"
+    )
 
 
 Query = Annotated[
@@ -217,10 +225,13 @@ class MonitorRow(Shape):
     idle_seconds: int | None
     idle: bool
     excluded: bool
+    quality_flag: str | None = Field(description="why the answers look careless (app.services.quality); null if not")
+    robot: Literal["none", "idle", "moving", "late", "offline"]
 
 
 class MonitorSnapshot(Shape):
-    """The live monitor of a study; ``counts`` has the sessions per status, excluded and idle."""
+    """The live monitor of a study; ``counts`` has the sessions per status, excluded, idle and
+    robot_stuck (a robot late or offline)."""
 
     study_id: int
     generated_at: str

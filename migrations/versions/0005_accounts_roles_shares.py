@@ -31,7 +31,8 @@ def upgrade() -> None:
     op.execute(sa.text("UPDATE experimenters SET role = 'admin'"))  # they could do everything before
     op.add_column("studies", sa.Column("max_refusals_per_question", sa.Integer(), nullable=False, server_default="20"))
     if op.get_bind().dialect.name == "sqlite":  # SQLite adds a column with its reference in place
-        op.execute(sa.text("ALTER TABLE studies ADD COLUMN owner_id INTEGER REFERENCES experimenters (id)"))
+        if not _has_column("studies", "owner_id"):  # left by a downgrade (see there)
+            op.execute(sa.text("ALTER TABLE studies ADD COLUMN owner_id INTEGER REFERENCES experimenters (id)"))
     else:
         op.add_column("studies", sa.Column("owner_id", sa.Integer(), nullable=True))
         op.create_foreign_key("fk_studies_owner_id_experimenters", "studies", "experimenters", ["owner_id"], ["id"])
@@ -69,9 +70,15 @@ def downgrade() -> None:
     op.drop_index(op.f("ix_studies_owner_id"), table_name="studies")
     if op.get_bind().dialect.name != "sqlite":
         op.drop_constraint("fk_studies_owner_id_experimenters", "studies", type_="foreignkey")
-    # SQLite 3.35+ drops a plain column in place (no copy of the table, so no cascade)
-    op.drop_column("studies", "owner_id")
+        op.drop_column("studies", "owner_id")
+    # On SQLite the column stays: SQLite drops no column that holds a reference, and copying the
+    # table instead would cascade-delete every participant session. It is nullable and unused by
+    # the older schema; upgrading again reuses it.
     op.drop_column("studies", "max_refusals_per_question")
     with op.batch_alter_table("experimenters", schema=None) as batch_op:
         batch_op.drop_column("disabled_at")
         batch_op.drop_column("role")
+
+
+def _has_column(table: str, column: str) -> bool:
+    return column in {found["name"] for found in sa.inspect(op.get_bind()).get_columns(table)}

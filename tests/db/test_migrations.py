@@ -8,7 +8,6 @@ from alembic import command
 from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 from alembic.script import ScriptDirectory
-from app.services.participant import new_agent
 from sqlalchemy import create_engine, text
 from sqlalchemy.orm import Session
 
@@ -17,6 +16,7 @@ from app.core.gridworld import DEFAULT_MAP
 from app.db.engine import make_engine
 from app.db.migrate import alembic_config, upgrade_to_head
 from app.db.models import Base, ParticipantSession, SimulationRun
+from app.services.participant import new_agent
 from app.services.simulation_runs import plan_of
 from tests.databases import ON_POSTGRES
 

@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import httpx
 import pytest
-from app.services.participant import SessionManager
 
 from app.core.oracle import SimulatedHuman
 from app.db.engine import make_engine, make_session_factory
+from app.services.participant import SessionManager
 from app.services.wire import answer_to_wire, query_from_json
 
 HUMAN = SimulatedHuman()

@@ -1,11 +1,11 @@
 """A study chooses what an after-the-fact query is about; its sessions store, show and replay it."""
 
 import pytest
-from app.services.participant import new_agent
 from sqlalchemy import select
 
 from app.core.algorithms import AtfqState
 from app.db.models import ParticipantSession, Study
+from app.services.participant import new_agent
 from app.services.studies import StudyForm, StudyValidationError, create_study, validate_study
 
 BASE = "http://lab.example"

@@ -8,10 +8,11 @@ from typing import Any
 import pytest
 from fastapi.routing import APIRoute
 
-from app.services import monitor, replay
+from app.services import monitor, replay, robot
 from app.services import simulation_runs as runs_service
+from app.services.answer_limits import RateLimitedAnswers
 from app.services.bot import play
-from app.services.participant import AnswerSubmission
+from app.services.participant import AnswerSubmission, hash_token
 from app.services.simulation_runs import RunRequest, create_run
 from app.services.studies import completion_url
 from app.web.app import ROUTERS
@@ -56,7 +57,7 @@ def test_every_json_route_has_a_response_schema_and_every_other_one_names_its_me
             assert content or method == "POST", (method, path)  # no body only for redirecting posts
     participant = {p for p in json_routes if p.startswith("/api/sessions/{token}")}
     dashboard = {p for p in json_routes if p.startswith("/dashboard/")}
-    assert participant == {"/api/sessions/{token}", "/api/sessions/{token}/answers"}
+    assert participant == {"/api/sessions/{token}", "/api/sessions/{token}/answers", "/api/sessions/{token}/show-me"}
     assert {"/dashboard/api/studies/{study_id}/monitor", "/dashboard/api/simulations/{run_id}"} <= dashboard
     assert {"/dashboard/api/sessions/{session_id}/timeline", "/dashboard/api/sessions/{session_id}/policy"} <= dashboard
 
@@ -93,12 +94,18 @@ def as_json(value: Any) -> Any:
 
 
 def state_from_service(manager, token: str) -> dict[str, Any]:
-    state = manager.state(token)
+    return as_json(as_the_route_sends_it(manager, token, manager.state(token)))
+
+
+def as_the_route_sends_it(manager, token, state):
+    """The service's state with what the participant routes add: the completion URL and the
+    robot's fields (app/web/participant.py)."""
     state["completion_url"] = completion_url(manager.session_factory, token, state)
-    return as_json(state)
+    return robot.with_robot(manager.session_factory, hash_token(token), state)
 
 
 def test_the_participant_responses_are_the_services_dicts_unchanged(manager, client):
+    manager.rate_limit = RateLimitedAnswers(per_second=1000.0, burst=1000)  # every answer is sent twice at once
     token, _ = manager.create_session(algorithm="jpal-ha", seed=3, answer_check="accept")
     api = f"/api/sessions/{token}"
     same_json(client.get(api).json(), state_from_service(manager, token))
@@ -115,7 +122,7 @@ def test_the_participant_responses_are_the_services_dicts_unchanged(manager, cli
             body["warning"] = False
         sent = client.post(f"{api}/answers", json=body).json()
         repeated = manager.submit(token, AnswerSubmission(**body))  # a repeat: the same reply
-        repeated["state"]["completion_url"] = completion_url(manager.session_factory, token, repeated["state"])
+        as_the_route_sends_it(manager, token, repeated["state"])
         same_json(sent, as_json(repeated))
         replies.append(sent)
     assert any(reply["moves"] for reply in replies)  # "from" and friends were checked

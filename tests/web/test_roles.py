@@ -133,6 +133,7 @@ def fill(path: str, study_id: int, session_id: int) -> str:
     path = path.replace("{study_id}", str(study_id)).replace("{session_id}", str(session_id))
     path = path.replace("{run_id}", "1")
     path = path.replace("/export/{name}.csv", "/export/sessions.csv")
+    path = path.replace("/tables/{name}.csv", "/tables/summary.csv")  # every analysis page has this table
     return path.replace("{name}", "deaths")  # a metric plot: every plot route has it
 
 

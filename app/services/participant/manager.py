@@ -56,7 +56,9 @@ class SessionManager:
     def __init__(self, session_factory: sessionmaker[Session]) -> None:
         self._factory = session_factory
         self._live = LiveAgents(session_factory)
-        self.rate_limit = RateLimitedAnswers()  # answers per session and second (app.services.answer_limits)
+        # Answers per session and second (app.services.answer_limits): the web app sets the served
+        # limit (create_app); a manager used directly (CLI, notebooks, tests) is not throttled.
+        self.rate_limit: RateLimitedAnswers | None = None
 
     @property
     def session_factory(self) -> sessionmaker[Session]:
@@ -98,9 +100,7 @@ class SessionManager:
     # ---- reading -----------------------------------------------------------------------------
 
     def state(self, token: str) -> dict[str, Any]:
-        session_id = self._live.session_id(token)
-        self.rate_limit.take(session_id)
-        with self._live.lock_for(session_id):
+        with self._live.lock_for(self._live.session_id(token)):
             participant_session, answers = self._live.load(token)
             return state.session_state(participant_session, self._live.agent_for(participant_session, answers))
 
@@ -126,7 +126,8 @@ class SessionManager:
         if not 0 <= submission.response_ms <= MAX_RESPONSE_MS:
             raise InvalidAnswer("response_ms must be between 0 and 86400000")
         session_id = self._live.session_id(token)
-        self.rate_limit.take(session_id)
+        if self.rate_limit is not None:
+            self.rate_limit.take(session_id)
         with self._live.lock_for(session_id):
             participant_session, answers = self._live.load(token)
             agent = self._live.agent_for(participant_session, answers)
