@@ -324,4 +324,7 @@ class RunProgress(Shape):
 
 
 class Health(Shape):
+    """The server is up; ``version`` is the installed package's (as ``jpal --version``)."""
+
     status: Literal["ok"]
+    version: str
