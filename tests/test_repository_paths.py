@@ -3,7 +3,7 @@
 Everything a reader or the code needs (the algorithm's description included, docs/algorithm.md)
 lives in the repository, so a fresh clone is complete. A relative path that climbs (``../``) is
 resolved against the directory of the file that contains it and must land on a tracked file or
-directory; an absolute path into the directory that holds this checkout is refused outright.
+directory; an absolute path to a folder beside this checkout is refused outright.
 """
 
 from __future__ import annotations
@@ -79,18 +79,31 @@ def text_of(name: str) -> str | None:
         return None
 
 
+# What stands beside this checkout (e.g. a shared/ folder of the workplace), as absolute paths: a
+# file naming one of them points outside the repository. Only what really exists counts, so that
+# an example path in the docs (/tmp/sock) is not mistaken for one when the checkout is in /tmp.
+SIBLINGS = (
+    []
+    if ROOT.parent == ROOT.parent.parent
+    else [f"{entry.as_posix()}/" for entry in ROOT.parent.iterdir() if entry != ROOT and entry.is_dir()]
+)
+
+
 def test_no_tracked_file_refers_to_a_path_outside_the_repository():
     files = tracked_files()
     entries = repository_entries(files)
-    outside_prefix = f"{ROOT.parent.as_posix().rstrip('/')}/"
     problems = []
     for name in files:
         text = text_of(name)
         if text is None:
             continue
         problems += outside_references(name, text, entries)
-        if ROOT.parent != ROOT.parent.parent and outside_prefix in text.replace(f"{ROOT.as_posix()}/", ""):
-            problems.append(f"{name}: names the absolute path {outside_prefix}, outside the repository")
+        inside_removed = text.replace(f"{ROOT.as_posix()}/", "")
+        problems += [
+            f"{name}: names the absolute path {path}, outside the repository"
+            for path in SIBLINGS
+            if path in inside_removed
+        ]
     assert len(files) > 50  # the listing really is the repository's
     assert not problems, "\n".join(problems)
 
