@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import tempfile
 from enum import StrEnum
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -95,16 +95,7 @@ def serve(
     processes = f", {workers} worker processes" if workers > 1 else ""
     typer.echo(f"Serving on http://{host}:{port} (database: {safe_url(settings.sqlalchemy_url())}{processes})")
     if workers == 1:
-        uvicorn.run(
-            create_app(settings, manager),
-            host=host,
-            port=port,
-            log_config=None,
-            access_log=False,
-            timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_SECONDS,
-            proxy_headers=bool(proxy),
-            forwarded_allow_ips=proxy,
-        )
+        uvicorn.run(create_app(settings, manager), host=host, port=port, **_uvicorn_options(proxy))
         return
     _serve_workers(settings, manager, host, port, workers, proxy)
 
@@ -114,6 +105,18 @@ def proxy_options(forwarded_allow_ips: str) -> list[str]:
     default trusts 127.0.0.1, so any local proxy that passes a client's header on would let each
     request claim a new address)."""
     return [part.strip() for part in forwarded_allow_ips.split(",") if part.strip()]
+
+
+def _uvicorn_options(proxy: list[str]) -> dict[str, Any]:
+    """What one process and several share: our own logging (app.logs, app.web.access_log), the
+    bounded graceful shutdown, and forwarded headers only from the named proxies."""
+    return {
+        "log_config": None,
+        "access_log": False,
+        "timeout_graceful_shutdown": GRACEFUL_SHUTDOWN_SECONDS,
+        "proxy_headers": bool(proxy),
+        "forwarded_allow_ips": proxy,
+    }
 
 
 def _serve_workers(
@@ -135,9 +138,5 @@ def _serve_workers(
             workers=workers,
             host=host,
             port=port,
-            log_config=None,
-            access_log=False,
-            timeout_graceful_shutdown=GRACEFUL_SHUTDOWN_SECONDS,
-            proxy_headers=bool(proxy),
-            forwarded_allow_ips=proxy,
+            **_uvicorn_options(proxy),
         )
