@@ -14,6 +14,7 @@ from app.services.participant import MAX_RESPONSE_MS, AnswerSubmission, SessionM
 from app.services.studies import completion_url, record_url_params
 from app.web.api_errors import error_responses
 from app.web.deps import Manager
+from app.web.messages import page_messages
 from app.web.schemas import AnswerReply, SessionState, ShowMe
 from app.web.templates import TEMPLATES
 
@@ -88,4 +89,4 @@ def _with_completion_url(manager: SessionManager, token: str, state: dict[str, A
 def participant_page(request: Request, token: Token, manager: Manager) -> HTMLResponse:
     context = manager.page_context(token)
     record_url_params(manager.session_factory, token, request.query_params)  # e.g. PROLIFIC_PID, first open only
-    return TEMPLATES.TemplateResponse(request, "participant.html", {"token": token, **context})
+    return TEMPLATES.TemplateResponse(request, "participant.html", {"token": token, **page_messages(), **context})

@@ -11,6 +11,7 @@ from fastapi.templating import Jinja2Templates
 from app.resources import templates_dir
 from app.services import reports
 from app.services.group_statistics import metric_label
+from app.web.messages import english
 
 TEMPLATES = Jinja2Templates(directory=templates_dir())
 TEMPLATES.env.filters.update(
@@ -20,3 +21,5 @@ TEMPLATES.env.filters.update(
     ci=reports.format_summary_interval,
 )
 TEMPLATES.env.globals["metric_label"] = metric_label
+# participant-facing text (app/web/messages.py); a page in another language passes its own ``_``
+TEMPLATES.env.globals["_"] = english
