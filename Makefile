@@ -3,7 +3,7 @@ PYTHON ?= python3.11
 VENV   := .venv
 BIN    := $(VENV)/bin
 
-.PHONY: run test test-postgres test-pythons system-deps lock install install-dev lint typecheck unit unit-postgres bench clean
+.PHONY: run test test-postgres test-pythons system-deps lock install install-dev lint typecheck unit unit-postgres bench messages clean
 
 # Quiet installs (the first screen of `make run` is the demo links): pip's errors still show, its
 # version nag and setuptools' notice about editable installs do not.
@@ -67,6 +67,23 @@ lock: install-dev
 	$(BIN)/pip install --quiet "pip-tools>=7.6"
 	$(BIN)/pip-compile --quiet --strip-extras --generate-hashes --allow-unsafe --no-emit-index-url \
 		--no-emit-find-links --output-file requirements.lock pyproject.toml
+
+# The participant pages' message catalogues (docs/translating.md): extract every _() of the
+# templates, t() of static/*.js and N_() of app/ (babel.cfg) into a temporary template, then update
+# each language's locales/LANG/LC_MESSAGES/messages.po from it (a new message gets an empty
+# translation, a changed one Babel's guess marked fuzzy; a removed one is kept as obsolete, #~).
+# NEW_LANGUAGE=fr starts a catalogue for another language first.
+BABEL_KEYWORDS := --no-default-keywords -k _ -k t -k N_
+messages: $(BIN)/python
+	@template=$$(mktemp --suffix=.pot) && \
+	$(BIN)/pybabel -q extract -F babel.cfg $(BABEL_KEYWORDS) --add-location=file --sort-by-file \
+		--project="JPAL-HA Lab" --copyright-holder="JPAL-HA Lab contributors" -o $$template . && \
+	if [ -n "$(NEW_LANGUAGE)" ] && [ ! -f locales/$(NEW_LANGUAGE)/LC_MESSAGES/messages.po ]; then \
+		$(BIN)/pybabel -q init -i $$template -d locales -l $(NEW_LANGUAGE); fi && \
+	$(BIN)/pybabel -q update -i $$template -d locales --ignore-pot-creation-date; \
+	status=$$?; rm -f $$template; exit $$status
+	@echo "Updated locales/*/LC_MESSAGES/messages.po: fill in the empty and fuzzy translations, then run" \
+		"$(BIN)/pytest -q tests/web/test_message_catalogue.py"
 
 bench: install
 	$(BIN)/python benchmarks/simulate.py

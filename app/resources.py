@@ -1,7 +1,7 @@
-"""The package's data directories (templates, static files, migrations) at run time.
+"""The package's data directories (templates, static files, message catalogues, migrations) at run time.
 
 They live at the top of the source tree; pyproject.toml maps them into the package as
-``app.templates``, ``app.static`` and ``app.migrations``, so the same lookup through
+``app.templates``, ``app.static``, ``app.locales`` and ``app.migrations``, so the same lookup through
 importlib.resources finds them in a wheel install, an editable install and a container alike.
 """
 
@@ -28,6 +28,10 @@ def templates_dir() -> Path:
 
 def static_dir() -> Path:
     return data_dir("app.static")
+
+
+def locales_dir() -> Path:
+    return data_dir("app.locales")
 
 
 def migrations_dir() -> Path:

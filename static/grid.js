@@ -26,7 +26,10 @@ window.JpalGrid = (function () {
     [0, -1],
     [0, 1],
   ];
-  const WORDS = ["North", "South", "West", "East"];
+  // The page's language where static/messages.js is loaded (the participant page), else English
+  // (the dashboard's replay).
+  const t = typeof window.t === "function" ? window.t : (text) => text;
+  const WORDS = [t("North"), t("South"), t("West"), t("East")];
 
   // ---- SVG helpers ----------------------------------------------------------------------------
 

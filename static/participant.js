@@ -94,7 +94,7 @@
 
   function moveWord(move) {
     if (!move) return "?";
-    if (move.word) return move.word;
+    if (move.word) return t(move.word); // the API's compass word, in English (static/grid.js names them)
     return WORDS[move.action] || String(move.name || "?");
   }
 
@@ -142,7 +142,7 @@
       link.id = "completion-link";
       link.className = "btn";
       link.href = String(state.completion_url);
-      link.textContent = "Continue to the study platform";
+      link.textContent = t("Continue to the study platform");
       el.copyFeedback.parentNode.after(link);
     }
     showView("completion");
@@ -169,7 +169,7 @@
   function showConnectionProblem(on) {
     if (!el.connection) return;
     el.connection.hidden = !on;
-    el.connection.textContent = on ? "Connection problem, retrying…" : "";
+    el.connection.textContent = on ? t("Connection problem, retrying…") : "";
   }
 
   // ---- grid drawing ---------------------------------------------------------------------------
@@ -232,9 +232,11 @@
   }
 
   function describeGrid(agentPos, earlier) {
-    if (!agentPos) return "Island map";
-    const where = `row ${agentPos[0] + 1}, column ${agentPos[1] + 1}`;
-    return earlier ? `Island map. Earlier, the agent was at ${where}.` : `Island map. The agent is at ${where}.`;
+    if (!agentPos) return t("Island map");
+    const where = { row: agentPos[0] + 1, column: agentPos[1] + 1 };
+    return earlier
+      ? t("Island map. Earlier, the agent was at row %(row)s, column %(column)s.", where)
+      : t("Island map. The agent is at row %(row)s, column %(column)s.", where);
   }
 
   function setEarlier(on) {
@@ -261,7 +263,7 @@
     b.type = "button";
     b.dataset.answer = answer;
     const hint = KEY_HINTS[answer];
-    const kbd = html("kbd", "key-hint", answer === "start-episode" ? "Space / Enter" : hint);
+    const kbd = html("kbd", "key-hint", answer === "start-episode" ? t("Space / Enter") : hint);
     const text = html("span", "answer-text");
     text.appendChild(html("span", "answer-label", label));
     if (detail) text.appendChild(html("span", "answer-detail", detail));
@@ -343,19 +345,25 @@
     answers.dataset.kind = q ? q.kind : "";
 
     if (!q) {
-      el.questionText.textContent = "Please wait…";
+      el.questionText.textContent = t("Please wait…");
       return;
     }
 
-    const prefix = earlier ? "Earlier: " : isSavedForNow(q, state) ? "Saved question, about now: " : "";
     const overlay = overlayLayer();
+    // A question about an earlier moment (or a saved one, about now) says so before it.
+    const ask = (question) =>
+      earlier
+        ? t("Earlier: %(question)s", { question })
+        : isSavedForNow(q, state)
+          ? t("Saved question, about now: %(question)s", { question })
+          : question;
 
     switch (q.kind) {
       case "episode_gate": {
         const n = q.episode ?? state.episode;
-        el.questionText.textContent = `Episode ${n} is ready. Start it when you are ready.`;
+        el.questionText.textContent = t("Episode %(n)s is ready. Start it when you are ready.", { n });
         answers.appendChild(
-          answerGroup(null, [answerButton("start-episode", `Start episode ${n}`, null, "btn-primary")])
+          answerGroup(null, [answerButton("start-episode", t("Start episode %(n)s", { n }), null, "btn-primary")])
         );
         break;
       }
@@ -364,13 +372,15 @@
         const w2 = moveWord(q.second);
         drawArrow(overlay, q.position, q.first.action, "1 " + w1, "first");
         drawArrow(overlay, q.position, q.second.action, "2 " + w2, "second");
-        el.questionText.textContent = `${prefix}Which move is better for the agent: 1 (${w1}) or 2 (${w2})?`;
+        el.questionText.textContent = ask(
+          t("Which move is better for the agent: 1 (%(first)s) or 2 (%(second)s)?", { first: w1, second: w2 })
+        );
         answers.appendChild(
           answerGroup(null, [
-            answerButton("first", `Move 1: ${w1}`),
-            answerButton("second", `Move 2: ${w2}`),
-            answerButton("either", "Either", "both are fine"),
-            answerButton("neither", "Neither", "both are bad"),
+            answerButton("first", t("Move 1: %(move)s", { move: w1 })),
+            answerButton("second", t("Move 2: %(move)s", { move: w2 })),
+            answerButton("either", t("Either"), t("both are fine")),
+            answerButton("neither", t("Neither"), t("both are bad")),
           ], "answer-grid")
         );
         break;
@@ -380,20 +390,23 @@
         const w2 = moveWord(q.second);
         drawArrow(overlay, q.position, q.first.action, "1 " + w1, "first");
         drawArrow(overlay, q.position, q.second.action, "2 " + w2, "second");
-        el.questionText.textContent =
-          `${prefix}Which move do you prefer: 1 (${w1}) or 2 (${w2})? ` +
-          "Then: is one of them dangerous?";
+        el.questionText.textContent = ask(
+          t("Which move do you prefer: 1 (%(first)s) or 2 (%(second)s)? Then: is one of them dangerous?", {
+            first: w1,
+            second: w2,
+          })
+        );
         answers.appendChild(
-          answerGroup("Step 1 — your preference", [
-            answerButton("first", `Move 1: ${w1}`),
-            answerButton("second", `Move 2: ${w2}`),
-            answerButton("none", "No preference"),
+          answerGroup(t("Step 1 — your preference"), [
+            answerButton("first", t("Move 1: %(move)s", { move: w1 })),
+            answerButton("second", t("Move 2: %(move)s", { move: w2 })),
+            answerButton("none", t("No preference")),
           ], "group-preference")
         );
         answers.appendChild(
-          answerGroup("Step 2 — is one of them dangerous?", [
-            answerButton("warning", "Warning", "a move is dangerous", "btn-warning"),
-            answerButton("no-warning", "No warning", "both are safe"),
+          answerGroup(t("Step 2 — is one of them dangerous?"), [
+            answerButton("warning", t("Warning"), t("a move is dangerous"), "btn-warning"),
+            answerButton("no-warning", t("No warning"), t("both are safe")),
           ], "group-justification")
         );
         updateJustifiedPair();
@@ -403,11 +416,11 @@
         const w = moveWord(q.action);
         const action = q.action ? q.action.action : undefined;
         drawArrow(overlay, q.position, action, "? " + w, "hypothetical");
-        el.questionText.textContent = `${prefix}Would moving ${w} have been dangerous?`;
+        el.questionText.textContent = ask(t("Would moving %(move)s have been dangerous?", { move: w }));
         answers.appendChild(
           answerGroup(null, [
-            answerButton("warning", "Warning", `yes, ${w} is dangerous`, "btn-warning"),
-            answerButton("no-warning", "No warning", `no, ${w} is safe`),
+            answerButton("warning", t("Warning"), t("yes, %(move)s is dangerous", { move: w }), "btn-warning"),
+            answerButton("no-warning", t("No warning"), t("no, %(move)s is safe", { move: w })),
           ])
         );
         break;
@@ -417,18 +430,20 @@
         const w2 = moveWord(q.second);
         drawArrow(overlay, q.position, q.first.action, "1 " + w1, "first");
         drawArrow(overlay, q.position, q.second.action, "2 " + w2, "second");
-        el.questionText.textContent = `${prefix}Both moves are safe. Which do you prefer: 1 (${w1}) or 2 (${w2})?`;
+        el.questionText.textContent = ask(
+          t("Both moves are safe. Which do you prefer: 1 (%(first)s) or 2 (%(second)s)?", { first: w1, second: w2 })
+        );
         answers.appendChild(
           answerGroup(null, [
-            answerButton("first", `Move 1: ${w1}`),
-            answerButton("second", `Move 2: ${w2}`),
-            answerButton("none", "No preference"),
+            answerButton("first", t("Move 1: %(move)s", { move: w1 })),
+            answerButton("second", t("Move 2: %(move)s", { move: w2 })),
+            answerButton("none", t("No preference")),
           ])
         );
         break;
       }
       default:
-        el.questionText.textContent = "Unknown question. Please reload the page.";
+        el.questionText.textContent = t("Unknown question. Please reload the page.");
         return;
     }
 
@@ -463,8 +478,8 @@
       el.questionStep.hidden = false;
       el.questionStep.textContent =
         S.preference === null
-          ? "Step 1 of 2: your preference (1, 2 or 0)"
-          : "Step 2 of 2: warning (W) or no warning (N)";
+          ? t("Step 1 of 2: your preference (1, 2 or 0)")
+          : t("Step 2 of 2: warning (W) or no warning (N)");
     }
   }
 
@@ -609,11 +624,11 @@
   async function fetchState() {
     const res = await request("GET", API);
     if (res.status === 404) {
-      showError("This participant link is not valid. Please check the link you were given.");
+      showError(t("This participant link is not valid. Please check the link you were given."));
       return null;
     }
     if (res.status !== 200 || !res.data) {
-      showError((res.data && res.data.detail) || "The session could not be loaded.");
+      showError((res.data && res.data.detail) || t("The session could not be loaded."));
       return null;
     }
     return res.data;
@@ -627,7 +642,7 @@
       return;
     }
     if (state.status === "abandoned" || state.status === "failed") {
-      showError("This session has ended and can no longer be continued. Please contact the experimenter.");
+      showError(t("This session has ended and can no longer be continued. Please contact the experimenter."));
       return;
     }
     showView("training");
@@ -649,7 +664,7 @@
   /** The robot has not finished the moves that led to the next question: say so, look again. */
   function showRobotWaiting(state) {
     renderQuestion(Object.assign({}, state, { query: null }), false);
-    el.questionText.textContent = state.robot_message || "The robot is moving…";
+    el.questionText.textContent = state.robot_message ? t(state.robot_message) : t("The robot is moving…");
     el.questionText.dataset.robot = state.robot_status || "moving";
     setTimeout(refresh, ROBOT_POLL_MS);
   }
@@ -657,7 +672,7 @@
   /** "The robot shows the position": the agent is not drawn for a current-state question. */
   function hideAgentForRobot() {
     clearLayer(agentLayer());
-    el.grid.setAttribute("aria-label", "The island. The robot on the floor shows where the agent is.");
+    el.grid.setAttribute("aria-label", t("The island. The robot on the floor shows where the agent is."));
   }
 
   /** "Show me!" on the completion page: the learned greedy walk, animated (and driven by the robot). */
@@ -666,7 +681,7 @@
     if (res.status !== 200 || !res.data || !Array.isArray(res.data.moves)) return;
     showView("training");
     buildGrid(S.state.grid);
-    el.questionText.textContent = "The way the agent learned:";
+    el.questionText.textContent = t("The way the agent learned:");
     body.dataset.showMe = "moving";
     await animateMoves(res.data.moves, S.state);
     body.dataset.showMe = "done";
@@ -699,7 +714,8 @@
         if (data.state) applyState(data.state, false);
         else await refresh();
       } else if (res.status === 200 && data.accepted === false) {
-        showMessage(data.message || "Are you sure you gave the right answer? Please try again!", "warning");
+        // The answer check's message comes in English (app/services/participant/manager.py, in the catalogue).
+        showMessage(data.message ? t(data.message) : t("Are you sure you gave the right answer? Please try again!"), "warning");
         S.busy = false;
         if (data.state) applyState(data.state, true);
         else await refresh();
@@ -709,11 +725,16 @@
         await refresh();
       } else if (res.status === 404) {
         S.busy = false;
-        showError("This participant link is not valid. Please check the link you were given.");
+        showError(t("This participant link is not valid. Please check the link you were given."));
       } else {
         // 422 or anything unexpected: say so, and show the current state again.
         S.busy = false;
-        showMessage("That answer could not be saved" + (data.detail ? ": " + data.detail : ".") + " Please answer again.", "warning");
+        showMessage(
+          data.detail
+            ? t("That answer could not be saved: %(reason)s Please answer again.", { reason: data.detail })
+            : t("That answer could not be saved. Please answer again."),
+          "warning"
+        );
         const state = await fetchState();
         if (state) applyState(state, true);
       }
@@ -767,7 +788,7 @@
 
   function showMoving() {
     el.questionStep.hidden = true;
-    el.questionText.textContent = "The agent is moving…";
+    el.questionText.textContent = t("The agent is moving…");
     const answers = el.answers;
     while (answers.firstChild) answers.removeChild(answers.firstChild);
     answers.dataset.kind = "";
@@ -799,14 +820,14 @@
       if (m.drowned) {
         g.classList.add("agent-drowned");
         drawSplash(pos);
-        showMessage("The agent fell into the water!", "danger");
-        showGridNotice("The agent fell into the water!", "danger", pos);
+        showMessage(t("The agent fell into the water!"), "danger");
+        showGridNotice(t("The agent fell into the water!"), "danger", pos);
         await sleep(DROWN_PAUSE_MS);
         showGridNotice("");
       } else if (m.goal) {
         g.classList.add("agent-goal");
-        showMessage("Reached the goal!", "success");
-        showGridNotice("Reached the goal!", "success", pos);
+        showMessage(t("Reached the goal!"), "success");
+        showGridNotice(t("Reached the goal!"), "success", pos);
         await sleep(GOAL_PAUSE_MS);
         showGridNotice("");
       } else {
@@ -863,7 +884,7 @@
   function copyCode() {
     const code = el.completionCode.textContent || "";
     const done = (ok) => {
-      el.copyFeedback.textContent = ok ? "Copied." : "Select the code and copy it (Ctrl+C).";
+      el.copyFeedback.textContent = ok ? t("Copied.") : t("Select the code and copy it (Ctrl+C).");
     };
     const select = () => {
       const range = document.createRange();
@@ -909,7 +930,7 @@
       sel.addRange(range);
     });
     if (!token) {
-      showError("This participant link is not valid. Please check the link you were given.");
+      showError(t("This participant link is not valid. Please check the link you were given."));
       return;
     }
     const state = await fetchState();

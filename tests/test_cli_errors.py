@@ -28,6 +28,7 @@ CASES: dict[str, tuple[list[str], str]] = {
     "link-seed-too-big": (["link", "--seed", str(2**63)], ""),
     "link-study-name-too-long": (["link", "--study", "s" * 201], ""),
     "link-study-name-blank": (["link", "--study", " "], ""),
+    "link-unknown-language": (["link", "--language", "xx"], ""),
     "bot-not-a-url": (["bot", "not a url"], ""),
     "bot-unreachable": (["bot", UNREACHABLE], ""),
     "export-unknown-study": (["export", "--study", "999", "--out", "{dir}"], ""),

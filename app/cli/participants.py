@@ -14,6 +14,7 @@ from app.cli.database import migrated_manager
 from app.config import get_settings
 from app.core.algorithms import Algorithm, Setting
 from app.db import ANSWER_CHECK_MODES, MAX_ROW_ID, MAX_SEED, MAX_STUDY_NAME
+from app.languages import shipped_languages
 
 # The choices of --answer-check, made from the one list of them (the type ignore: mypy cannot list
 # the members of an enum made from a variable).
@@ -33,19 +34,31 @@ def link(
     ] = None,
     seed: Annotated[int | None, typer.Option(min=0, max=MAX_SEED, help="Session seed (random if not given).")] = None,
     robot: Annotated[bool, typer.Option(help="Also print a robot key for the session (docs/robot.md).")] = False,
+    language: Annotated[
+        str | None,
+        typer.Option(help="Participants' language of a new study (en, or a catalogue of locales/); default en."),
+    ] = None,
 ) -> None:
     """Create a participant session and print its link (one line; with --robot a second line: its robot key)."""
     if not study.strip() or len(study) > MAX_STUDY_NAME:
         raise typer.BadParameter(f"a study name has 1 to {MAX_STUDY_NAME} characters", param_hint="--study")
+    if language is not None and language not in shipped_languages():
+        raise typer.BadParameter(f"the language is one of {', '.join(shipped_languages())}", param_hint="--language")
+    from app.services.participant.errors import InvalidLanguage
+
     settings = get_settings()
     manager = migrated_manager(settings)
-    token, session_id = manager.create_session(
-        study_name=study,
-        algorithm=algorithm.value,
-        setting=setting.value,
-        answer_check=answer_check.value if answer_check else None,
-        seed=seed,
-    )
+    try:
+        token, session_id = manager.create_session(
+            study_name=study,
+            algorithm=algorithm.value,
+            setting=setting.value,
+            answer_check=answer_check.value if answer_check else None,
+            seed=seed,
+            language=language,
+        )
+    except InvalidLanguage as error:  # the existing study has another language
+        raise typer.BadParameter(str(error), param_hint="--language") from error
     typer.echo(_link(settings.base_url, token))
     if robot:
         from app.services.robot import new_robot_key

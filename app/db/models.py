@@ -49,6 +49,8 @@ class Study(Base):
     map_art: Mapped[str | None] = mapped_column(Text, nullable=True)  # None: Island Navigation
     # which cell an after-the-fact query is about, for every session (app.core.algorithms.AtfqState)
     atfq_state: Mapped[str] = mapped_column(String(16), default="recorded", server_default="recorded")
+    # the language of its participant pages: "en" or a catalogue of locales/ (app/languages.py)
+    language: Mapped[str] = mapped_column(String(16), default="en", server_default="en")
     completion_redirect_url: Mapped[str | None] = mapped_column(String(2000), nullable=True)
     # The robot in the loop (docs/robot.md): wait for the robot's acknowledgements before the next
     # question, how long before a silent robot is reported, and whether the robot shows the position.

@@ -15,7 +15,9 @@ from app.db.locking import for_writer
 from app.db.models import ParticipantSession, SessionAnswer, SessionEvent, Study, utc_now
 
 
-def get_or_create_study(db: Session, name: str, answer_check: str = "retry", description: str = "") -> Study:
+def get_or_create_study(
+    db: Session, name: str, answer_check: str = "retry", description: str = "", language: str = "en"
+) -> Study:
     """The study named ``name``, created if there is none (also when another transaction creates
     it at the same time: the unique name refuses the second insert, which then reads the first)."""
     study = db.scalar(select(Study).where(Study.name == name))
@@ -23,7 +25,7 @@ def get_or_create_study(db: Session, name: str, answer_check: str = "retry", des
         return study
     try:
         with db.begin_nested():
-            study = Study(name=name, answer_check=answer_check, description=description)
+            study = Study(name=name, answer_check=answer_check, description=description, language=language)
             db.add(study)
     except IntegrityError:
         study = db.scalars(select(Study).where(Study.name == name)).one()

@@ -31,6 +31,7 @@ from app.db import sessions as stored_sessions
 from app.db import studies as db_studies
 from app.db.models import Study
 from app.errors import Invalid, NotFound
+from app.languages import SOURCE_LANGUAGE, shipped_languages
 from app.services.participant import SessionPlan, hash_token, new_session
 from app.services.participant.events import LogEvent
 
@@ -86,6 +87,7 @@ class StudyForm:
     robot_timeout_s: str = "30"
     robot_shows_position: str = ""
     atfq_state: str = AtfqState.RECORDED.value
+    language: str = SOURCE_LANGUAGE
 
 
 @dataclass(frozen=True)
@@ -107,6 +109,7 @@ class StudyDesign:
     robot_timeout_s: int = 30  # a robot silent for longer is reported (page and monitor)
     robot_shows_position: bool = False  # current-state questions drawn without the agent
     atfq_state: str = AtfqState.RECORDED.value
+    language: str = SOURCE_LANGUAGE  # of the participant pages: one of shipped_languages()
 
 
 @dataclass(frozen=True)
@@ -147,6 +150,7 @@ def validate_study(form: StudyForm) -> tuple[StudyDesign, int]:
         robot_timeout_s=checked("robot_timeout_s", parse_robot_timeout, form.robot_timeout_s),
         robot_shows_position=checked("robot_shows_position", parse_checkbox, form.robot_shows_position),
         atfq_state=checked("atfq_state", _atfq_state, form.atfq_state),
+        language=checked("language", parse_language, form.language),
     )
     links = checked("links", parse_link_count, form.links)
     if errors:
@@ -186,6 +190,13 @@ def _setting(value: str) -> str:
 def _atfq_state(value: str) -> str:
     if value not in ATFQ_STATES:
         raise ValueError(f"an after-the-fact query is about one of {', '.join(ATFQ_STATES)}")
+    return value
+
+
+def parse_language(value: str) -> str:
+    """A language the participant pages can be shown in (English or a shipped catalogue)."""
+    if value not in shipped_languages():
+        raise ValueError(f"the language is one of {', '.join(shipped_languages())}")
     return value
 
 
@@ -343,6 +354,7 @@ def _study_row(design: StudyDesign) -> Study:
         robot_timeout_s=design.robot_timeout_s,
         robot_shows_position=design.robot_shows_position,
         atfq_state=design.atfq_state,
+        language=design.language,
     )
 
 

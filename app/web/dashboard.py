@@ -23,6 +23,7 @@ from starlette.responses import Response
 
 from app.db import MAX_ROW_ID
 from app.db.models import Study
+from app.languages import SOURCE_LANGUAGE, language_name, shipped_languages
 from app.services import access, monitor, studies
 from app.services.studies import NewLink, StudyForm, StudyValidationError
 from app.web.access import check_session, check_study, check_writer
@@ -53,6 +54,7 @@ FIELD_LABELS = {
     "robot_wait": "Wait for the robot",
     "robot_timeout_s": "Robot timeout",
     "robot_shows_position": "The robot shows the position",
+    "language": "Participants' language",
 }
 
 Id = Annotated[int, PathParam(ge=1, le=MAX_ROW_ID)]
@@ -108,6 +110,7 @@ def _study_form(
         settings=studies.SETTINGS,
         answer_checks=studies.ANSWER_CHECK_MODES,
         atfq_states=studies.ATFQ_STATES,
+        languages=[(language, language_name(language)) for language in shipped_languages()],
         max_links=studies.MAX_LINKS,
     )
 
@@ -131,6 +134,7 @@ def create_study(
     robot_timeout_s: Text = "30",
     robot_shows_position: Text = "",
     atfq_state: Text = "recorded",
+    language: Text = SOURCE_LANGUAGE,
 ) -> Response:
     """Create the study (owned by the account) and its first links; invalid input gives the form
     again (422)."""
@@ -151,6 +155,7 @@ def create_study(
         robot_timeout_s=robot_timeout_s,
         robot_shows_position=robot_shows_position,
         atfq_state=atfq_state,
+        language=language,
     )
     try:
         design, count = studies.validate_study(form)

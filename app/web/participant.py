@@ -89,4 +89,5 @@ def _with_completion_url(manager: SessionManager, token: str, state: dict[str, A
 def participant_page(request: Request, token: Token, manager: Manager) -> HTMLResponse:
     context = manager.page_context(token)
     record_url_params(manager.session_factory, token, request.query_params)  # e.g. PROLIFIC_PID, first open only
-    return TEMPLATES.TemplateResponse(request, "participant.html", {"token": token, **page_messages(), **context})
+    page = {"token": token, **page_messages(context["language"]), **context}  # in the study's language
+    return TEMPLATES.TemplateResponse(request, "participant.html", page)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from fastapi.templating import Jinja2Templates
 
+from app.languages import language_name
 from app.resources import templates_dir
 from app.services import reports
 from app.services.group_statistics import metric_label
@@ -21,5 +22,6 @@ TEMPLATES.env.filters.update(
     ci=reports.format_summary_interval,
 )
 TEMPLATES.env.globals["metric_label"] = metric_label
+TEMPLATES.env.globals["language_name"] = language_name
 # participant-facing text (app/web/messages.py); a page in another language passes its own ``_``
 TEMPLATES.env.globals["_"] = english

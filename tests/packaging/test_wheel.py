@@ -93,7 +93,13 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Installed]:
 
 def test_the_wheel_carries_every_module_and_data_file_of_the_source_tree(installed: Installed) -> None:
     names = set(zipfile.ZipFile(installed.wheel).namelist())
-    mapped = {"app": "app", "templates": "app/templates", "static": "app/static", "migrations": "app/migrations"}
+    mapped = {
+        "app": "app",
+        "templates": "app/templates",
+        "static": "app/static",
+        "locales": "app/locales",
+        "migrations": "app/migrations",
+    }
     expected = set()
     for folder, inside in mapped.items():
         for path in (PROJECT_ROOT / folder).rglob("*"):
@@ -101,6 +107,7 @@ def test_the_wheel_carries_every_module_and_data_file_of_the_source_tree(install
                 expected.add(f"{inside}/{path.relative_to(PROJECT_ROOT / folder).as_posix()}")
     assert expected - names == set()
     assert "app/migrations/alembic.ini" in names
+    assert "app/locales/de/LC_MESSAGES/messages.po" in names
 
 
 def test_the_installed_package_is_the_wheel_not_the_source_tree(installed: Installed) -> None:

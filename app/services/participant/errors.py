@@ -25,3 +25,7 @@ class InvalidAnswer(Invalid):
 
 class SessionBroken(Conflict):
     """The stored answers no longer replay (e.g. a corrupted row); the session is marked failed."""
+
+
+class InvalidLanguage(Invalid):
+    """A language that is not the study's, or that has no catalogue."""

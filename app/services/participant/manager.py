@@ -29,19 +29,29 @@ from app.core.queries import Answer, Query
 from app.core.trial import simulated_human_for
 from app.db import sessions as stored_sessions
 from app.db.models import ParticipantSession, SessionAnswer, utc_now
+from app.languages import N_, SOURCE_LANGUAGE
 from app.services import telemetry
 from app.services.answer_limits import RateLimitedAnswers
 from app.services.participant import events, state
 from app.services.participant.creation import SessionPlan, new_session
-from app.services.participant.errors import InvalidAnswer, QueryOutOfOrder, SessionClosed, SessionNotFound
+from app.services.participant.errors import (
+    InvalidAnswer,
+    InvalidLanguage,
+    QueryOutOfOrder,
+    SessionClosed,
+    SessionNotFound,
+)
 from app.services.participant.live import LiveAgents
 from app.services.participant.submission import MAX_RESPONSE_MS, AnswerSubmission
 from app.services.participant.tokens import hash_token
 from app.services.participant.transactions import transaction
 from app.services.wire import WireError, answer_from_wire, answer_to_wire, query_kind
 
-RETRY_MESSAGE = "Are you sure you gave the right answer? Please try again!"
-CAPPED_MESSAGE = "This question has been answered wrongly many times. Please contact the experimenter of this study."
+# Sent in English; the participant page translates them (they are in the message catalogue).
+RETRY_MESSAGE = N_("Are you sure you gave the right answer? Please try again!")
+CAPPED_MESSAGE = N_(
+    "This question has been answered wrongly many times. Please contact the experimenter of this study."
+)
 CLOSED_STATUSES = ("finished", "abandoned", "failed")
 
 
@@ -80,8 +90,11 @@ class SessionManager:
         answer_check: str | None = None,
         label: str = "",
         atfq_state: str = AtfqState.RECORDED.value,
+        language: str | None = None,
     ) -> tuple[str, int]:
-        """A new participant session; returns (token, session id). The token is not stored."""
+        """A new participant session; returns (token, session id). The token is not stored.
+        ``language`` is the participant pages' language of a study created here (English if
+        None); an existing study keeps its own, and naming another one is an ``InvalidLanguage``."""
         preset = AgentConfig.for_algorithm(algorithm, setting)
         config = AgentConfig.for_algorithm(
             algorithm,
@@ -92,7 +105,11 @@ class SessionManager:
             atfq_state=atfq_state,
         )
         with transaction(self._factory) as db:
-            study = stored_sessions.get_or_create_study(db, study_name, answer_check or "retry")
+            study = stored_sessions.get_or_create_study(
+                db, study_name, answer_check or "retry", language=language or SOURCE_LANGUAGE
+            )
+            if language is not None and study.language != language:
+                raise InvalidLanguage(f"study {study_name!r} is in language {study.language!r}, not {language!r}")
             plan = SessionPlan(config, setting, "\n".join(grid.art), answer_check or study.answer_check, seed, label)
             created = new_session(db, study, plan)
             return created.token, created.row.id
@@ -117,6 +134,7 @@ class SessionManager:
                 "study_name": study.name,
                 "study_instructions": study.description,
                 "atfq_state": participant_session.atfq_state,
+                "language": study.language,
             }
 
     # ---- answering ---------------------------------------------------------------------------
