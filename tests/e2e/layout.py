@@ -18,7 +18,8 @@ _OVERFLOW = """(width) => {
   for (const node of document.body.querySelectorAll("*")) {
     const box = node.getBoundingClientRect();
     if (box.width > 0 && box.right > width + 0.5) {
-      outside.push(`${node.tagName.toLowerCase()}${node.id ? "#" + node.id : ""}.${node.className.baseVal ?? node.className} right=${Math.round(box.right)}`);
+      const name = node.tagName.toLowerCase() + (node.id ? "#" + node.id : "");
+      outside.push(`${name}.${node.className.baseVal ?? node.className} right=${Math.round(box.right)}`);
     }
   }
   return {scroll: document.documentElement.scrollWidth, inner: window.innerWidth, outside: outside.slice(0, 8)};
