@@ -13,14 +13,16 @@ a page gives its script the translations of those messages as JSON (``ui_message
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from typing import Any
 
 from markupsafe import Markup
 
-from app.languages import SOURCE_LANGUAGE, Catalogue, catalogue
+from app.languages import SOURCE_LANGUAGE, Catalogue, catalogue, shipped_languages
 
 Gettext = Callable[..., str]
+logger = logging.getLogger(__name__)
 
 # Where the scripts' messages come from: static/*.js, and the Python modules whose English
 # messages the API sends and static/participant.js translates (marked with app.languages.N_).
@@ -54,7 +56,11 @@ def script_messages(language: str) -> dict[str, str]:
 
 def page_messages(language: str = SOURCE_LANGUAGE) -> dict[str, Any]:
     """The template context a participant-facing page needs: ``_``, ``ui_messages`` and the
-    ``language`` (base.html's ``<html lang>``)."""
+    ``language`` (base.html's ``<html lang>``). A study whose language has no catalogue any more
+    (one removed from locales/) gets English pages rather than none."""
+    if language not in shipped_languages():
+        logger.warning("no catalogue for language %r: the page is shown in English", language)
+        language = SOURCE_LANGUAGE
     return {"_": translator(language), "ui_messages": script_messages(language), "language": language}
 
 

@@ -39,9 +39,11 @@ def test_the_scripts_get_their_messages_and_not_the_templates():
     assert page_messages("en")["ui_messages"] == {}
 
 
-def test_a_language_without_a_catalogue_is_refused():
+def test_a_language_without_a_catalogue_gives_english_pages():
     with pytest.raises(ValueError, match="no catalogue for language 'xx'"):
-        page_messages("xx")
+        catalogue("xx")
+    fallback = page_messages("xx")  # e.g. a study whose catalogue was removed: English, not a 500
+    assert fallback["language"] == SOURCE_LANGUAGE and fallback["_"]("Thank you!") == "Thank you!"
 
 
 def test_a_german_study_shows_its_participants_german(client, csrf):  # noqa: F811
