@@ -18,8 +18,9 @@ COPY app ./app
 COPY migrations ./migrations
 COPY templates ./templates
 COPY static ./static
+COPY locales ./locales
 # The pinned, hashed dependencies of requirements.lock (make lock), then the app itself without
-# resolving again; a regular install: templates, static files and migrations are package data.
+# resolving again; a regular install: templates, static files, catalogues and migrations are package data.
 # A venv, so that a base whose system Python refuses pip installs (PEP 668, Debian's) works too.
 RUN python3 -m venv /opt/jpal \
     && /opt/jpal/bin/pip install --require-hashes -r requirements.lock \
