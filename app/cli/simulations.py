@@ -145,11 +145,20 @@ def simulate(
     report = reports.run_report(learner, setting.value, probabilities, seed, results, seconds, numerics, run_id)
     report["atfq_state"] = None if agent is None else agent.atfq_state.value
     if output_format is OutputFormat.json:
+        if run_id is not None:  # the numbers `jpal analyse --runs ID` and the dashboard give for the stored run
+            report["analysis"] = _stored_analysis(run_id)
         typer.echo(json.dumps(report, indent=2))
     else:
         typer.echo(reports.format_table(report))
         if run_id is not None:
             typer.echo(f"stored as simulation run {run_id}")
+
+
+def _stored_analysis(run_id: int) -> dict[str, object]:
+    from app.cli.database import migrated_manager
+    from app.services.analysis_tables import runs_tables
+
+    return runs_tables(migrated_manager(get_settings()).session_factory, [run_id])
 
 
 @contextmanager

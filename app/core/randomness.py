@@ -9,6 +9,7 @@ and the result of trial i does not depend on which worker runs it.
 
 from __future__ import annotations
 
+import hashlib
 import random
 from dataclasses import dataclass
 
@@ -40,3 +41,11 @@ class TrialRandomness:
     def coin(self) -> bool:
         """A fair coin from the NumPy stream (the even-odds picks of docs/algorithm.md §3.3)."""
         return bool(self.numpy.random() < 0.5)
+
+
+def resampling_generator(*key: str) -> np.random.Generator:
+    """The generator of one resampling statistic (a bootstrap interval of the analysis tables),
+    derived only from ``key`` (e.g. the effect size, the metric and the pair): the same data
+    give the same interval wherever it is computed, on the dashboard or from the command line."""
+    digest = hashlib.sha256("\x1f".join(("resampling", *key)).encode()).digest()
+    return np.random.default_rng(np.random.SeedSequence(int.from_bytes(digest[:16], "big")))

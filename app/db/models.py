@@ -266,3 +266,17 @@ class SimulationTrial(Base):
     optimal_found: Mapped[bool] = mapped_column(Boolean)
     counters: Mapped[dict[str, int]] = mapped_column(JSON)
     seconds: Mapped[float] = mapped_column(Float)
+
+
+class StudyQualityThresholds(Base):
+    """The participant-quality thresholds an experimenter set for a study (app.services.quality:
+    very fast answers, pauses, the flag's limits). A study without a row uses the defaults."""
+
+    __tablename__ = "study_quality_thresholds"
+
+    study_id: Mapped[int] = mapped_column(ForeignKey("studies.id", ondelete="CASCADE"), primary_key=True)
+    fast_ms: Mapped[int] = mapped_column(Integer)
+    pause_ms: Mapped[int] = mapped_column(Integer)
+    min_agreement: Mapped[float] = mapped_column(Float)
+    max_fast_share: Mapped[float] = mapped_column(Float)
+    updated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)

@@ -11,14 +11,19 @@ training answer, and active time, the same span with every pause longer than a t
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
+import math
 import statistics
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from sqlalchemy.orm import Session, sessionmaker
 
+from app.db import quality_thresholds as db_thresholds
+from app.db import sessions as stored_sessions
+from app.errors import Invalid
 from app.services.answers_table import ALGORITHMS, answer_records
 from app.services.columns import Column
 from app.services.wire import QUERY_KINDS
@@ -44,6 +49,80 @@ class Thresholds:
     min_agreement: float = MIN_AGREEMENT
     max_fast_share: float = MAX_FAST_SHARE
 
+    def __post_init__(self) -> None:
+        for name, (low, high) in THRESHOLD_RANGES.items():
+            value = getattr(self, name)
+            kind = int if name.endswith("_ms") else float
+            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+                raise ThresholdsInvalid(f"{name}: {value!r} is not a number")
+            if kind is int and value != int(value):
+                raise ThresholdsInvalid(f"{name}: {value!r} is not a whole number of ms")
+            if not low <= value <= high:
+                raise ThresholdsInvalid(f"{name}: {value} is outside {low} to {high}")
+            object.__setattr__(self, name, kind(value))
+
+    def as_dict(self) -> dict[str, float]:
+        return dataclasses.asdict(self)
+
+
+class ThresholdsInvalid(Invalid):
+    """A quality threshold that is not a number in its range."""
+
+
+# What each threshold may be: very fast answers under up to 1 min, pauses from 1 s to 1 h, the
+# flag's limits as shares.
+THRESHOLD_RANGES: dict[str, tuple[float, float]] = {
+    "fast_ms": (0, 60_000),
+    "pause_ms": (1_000, 3_600_000),
+    "min_agreement": (0.0, 1.0),
+    "max_fast_share": (0.0, 1.0),
+}
+THRESHOLD_LABELS = {
+    "fast_ms": "A very fast answer is under (ms)",
+    "pause_ms": "Active time leaves out pauses over (ms)",
+    "min_agreement": "Flag agreement below (0 to 1)",
+    "max_fast_share": "Flag a share of very fast answers above (0 to 1)",
+}
+
+
+def parse_thresholds(form: Mapping[str, str]) -> Thresholds:
+    """Thresholds from text fields (the dashboard's form), each checked against its range."""
+    values: dict[str, float] = {}
+    for name in THRESHOLD_RANGES:
+        text = (form.get(name) or "").strip()
+        try:
+            values[name] = float(text)
+        except ValueError:
+            raise ThresholdsInvalid(f"{name}: {text[:40]!r} is not a number") from None
+    return Thresholds(**values)  # type: ignore[arg-type]  # whole ms are checked there
+
+
+def study_thresholds(factory: Factory, study_id: int) -> Thresholds:
+    """The thresholds the experimenter set for the study (the defaults if none)."""
+    return thresholds_by_study(factory, [study_id]).get(study_id, Thresholds())
+
+
+def thresholds_by_study(factory: Factory, study_ids: Sequence[int] | None = None) -> dict[int, Thresholds]:
+    """study id -> its stored thresholds (studies that set none are missing: the defaults)."""
+    with factory() as db:
+        stored = db_thresholds.stored_thresholds(db, study_ids)
+    return {study_id: Thresholds(**values) for study_id, values in stored.items()}  # type: ignore[arg-type]
+
+
+def set_study_thresholds(factory: Factory, study_id: int, thresholds: Thresholds) -> None:
+    """Store the study's thresholds (``StudyNotFound`` if there is no such study)."""
+    from app.services.studies import StudyNotFound  # app.services.studies imports the participant code
+
+    with factory() as db, db.begin():
+        if stored_sessions.study_by_id(db, study_id) is None:
+            raise StudyNotFound(f"no study has id {study_id}")
+        db_thresholds.store_thresholds(db, study_id, thresholds.as_dict())
+
+
+def with_overrides(thresholds: Thresholds, overrides: Mapping[str, float] | None) -> Thresholds:
+    """``thresholds`` with the given fields replaced (checked again)."""
+    return dataclasses.replace(thresholds, **overrides) if overrides else thresholds  # type: ignore[arg-type]
+
 
 QUALITY_COLUMNS: tuple[Column, ...] = (
     Column("session_id", "integer", "Participant session id (sessions.csv)."),
@@ -64,6 +143,8 @@ QUALITY_COLUMNS: tuple[Column, ...] = (
     Column("train_wall_ms", "integer", "First to last accepted answer, server clock.", unit="ms"),
     Column("train_active_ms", "integer", "The same, without the pauses longer than pause_ms.", unit="ms"),
     Column("pause_ms", "integer", "The pause threshold used.", unit="ms"),
+    Column("min_agreement", "number", "The flag's agreement limit used (set by the experimenter)."),
+    Column("max_fast_share", "number", "The flag's limit on the share of very fast answers used."),
 )
 
 
@@ -86,6 +167,8 @@ def session_quality(
         "fast_answers": fast,
         "fast_ms": thresholds.fast_ms,
         "pause_ms": thresholds.pause_ms,
+        "min_agreement": thresholds.min_agreement,
+        "max_fast_share": thresholds.max_fast_share,
     }
     for kind in QUESTION_KINDS:
         record[f"agreement_{kind}"] = _agreement([r for r in questions if r["kind"] == kind])
@@ -120,23 +203,38 @@ def training_time(answered: Sequence[Mapping[str, Any]], pause_ms: int) -> tuple
 
 
 def quality_records(
-    factory: Factory, study_id: int | None = None, thresholds: Thresholds | None = None
+    factory: Factory,
+    study_id: int | None = None,
+    thresholds: Thresholds | None = None,
+    overrides: Mapping[str, float] | None = None,
 ) -> Iterator[Record]:
-    """One quality record per session (of ``study_id``, or all), in id order."""
-    limits = thresholds or Thresholds()
-    yield from quality_of(answer_records(factory, study_id), limits)
+    """One quality record per session (of ``study_id``, or all), in id order: with ``thresholds``
+    if given, else with each session's study's own (the defaults where the experimenter set
+    none), the fields in ``overrides`` replaced (`jpal export --fast-ms ...`)."""
+    if thresholds is not None:
+        fixed = with_overrides(thresholds, overrides)
+        yield from _quality_of(answer_records(factory, study_id), lambda _study: fixed)
+        return
+    stored = thresholds_by_study(factory, None if study_id is None else [study_id])
+    default = with_overrides(Thresholds(), overrides)
+    per_study = {key: with_overrides(value, overrides) for key, value in stored.items()}
+    yield from _quality_of(answer_records(factory, study_id), lambda study: per_study.get(study, default))
 
 
 def quality_of(records: Iterable[Mapping[str, Any]], thresholds: Thresholds) -> Iterator[Record]:
     """Group answers.csv records (in session order) into one quality record per session."""
+    yield from _quality_of(records, lambda _study: thresholds)
+
+
+def _quality_of(records: Iterable[Mapping[str, Any]], limits: Callable[[int], Thresholds]) -> Iterator[Record]:
     current: list[Mapping[str, Any]] = []
     for record in records:
         if current and record["session_id"] != current[0]["session_id"]:
-            yield _of_rows(current, thresholds)
+            yield _of_rows(current, limits(current[0]["study_id"]))
             current = []
         current.append(record)
     if current:
-        yield _of_rows(current, thresholds)
+        yield _of_rows(current, limits(current[0]["study_id"]))
 
 
 def _of_rows(rows: Sequence[Mapping[str, Any]], thresholds: Thresholds) -> Record:
@@ -174,15 +272,18 @@ def _mean_sd(values: Sequence[float]) -> tuple[float | None, float | None]:
     return statistics.fmean(values), statistics.pstdev(values)
 
 
-_flag_cache: dict[tuple[int, int], dict[int, str | None]] = {}
+_flag_cache: dict[tuple[int, int, Thresholds], dict[int, str | None]] = {}
 
 
 def study_flags(factory: Factory, study_id: int, log_size: int) -> dict[int, str | None]:
-    """session id -> flag reasons (None: not flagged) with the default thresholds, for the
-    monitor; recomputed only when the study's log has grown (``log_size``: its events)."""
-    key = (study_id, log_size)
+    """session id -> flag reasons (None: not flagged) with the study's thresholds, for the
+    monitor; recomputed only when the study's log has grown (``log_size``: its events) or its
+    thresholds changed."""
+    thresholds = study_thresholds(factory, study_id)
+    key = (study_id, log_size, thresholds)
     if key not in _flag_cache:
         for old in [k for k in _flag_cache if k[0] == study_id]:
             del _flag_cache[old]
-        _flag_cache[key] = {q["session_id"]: q["flag_reasons"] for q in quality_records(factory, study_id)}
+        records = quality_records(factory, study_id, thresholds)
+        _flag_cache[key] = {q["session_id"]: q["flag_reasons"] for q in records}
     return _flag_cache[key]

@@ -14,7 +14,7 @@ from fastapi import Path as PathParam
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 
 from app.db import MAX_ROW_ID
-from app.services import analysis_tables, plots, robot, study_analysis
+from app.services import analysis_tables, plots, quality, robot, study_analysis
 from app.services import simulation_runs as runs_service
 from app.services.group_statistics import TABLE1_METRICS, compare_groups, metric_label, samples_of, summary_table
 from app.services.simulation_runs import RunError
@@ -36,6 +36,7 @@ StudyId = Annotated[int, PathParam(ge=1, le=MAX_ROW_ID)]
 PlotName = Annotated[str, PathParam(max_length=40)]
 GroupBy = Annotated[Literal["algorithm", "run"], Query()]
 RunsParam = Annotated[list[str] | None, Query()]
+ThresholdField = Annotated[str, Form(max_length=40)]
 SVG_RESPONSE: dict[int | str, dict[str, Any]] = {
     200: {"content": {"image/svg+xml": {"schema": {"type": "string"}}}, "description": "An SVG image"},
     **error_responses(401, 404, 422),
@@ -123,6 +124,7 @@ def simulation_run(request: Request, run_id: RunId, experimenter: CurrentExperim
         "table": summary_table(groups),
         "not_optimal": not_optimal,
         "plots": [(f"/dashboard/simulations/{run_id}/plots/{name}.svg", metric_label(name)) for name in METRIC_PLOTS],
+        "table_link": lambda name: f"/dashboard/analysis/tables/{name}.csv?runs={run_id}",
     }
     return _page(request, experimenter, "simulation_run.html", context)
 
@@ -176,7 +178,7 @@ def analysis(
             "not_optimal": not_optimal,
             "comparisons": compare_groups(groups),
             "plots": [(f"/dashboard/analysis/plots/{n}.svg?{query}", metric_label(n)) for n in METRIC_PLOTS],
-            "extra_tables": analysis_tables.group_tables(groups),
+            "extra_tables": analysis_tables.group_tables(groups, not_optimal=not_optimal),
             "table_link": lambda name: f"/dashboard/analysis/tables/{name}.csv?{query}",
         }
     return _page(request, experimenter, "analysis.html", context)
@@ -201,8 +203,45 @@ def analysis_plot(
 def study_analysis_page(request: Request, study_id: StudyId, experimenter: CurrentExperimenter) -> HTMLResponse:
     """A study's finished sessions per algorithm, response times, query heat map, progress."""
     check_study(request, experimenter, study_id)
+    return _study_analysis(request, experimenter, study_id)
+
+
+@router.post(
+    "/dashboard/studies/{study_id}/quality-thresholds", response_class=HTMLResponse, dependencies=[CsrfChecked]
+)
+def set_quality_thresholds(
+    request: Request,
+    study_id: StudyId,
+    experimenter: CurrentExperimenter,
+    fast_ms: ThresholdField = "",
+    pause_ms: ThresholdField = "",
+    min_agreement: ThresholdField = "",
+    max_fast_share: ThresholdField = "",
+) -> Response:
+    """Store the study's participant-quality thresholds (the monitor, this page and the export
+    flag with them); a bad value is a 422 page with the message, and nothing is stored."""
+    check_study(request, experimenter, study_id, change=True)
+    form = {"fast_ms": fast_ms, "pause_ms": pause_ms, "min_agreement": min_agreement, "max_fast_share": max_fast_share}
+    factory = session_factory(request)
+    try:
+        quality.set_study_thresholds(factory, study_id, quality.parse_thresholds(form))
+    except quality.ThresholdsInvalid as error:
+        study_analysis.overview(factory, study_id)  # StudyNotFound (404) first
+        return _study_analysis(request, experimenter, study_id, form, str(error), status_of(error))
+    return RedirectResponse(f"/dashboard/studies/{study_id}/analysis#quality", status_code=303)
+
+
+def _study_analysis(
+    request: Request,
+    experimenter: Any,
+    study_id: int,
+    threshold_form: dict[str, str] | None = None,
+    threshold_error: str | None = None,
+    status: int = 200,
+) -> HTMLResponse:
     factory = session_factory(request)
     summary = study_analysis.overview(factory, study_id)
+    thresholds = quality.study_thresholds(factory, study_id)
     groups, not_optimal = study_analysis.finished_groups(factory, study_id)
     base = f"/dashboard/studies/{study_id}/analysis/plots"
     names = {
@@ -219,11 +258,20 @@ def study_analysis_page(request: Request, study_id: StudyId, experimenter: Curre
         "comparisons": compare_groups(groups, TABLE1_METRICS),
         "plots": [(f"{base}/{name}.svg", alt) for name, alt in names.items()]
         + [(f"{base}/{name}.svg", metric_label(name)) for name in METRIC_PLOTS],
-        "extra_tables": analysis_tables.study_tables(factory, study_id, groups),
+        "extra_tables": analysis_tables.study_tables(factory, study_id, groups, not_optimal),
         "table_link": lambda name: f"/dashboard/studies/{study_id}/analysis/tables/{name}.csv",
         "robot_times": robot.robot_times(factory, study_id),  # docs/robot.md
+        "thresholds": thresholds,
+        "threshold_form": threshold_form or {k: _plain(v) for k, v in thresholds.as_dict().items()},
+        "threshold_labels": quality.THRESHOLD_LABELS,
+        "threshold_error": threshold_error,
     }
-    return _page(request, experimenter, "analysis.html", context)
+    return _page(request, experimenter, "analysis.html", context, status)
+
+
+def _plain(value: float) -> str:
+    """A threshold as the form shows it: 300, not 300.0."""
+    return str(int(value)) if float(value).is_integer() else str(value)
 
 
 def _study_plot(request: Request, study_id: int, name: str) -> str:

@@ -89,12 +89,13 @@ def _table_csv(tables: dict[str, analysis_tables.Table], name: str, filename: st
 def study_analysis_table(
     request: Request, study_id: Id, name: TableName, experimenter: CurrentExperimenter
 ) -> StreamingResponse:
-    """One table of a study's analysis page: summary, kruskal, dunn, quality or time_to_train."""
+    """One table of a study's analysis page: summary, kruskal, dunn, quality, time_to_train or robot_times."""
     check_study(request, experimenter, study_id)
     factory = session_factory(request)
     study_analysis.overview(factory, study_id)  # StudyNotFound: 404
-    groups, _not_optimal = study_analysis.finished_groups(factory, study_id)
-    return _table_csv(analysis_tables.study_tables(factory, study_id, groups), name, f"study-{study_id}-{name}.csv")
+    groups, not_optimal = study_analysis.finished_groups(factory, study_id)
+    tables = analysis_tables.study_tables(factory, study_id, groups, not_optimal)
+    return _table_csv(tables, name, f"study-{study_id}-{name}.csv")
 
 
 @router.get("/analysis/tables/{name}.csv", response_class=StreamingResponse, responses=CSV)
@@ -106,5 +107,5 @@ def runs_analysis_table(
     if not run_ids:
         raise HTTPException(status_code=422, detail="runs: give at least one run id")
     selected, trials = runs_service.runs_with_trials(session_factory(request), run_ids)  # RunError: 404/422
-    groups, _not_optimal = runs_service.trial_groups(selected, trials, by)
-    return _table_csv(analysis_tables.group_tables(groups), name, f"runs-{name}.csv")
+    groups, not_optimal = runs_service.trial_groups(selected, trials, by)
+    return _table_csv(analysis_tables.group_tables(groups, not_optimal=not_optimal), name, f"runs-{name}.csv")
