@@ -7,7 +7,8 @@
 #
 # Ray's backend tests are left out (ray is an extra, and its tests start a cluster); everything
 # else in tests/core and tests/services runs, each test on its own SQLite file. The test-only
-# packages those need (pytest, hypothesis, frictionless) are installed beside the checkout.
+# packages those need (pytest, hypothesis, frictionless, the parquet extra's pyarrow) are installed
+# beside the checkout.
 #
 # torch==2.13.0 has no CPU-only wheel for 3.12/3.13 on PyPI (only this machine's local cp311 one),
 # so pip installs PyPI's CUDA build there with its nvidia-* dependencies: a few GB the first time,
@@ -41,7 +42,7 @@ for version in ${TEST_PYTHONS:-3.12 3.13}; do
   fi
   echo "== Python $("$venv/bin/python" -c 'import platform; print(platform.python_version())') ($venv)"
   PYTHONWARNINGS="ignore:Editable installation" "$venv/bin/python" -m pip install --quiet --disable-pip-version-check \
-    -e . "pytest>=9" "hypothesis>=6.100" "frictionless>=5.18"
+    -e ".[parquet]" "pytest>=9" "hypothesis>=6.100" "frictionless>=5.18"
   "$venv/bin/python" -m pytest -q -p no:cacheprovider tests/core tests/services \
     --ignore tests/services/test_ray_backend.py || status=1
 done

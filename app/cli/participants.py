@@ -1,5 +1,6 @@
 """Commands about participant sessions: ``jpal link`` makes one, ``jpal bot`` plays one through
-the HTTP API, ``jpal replay`` prints one's timeline, ``jpal export`` writes them all as CSV."""
+the HTTP API, ``jpal replay`` prints one's timeline, ``jpal export`` writes them all as CSV (or
+Parquet)."""
 
 from __future__ import annotations
 
@@ -18,6 +19,11 @@ from app.db import ANSWER_CHECK_MODES, MAX_ROW_ID, MAX_SEED, MAX_STUDY_NAME
 # The choices of --answer-check, made from the one list of them (the type ignore: mypy cannot list
 # the members of an enum made from a variable).
 AnswerCheck = StrEnum("AnswerCheck", {mode: mode for mode in ANSWER_CHECK_MODES})  # type: ignore[misc]
+
+
+class TableFormat(StrEnum):
+    csv = "csv"
+    parquet = "parquet"
 
 
 def _link(base_url: str, token: str) -> str:
@@ -85,13 +91,43 @@ def export_csv(
     preferences: Annotated[
         Path | None, typer.Option(help="Write the accepted preference answers as JSONL (docs/data.md).", dir_okay=False)
     ] = None,
+    table_format: Annotated[
+        TableFormat,
+        typer.Option(
+            "--format", case_sensitive=False, help="Files of --out: csv, or parquet (needs the parquet extra)."
+        ),
+    ] = TableFormat.csv,
+    fast_ms: Annotated[
+        int | None, typer.Option("--fast-ms", min=0, max=60_000, help="quality.csv: very fast answers are under this.")
+    ] = None,
+    pause_ms: Annotated[
+        int | None,
+        typer.Option("--pause-ms", min=1_000, max=3_600_000, help="quality.csv: active time leaves out longer pauses."),
+    ] = None,
+    min_agreement: Annotated[
+        float | None, typer.Option("--min-agreement", min=0.0, max=1.0, help="quality.csv: flag agreement below this.")
+    ] = None,
+    max_fast_share: Annotated[
+        float | None,
+        typer.Option(
+            "--max-fast-share", min=0.0, max=1.0, help="quality.csv: flag a larger share of very fast answers."
+        ),
+    ] = None,
 ) -> None:
-    """Write the CSV tables (docs/codebook.md), a bundle zip and/or preferences JSONL; print row counts."""
+    """Write the CSV (or Parquet) tables (docs/codebook.md), a bundle zip and/or preferences JSONL;
+    print row counts. quality.csv flags with each study's thresholds (set on its analysis page);
+    --fast-ms, --pause-ms, --min-agreement and --max-fast-share replace them for this export."""
     from app.services.data_exports import run_export
 
     if out is None and bundle is None and preferences is None:
         raise typer.BadParameter("give --out DIR, --bundle FILE.zip or --preferences FILE.jsonl", param_hint="--out")
-    for path, rows in run_export(migrated_manager(get_settings()).session_factory, study, out, bundle, preferences):
+    parquet = table_format is TableFormat.parquet
+    if parquet and out is None:
+        raise typer.BadParameter("parquet is for the tables of --out DIR", param_hint="--format")
+    given = {"fast_ms": fast_ms, "pause_ms": pause_ms, "min_agreement": min_agreement, "max_fast_share": max_fast_share}
+    overrides = {name: value for name, value in given.items() if value is not None}
+    factory = migrated_manager(get_settings()).session_factory
+    for path, rows in run_export(factory, study, out, bundle, preferences, parquet, overrides):
         typer.echo(f"{path}: {rows} rows")
 
 

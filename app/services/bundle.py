@@ -134,11 +134,16 @@ def _configuration(study: Study) -> dict[str, Any]:
     }
 
 
-def write_bundle(factory: Factory, target: IO[bytes], study_id: int | None = None) -> dict[str, int]:
+def write_bundle(
+    factory: Factory,
+    target: IO[bytes],
+    study_id: int | None = None,
+    quality_overrides: Mapping[str, float] | None = None,
+) -> dict[str, int]:
     """Write the bundle zip to ``target``; the number of data rows of each table."""
     name = export.study_label(factory, study_id) if study_id is not None else "all-studies"
     counts: dict[str, int] = {}
-    sources = export.export_files(factory, study_id)
+    sources = export.export_files(factory, study_id, quality_overrides)
     with zipfile.ZipFile(target, "w", compression=zipfile.ZIP_DEFLATED) as archive:
         for file, (columns, source) in sources.items():
             entry = zipfile.ZipInfo(file, date_time=time.gmtime()[:6])
@@ -152,7 +157,9 @@ def write_bundle(factory: Factory, target: IO[bytes], study_id: int | None = Non
     return counts
 
 
-def write_bundle_file(factory: Factory, path: Path, study_id: int | None = None) -> dict[str, int]:
+def write_bundle_file(
+    factory: Factory, path: Path, study_id: int | None = None, quality_overrides: Mapping[str, float] | None = None
+) -> dict[str, int]:
     """``write_bundle`` to a file (written beside and renamed, so no half bundle is left)."""
     if study_id is not None:
         export.study_label(factory, study_id)
@@ -160,7 +167,7 @@ def write_bundle_file(factory: Factory, path: Path, study_id: int | None = None)
     partial = path.with_name(path.name + ".partial")
     try:
         with partial.open("wb") as handle:
-            counts = write_bundle(factory, handle, study_id)
+            counts = write_bundle(factory, handle, study_id, quality_overrides)
         partial.replace(path)
     finally:
         partial.unlink(missing_ok=True)

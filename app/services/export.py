@@ -461,13 +461,16 @@ def write_csv(handle: TextIO, columns: Sequence[Column], records: Iterable[Recor
 ExportSource = tuple[tuple[Column, ...], Callable[[], Iterable[Record]]]
 
 
-def export_files(factory: Factory, study_id: int | None = None) -> dict[str, ExportSource]:
-    """file name -> (columns, record source) of the export files."""
+def export_files(
+    factory: Factory, study_id: int | None = None, quality_overrides: Mapping[str, float] | None = None
+) -> dict[str, ExportSource]:
+    """file name -> (columns, record source) of the export files; quality.csv with each study's
+    thresholds, the fields of ``quality_overrides`` replaced (`jpal export --fast-ms ...`)."""
     return {
         "sessions.csv": (SESSION_COLUMNS, lambda: session_records(factory, study_id)),
         "events.csv": (EVENT_COLUMNS, lambda: event_records(factory, study_id)),
         "answers.csv": (ANSWER_COLUMNS, lambda: answer_records(factory, study_id)),
-        "quality.csv": (QUALITY_COLUMNS, lambda: quality_records(factory, study_id)),
+        "quality.csv": (QUALITY_COLUMNS, lambda: quality_records(factory, study_id, overrides=quality_overrides)),
         "robot_moves.csv": (ROBOT_MOVE_COLUMNS, lambda: robot_move_records(factory, study_id)),
         "codebook.csv": (CODEBOOK_COLUMNS, codebook_records),
     }
@@ -481,7 +484,9 @@ def open_private(path: Path) -> TextIO:
     return os.fdopen(descriptor, "w", newline="", encoding="utf-8")
 
 
-def export_to_directory(factory: Factory, out_dir: Path, study_id: int | None = None) -> dict[str, int]:
+def export_to_directory(
+    factory: Factory, out_dir: Path, study_id: int | None = None, quality_overrides: Mapping[str, float] | None = None
+) -> dict[str, int]:
     """Write sessions.csv, events.csv, answers.csv, quality.csv, robot_moves.csv and codebook.csv into
     ``out_dir`` (created if missing);
     return the number of data rows of each."""
@@ -489,7 +494,7 @@ def export_to_directory(factory: Factory, out_dir: Path, study_id: int | None = 
         study_label(factory, study_id)
     out_dir.mkdir(parents=True, exist_ok=True, mode=0o700)
     counts = {}
-    for name, (columns, source) in export_files(factory, study_id).items():
+    for name, (columns, source) in export_files(factory, study_id, quality_overrides).items():
         with open_private(out_dir / name) as handle:  # participant data: owner-only
             counts[name] = write_csv(handle, columns, source())
     return counts
@@ -509,7 +514,7 @@ def codebook_markdown() -> str:
         "`jpal export` and the dashboard's export links write `sessions.csv` (one row per participant",
         "session), `events.csv` (one row per event of a session's log), `answers.csv` (one row per",
         "question served, with its answer), `quality.csv` (one row per session: agreement with the",
-        "simulated human, very fast answers, the quality flag and the time to train, with the default",
+        "simulated human, very fast answers, the quality flag and the time to train, with the study's",
         "thresholds) and `codebook.csv` (this table, with the columns file, column, type, description).",
         "`jpal export --bundle` zips them with a `datapackage.json` (Frictionless Table Schema) made",
         "from the same column definitions; see docs/data.md.",

@@ -49,3 +49,50 @@ def test_a_test_that_does_not_apply_has_no_effect_size():
     [row] = kruskal_rows(same, compare_groups(same, ["deaths"]))
     assert row.epsilon_squared is None and row.note and "identical" in row.note
     assert pair_rows(same, compare_groups(same, ["deaths"])) == []
+
+
+def test_the_vectorised_delta_of_the_bootstrap_is_cliffs_delta():
+    import numpy as np
+
+    from app.services.effect_sizes import _delta_of_ranks
+
+    rng = np.random.default_rng(5)
+    a, b = rng.integers(0, 6, size=(4, 7)), rng.integers(0, 6, size=(4, 9))  # many ties
+    by_rows = _delta_of_ranks(a.astype(float), b.astype(float))
+    assert by_rows == pytest.approx([cliffs_delta(list(x), list(y)) for x, y in zip(a, b, strict=True)])
+
+
+def test_intervals_come_from_scipys_bootstrap_with_the_seeded_generator():
+    import numpy as np
+    from scipy.stats import bootstrap
+
+    from app.core.randomness import resampling_generator
+    from app.services import effect_sizes
+
+    a, b = [1.0, 2, 3, 5, 8, 2, 4], [4.0, 5, 6, 2, 9, 7, 7, 6]
+    low, high = effect_sizes.cliffs_delta_interval(a, b, "deaths", "jpal", "jpal-ha")
+    expected = bootstrap(
+        (np.array(a), np.array(b)),
+        lambda x, y: cliffs_delta(list(x), list(y)),  # the by-hand delta, one resample at a time
+        n_resamples=2000,
+        method="BCa",
+        vectorized=False,
+        rng=resampling_generator("cliffs_delta", "deaths", "jpal", "jpal-ha"),
+    ).confidence_interval
+    assert (low, high) == pytest.approx((expected.low, expected.high))
+    assert low <= cliffs_delta(a, b) <= high and -1 <= low < high <= 1
+    other_pair = effect_sizes.cliffs_delta_interval(a, b, "deaths", "parenting", "jpal-ha")
+    assert other_pair != (low, high)  # another key, another stream
+
+
+def test_rows_carry_the_intervals_and_degenerate_data_have_none():
+    [row] = kruskal_rows(GROUPS, compare_groups(GROUPS, ["deaths"]))
+    assert row.epsilon_squared_ci95_low <= row.epsilon_squared <= row.epsilon_squared_ci95_high
+    assert kruskal_rows(GROUPS, compare_groups(GROUPS, ["deaths"])) == [row]  # reproducible
+    pairs = pair_rows(GROUPS, compare_groups(GROUPS, ["deaths"]))
+    # parenting (1,2,3) lies below jpal-ha (7..10) in every resample: delta is -1 throughout, no interval
+    assert pairs[1].cliffs_delta == -1.0 and pairs[1].cliffs_delta_ci95_low is None
+    assert pairs[0].cliffs_delta_ci95_low <= pairs[0].cliffs_delta <= pairs[0].cliffs_delta_ci95_high
+    single = {"a": [{"deaths": 1}], "b": [{"deaths": 2}, {"deaths": 3}]}
+    [lone] = pair_rows(single, compare_groups(single, ["deaths"]))
+    assert lone.cliffs_delta == -1.0 and lone.cliffs_delta_ci95_low is None  # a group of one value

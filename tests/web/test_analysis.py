@@ -216,3 +216,51 @@ def test_a_study_analysis_uses_its_finished_sessions_and_leaves_excluded_ones_ou
         plot = client.get(f"/dashboard/studies/{study_id}/analysis/plots/{name}.svg")
         assert plot.status_code == 200 and plot.headers["content-type"].startswith("image/svg+xml"), name
     assert client.get(f"/dashboard/studies/{study_id}/analysis/plots/nothing.svg").status_code == 404
+
+
+def test_the_experimenter_sets_the_studys_quality_thresholds_and_the_flag_follows(client, manager, csrf):
+    token, session_id = manager.create_session(study_name="thresholds", algorithm="jpal", seed=3)
+    play(f"http://testserver/s/{token}", client=client, max_answers=8)  # the bot answers in about 1 ms
+    with manager.session_factory() as db:
+        study_id = db.get(ParticipantSession, session_id).study_id
+    monitor_url = f"/dashboard/api/studies/{study_id}/monitor"
+    assert "under 300 ms" in client.get(monitor_url).json()["sessions"][0]["quality_flag"]
+    form = {"csrf_token": csrf, "fast_ms": "0", "pause_ms": "30000", "min_agreement": "0.5", "max_fast_share": "0.25"}
+    saved = client.post(f"/dashboard/studies/{study_id}/quality-thresholds", data=form, follow_redirects=False)
+    assert saved.status_code == 303 and saved.headers["location"].endswith("/analysis#quality")
+    assert client.get(monitor_url).json()["sessions"][0]["quality_flag"] is None  # nothing is under 0 ms
+    page = client.get(f"/dashboard/studies/{study_id}/analysis").text
+    assert "under 0 ms" in page and "every pause over 30 s" in page and 'value="30000"' in page
+    quality_csv = client.get(f"/dashboard/studies/{study_id}/export/quality.csv").text.splitlines()
+    header, row = quality_csv[0].split(","), quality_csv[1].split(",")
+    assert dict(zip(header, row, strict=True))["fast_ms"] == "0"
+    bad = client.post(f"/dashboard/studies/{study_id}/quality-thresholds", data={**form, "fast_ms": "soon"})
+    assert bad.status_code == 422 and "fast_ms: &#39;soon&#39; is not a number" in bad.text
+    assert client.get(monitor_url).json()["sessions"][0]["quality_flag"] is None  # the bad form stored nothing
+    too_big = client.post(f"/dashboard/studies/{study_id}/quality-thresholds", data={**form, "min_agreement": "2"})
+    assert too_big.status_code == 422 and "min_agreement: 2.0 is outside 0.0 to 1.0" in too_big.text
+
+
+def test_every_table_of_a_study_analysis_page_links_its_csv(client, manager, csrf):
+    token, _ = manager.create_session(study_name="tables", algorithm="parenting", seed=3)
+    play(f"http://testserver/s/{token}", client=client, max_answers=4)
+    with manager.session_factory() as db:
+        study_id = db.scalar(select(ParticipantSession.study_id))
+    page = client.get(f"/dashboard/studies/{study_id}/analysis").text
+    # each table is followed, before the next one, by its download
+    after_each_table = [part.split("<table")[0] for part in page.split("</table>")[1:]]
+    links = [re.search(r'<p class="table-download"><a href="([^"]+)"', part) for part in after_each_table]
+    assert len(links) > 5 and all(links), [part[:200] for part, link in zip(after_each_table, links) if not link]
+    links = [link.group(1) for link in links]
+    for link in links:
+        download = client.get(link.replace("&amp;", "&"))
+        assert download.status_code == 200 and download.headers["content-type"].startswith("text/csv"), link
+
+
+def test_a_runs_table_1_downloads_from_its_page(client, manager, csrf):
+    run_id = stored_fake_run(manager, "jpal", [1, 2], optimal=[True, False])
+    page = client.get(f"/dashboard/simulations/{run_id}").text
+    [link] = re.findall(r'<p class="table-download"><a href="([^"]+)"', page)
+    rows = client.get(link).text.splitlines()
+    assert rows[0].endswith(",n,not_optimal") and rows[1].startswith("deaths,jpal,")
+    assert [r.split(",")[-2:] for r in rows[1:]] == [["1", "1"]] * (len(rows) - 1)

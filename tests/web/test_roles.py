@@ -46,6 +46,7 @@ POLICY = {
     ("GET", "/dashboard/export/{name}.csv"): "admin",
     ("GET", "/dashboard/studies/{study_id}/analysis"): "study-read",
     ("GET", "/dashboard/studies/{study_id}/analysis/plots/{name}.svg"): "study-read",
+    ("POST", "/dashboard/studies/{study_id}/quality-thresholds"): "study-change",
     ("GET", "/dashboard/simulations"): "any",
     ("POST", "/dashboard/simulations"): "writer",
     ("GET", "/dashboard/api/simulations/{run_id}"): "any",
