@@ -35,6 +35,14 @@ CASES: dict[str, tuple[list[str], str]] = {
     "replay-unknown-session": (["replay", "999"], ""),
     "replay-session-id-too-big": (["replay", str(2**31)], ""),  # beyond a 32-bit id (PostgreSQL's INTEGER)
     "export-study-id-too-big": (["export", "--study", str(2**31), "--out", "{dir}"], ""),
+    "export-fast-ms-negative": (["export", "--out", "{dir}", "--fast-ms", "-1"], ""),
+    "export-agreement-above-one": (["export", "--out", "{dir}", "--min-agreement", "1.5"], ""),
+    "export-parquet-without-out": (["export", "--preferences", "{dir}.jsonl", "--format", "parquet"], ""),
+    "export-bad-format": (["export", "--out", "{dir}", "--format", "xlsx"], ""),
+    "analyse-no-runs": (["analyse"], ""),
+    "analyse-not-a-run-id": (["analyse", "--runs", "1,x"], ""),
+    "analyse-unknown-run": (["analyse", "--runs", "999"], ""),
+    "analyse-bad-grouping": (["analyse", "--runs", "1", "--by", "mood"], ""),
     "create-user-duplicate": (["admin", "create-user", "alice", "--password-stdin"], "another password\n"),
     "create-user-short-password": (["admin", "create-user", "bob", "--password-stdin"], "short\n"),
     "serve-port-0": (["serve", "--port", "0"], ""),
@@ -92,3 +100,22 @@ def test_a_database_that_cannot_be_used_is_one_error_line(tmp_path, url):
     assert result.returncode == 1 and "Traceback" not in result.stderr
     assert result.stderr.count("\n") == 1 and result.stderr.startswith("jpal: error: "), result.stderr
     assert "database" in result.stderr
+
+
+def test_parquet_without_pyarrow_is_one_error_line_and_writes_nothing(tmp_path, data_dir_database):
+    hidden = tmp_path / "no-pyarrow"
+    (hidden / "pyarrow").mkdir(parents=True)
+    (hidden / "pyarrow" / "__init__.py").write_text("raise ImportError('not installed here')\n", encoding="utf-8")
+    data_dir = DataDir(tmp_path, data_dir_database)
+    env = data_dir.env(PYTHONPATH=str(hidden))  # this `pyarrow` shadows the installed one
+    out = tmp_path / "tables"
+    result = subprocess.run(
+        [sys.executable, "-m", "app.cli", "export", "--out", str(out), "--format", "parquet"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
+    assert result.returncode == 1 and "Traceback" not in result.stderr
+    assert result.stderr.startswith("jpal: error: ") and result.stderr.count("\n") == 1, result.stderr
+    assert "pip install 'jpal-ha-lab[parquet]'" in result.stderr and not out.exists()

@@ -190,7 +190,7 @@ def bundle_chunks(factory: Factory, study_id: int | None = None) -> Iterator[byt
 def load_bundle(path: Path | str) -> dict[str, pd.DataFrame]:
     """Every table of a bundle as a DataFrame with the dtypes its datapackage.json declares:
     integer -> Int64, number -> Float64, boolean -> boolean, string -> string, datetime ->
-    datetime64[UTC], object -> parsed JSON. Neutralised formula cells get their stored text back."""
+    datetime64[us, UTC], object -> parsed JSON. Neutralised formula cells get their stored text back."""
     with zipfile.ZipFile(path) as archive:
         package = json.loads(archive.read(PACKAGE_FILE))
         return {
@@ -218,7 +218,8 @@ def _typed(pd: Any, cells: list[str | None], kind: str) -> Any:
     if kind == "boolean":
         return pd.array([None if v is None else v == "true" for v in cells], dtype="boolean")
     if kind == "datetime":
-        return pd.to_datetime(pd.Series(cells, dtype=object), format=CSV_DATETIME_FORMAT, utc=True).array
+        moments = pd.to_datetime(pd.Series(cells, dtype=object), format=CSV_DATETIME_FORMAT, utc=True)
+        return moments.astype("datetime64[us, UTC]").array  # microseconds, as written (an empty column too)
     if kind == "object":
         return [None if v is None else json.loads(_restored(v)) for v in cells]
     return pd.array([None if v is None else _restored(v) for v in cells], dtype="string")

@@ -95,11 +95,15 @@ def _json(value: Any) -> str:
     return json.dumps(value, sort_keys=True, ensure_ascii=False)
 
 
+def _string(value: Any) -> str | None:
+    return str(value) or None  # as the CSV (and its Table Schema): an empty text is a missing value
+
+
 CONVERTERS: dict[str, Callable[[Any], Any]] = {
     "integer": _integer,
     "number": _number,
     "boolean": bool,
-    "string": str,
+    "string": _string,
     "datetime": _datetime,
     "json": _json,
 }
@@ -169,6 +173,8 @@ def load_parquet(directory: Path | str) -> dict[str, pd.DataFrame]:
         for name, kind in kinds.items():
             if kind == "object":  # the Table Schema's name of a json column
                 frame[name] = [None if pd.isna(v) else json.loads(v) for v in frame[name]]
+            elif kind == "string":  # pandas' default string storage, as load_bundle's
+                frame[name] = frame[name].astype("string")
         frames[path.stem] = frame
     return frames
 

@@ -217,3 +217,37 @@ def test_the_robot_migration_keeps_studies_and_sessions_and_takes_acks(data_dir_
                 {"s": session_id, "t": "2026-01-02"},
             )
     engine.dispose()
+
+
+def test_the_analysis_migration_keeps_studies_with_default_thresholds_and_stores_new_ones(data_dir_database):
+    from app.db.engine import make_session_factory
+    from app.services import quality
+
+    command.upgrade(alembic_config(data_dir_database), "0007")
+    engine = create_engine(data_dir_database)
+    with engine.begin() as db:
+        for name in ("old", "other"):
+            db.execute(
+                text(
+                    "INSERT INTO studies (name, description, answer_check, algorithms, setting, created_at)"
+                    " VALUES (:name, 'kept', 'retry', '[\"jpal\"]', 'conservative', '2026-01-01')"
+                ),
+                {"name": name},
+            )
+        ids = db.execute(text("SELECT id FROM studies ORDER BY name")).scalars().all()
+    upgrade_to_head(data_dir_database)
+    app_engine = make_engine(data_dir_database)
+    factory = make_session_factory(app_engine)
+    other, old = ids[1], ids[0]
+    assert quality.study_thresholds(factory, old) == quality.Thresholds()  # as they were analysed before
+    chosen = quality.Thresholds(fast_ms=150, pause_ms=20_000, min_agreement=0.6, max_fast_share=0.5)
+    quality.set_study_thresholds(factory, old, chosen)
+    quality.set_study_thresholds(factory, old, chosen)  # stored again: replaced, not duplicated
+    assert quality.thresholds_by_study(factory) == {old: chosen}
+    assert quality.study_thresholds(factory, other) == quality.Thresholds()
+    with engine.connect() as db:
+        assert db.execute(text("SELECT description FROM studies")).scalars().all() == ["kept", "kept"]
+    app_engine.dispose()
+    command.downgrade(alembic_config(data_dir_database), "0007")
+    assert "study_quality_thresholds" not in sa.inspect(engine).get_table_names()
+    engine.dispose()

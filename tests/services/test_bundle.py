@@ -111,3 +111,32 @@ def test_bundle_of_an_unknown_study_fails_and_leaves_nothing(study, tmp_path):
     with pytest.raises(export.UnknownStudy):
         bundle.write_bundle_file(study.manager.session_factory, tmp_path / "x.zip", 99)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_parquet_tables_have_the_bundles_schema_and_round_trip_through_pandas(study, bundle_path, tmp_path):
+    import pandas as pd
+    import pyarrow.parquet as pq
+
+    from app.services import data_exports, parquet_tables
+
+    out = tmp_path / "parquet"
+    written = dict(data_exports.run_export(study.manager.session_factory, 1, out, None, None, parquet=True))
+    assert sorted(p.name for p in written) == sorted(f.removesuffix(".csv") + ".parquet" for f in bundle.bundle_files())
+    expected = {"integer": "Int64", "number": "Float64", "boolean": "boolean", "string": "string", "json": "string"}
+    for file, columns in bundle.bundle_files().items():
+        path = out / (file.removesuffix(".csv") + ".parquet")
+        frame = pd.read_parquet(path, dtype_backend="numpy_nullable")  # plain pandas, no help from us
+        assert list(frame.columns) == [c.name for c in columns]
+        for column in columns:
+            dtype = str(frame[column.name].dtype)
+            wanted = "datetime64[us, UTC]" if column.type == "datetime" else expected[column.type]
+            assert dtype == wanted, (file, column.name, dtype)
+        schema = pq.read_schema(path)
+        assert json.loads(schema.metadata[b"frictionless:schema"]) == bundle.table_schema(columns)
+        assert schema.field(columns[0].name).metadata[b"description"].decode() == columns[0].described()
+    from_parquet = parquet_tables.load_parquet(out)
+    from_csv = bundle.load_bundle(bundle_path)
+    assert from_parquet.keys() == from_csv.keys()
+    for name, frame in from_csv.items():
+        pd.testing.assert_frame_equal(from_parquet[name], frame, obj=name)
+    assert from_parquet["sessions"]["label"].iloc[0] == '=HYPERLINK("x")'  # stored as is: no spreadsheet here

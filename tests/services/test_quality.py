@@ -86,3 +86,55 @@ def test_the_monitor_shows_the_flag(study):
     rows = {r["id"]: r for r in monitor.snapshot(study.manager.session_factory, study_id)["sessions"]}
     assert rows[study.careful]["quality_flag"] is not None  # the bot answers in 1 ms: under the default 300 ms
     assert "agreement" in rows[study.careless]["quality_flag"]
+
+
+def test_the_studys_own_thresholds_flag_in_the_monitor_and_the_export_and_flags_override_them(study, tmp_path):
+    import csv
+
+    from app.db.models import ParticipantSession
+    from app.services import export, monitor, quality
+
+    factory = study.manager.session_factory
+    with factory() as db:
+        study_id = db.get(ParticipantSession, study.careful).study_id
+
+    def flags() -> dict[int, str | None]:
+        return {r["id"]: r["quality_flag"] for r in monitor.snapshot(factory, study_id)["sessions"]}
+
+    def exported(**overrides: float) -> dict[int, dict[str, str]]:
+        export.export_to_directory(factory, tmp_path, study_id, overrides)
+        with (tmp_path / "quality.csv").open(encoding="utf-8") as handle:
+            return {int(row["session_id"]): row for row in csv.DictReader(handle)}
+
+    assert flags()[study.careful] is not None  # 1 ms answers, under the default 300 ms
+    try:
+        quality.set_study_thresholds(factory, study_id, AGREEMENT_ONLY)
+        assert flags()[study.careful] is None and "agreement" in flags()[study.careless]
+        rows = exported()
+        assert rows[study.careful]["flagged"] == "false" and rows[study.careful]["fast_ms"] == "1"
+        assert rows[study.careless]["flagged"] == "true"
+        overridden = exported(fast_ms=300, min_agreement=0.0)  # as `jpal export --fast-ms 300 --min-agreement 0`
+        assert overridden[study.careful]["flagged"] == "true" and overridden[study.careful]["min_agreement"] == "0"
+        assert quality.study_thresholds(factory, study_id) == AGREEMENT_ONLY  # an override is not stored
+    finally:
+        quality.set_study_thresholds(factory, study_id, Thresholds())
+
+
+@pytest.mark.parametrize(
+    ("form", "message"),
+    [
+        ({"fast_ms": "-1"}, "fast_ms: -1.0 is outside 0 to 60000"),
+        ({"fast_ms": "1.5"}, "fast_ms: 1.5 is not a whole number of ms"),
+        ({"pause_ms": "nan"}, "pause_ms: nan is not a number"),
+        ({"min_agreement": ""}, "min_agreement: '' is not a number"),
+        ({"max_fast_share": "1.01"}, "max_fast_share: 1.01 is outside 0.0 to 1.0"),
+    ],
+)
+def test_thresholds_outside_their_ranges_are_refused_with_the_reason(form, message):
+    from app.services.quality import ThresholdsInvalid, parse_thresholds
+
+    good = {"fast_ms": "300", "pause_ms": "60000", "min_agreement": "0.8", "max_fast_share": "0.25"}
+    assert parse_thresholds(good) == Thresholds()
+    with pytest.raises(ThresholdsInvalid) as caught:
+        parse_thresholds({**good, **form})
+    assert str(caught.value) == message

@@ -249,10 +249,9 @@ def test_every_table_of_a_study_analysis_page_links_its_csv(client, manager, csr
     page = client.get(f"/dashboard/studies/{study_id}/analysis").text
     # each table is followed, before the next one, by its download
     after_each_table = [part.split("<table")[0] for part in page.split("</table>")[1:]]
-    links = [re.search(r'<p class="table-download"><a href="([^"]+)"', part) for part in after_each_table]
-    assert len(links) > 5 and all(links), [part[:200] for part, link in zip(after_each_table, links) if not link]
-    links = [link.group(1) for link in links]
-    for link in links:
+    found = [re.search(r'<p class="table-download"><a href="([^"]+)"', part) for part in after_each_table]
+    assert len(found) > 5 and all(found), [part[:200] for part in after_each_table]
+    for link in [match.group(1) for match in found if match]:
         download = client.get(link.replace("&amp;", "&"))
         assert download.status_code == 200 and download.headers["content-type"].startswith("text/csv"), link
 
