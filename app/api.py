@@ -6,6 +6,7 @@ server or touches a database (docs/notebook.md).
 >>> trials = api.run_trials("jpal-ha", trials=5, seed=0)        # the columns of `jpal simulate --out`
 >>> tables = api.compare({"jpal-ha": trials})                   # Table 1, Kruskal-Wallis, Dunn + effect sizes
 >>> data = api.load_bundle("study-1-bundle.zip")                # {"sessions": DataFrame, "answers": ...}
+>>> data = api.load_parquet("tables/")                          # the same, from `jpal export --format parquet`
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, Setting
 from app.services.bundle import load_bundle
-from app.services.effect_sizes import cliffs_delta, epsilon_squared
+from app.services.effect_sizes import cliffs_delta, cliffs_delta_interval, epsilon_squared, epsilon_squared_interval
 from app.services.group_statistics import TABLE1_METRICS, compare_groups, dunn_holm, kruskal_wallis, summary_table
 from app.services.summary_statistics import Summary, summarize
 
@@ -27,12 +28,15 @@ __all__ = [
     "TABLE1_METRICS",
     "Summary",
     "cliffs_delta",
+    "cliffs_delta_interval",
     "compare",
     "compare_groups",
     "dunn_holm",
     "epsilon_squared",
+    "epsilon_squared_interval",
     "kruskal_wallis",
     "load_bundle",
+    "load_parquet",
     "run_trials",
     "summarize",
     "summary_table",
@@ -83,9 +87,12 @@ def compare(
     from app.services.analysis_tables import group_tables
 
     rows = {name: _records(value, optimal_only) for name, value in groups.items()}
+    not_optimal = None
+    if optimal_only:
+        not_optimal = {name: len(_records(value, False)) - len(rows[name]) for name, value in groups.items()}
     return {
         name: pd.DataFrame(table, columns=[c.name for c in columns])
-        for name, (columns, table) in group_tables(rows, metrics).items()
+        for name, (columns, table) in group_tables(rows, metrics, not_optimal).items()
     }
 
 
@@ -101,3 +108,11 @@ def read_trials_csv(path: Path | str) -> pd.DataFrame:
     import pandas as pd
 
     return pd.read_csv(path)
+
+
+def load_parquet(directory: Path | str) -> dict[str, pd.DataFrame]:
+    """The tables of `jpal export --out DIR --format parquet` as DataFrames with the dtypes of
+    ``load_bundle`` (needs pyarrow, the ``parquet`` extra)."""
+    from app.services.parquet_tables import load_parquet as load
+
+    return load(directory)
