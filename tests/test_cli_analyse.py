@@ -42,10 +42,10 @@ def test_the_cli_gives_the_analysis_pages_numbers_for_the_same_runs(tmp_path, da
     upgrade_to_head(data_dir_database)
     engine = make_engine(data_dir_database)
     manager = SessionManager(make_session_factory(engine))
-    runs = [
-        stored_fake_run(manager, "parenting", [1, 2, 3, 5]),
-        stored_fake_run(manager, "jpal", [4, 5, 6, 2]),
-        stored_fake_run(manager, "jpal-ha", [7, 8, 9, 3, 100], optimal=[True, True, True, True, False]),
+    runs = [  # five or more optimal trials per group: enough for the bootstrap intervals
+        stored_fake_run(manager, "parenting", [1, 2, 3, 5, 4]),
+        stored_fake_run(manager, "jpal", [4, 5, 6, 2, 7, 5]),
+        stored_fake_run(manager, "jpal-ha", [7, 8, 9, 3, 6, 100], optimal=[True] * 5 + [False]),
     ]
     ids = ",".join(map(str, runs))
     with TestClient(create_app(tmp_path, manager)) as client:

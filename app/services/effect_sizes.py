@@ -11,7 +11,7 @@ negligible, < 0.33 small, < 0.474 medium, else large.
 resampled on its own, as the groups are independent samples), seeded by
 ``app.core.randomness.resampling_generator`` from the effect size, the metric and the pair, so the
 dashboard and ``jpal analyse`` give the same interval for the same data. No interval when a group
-has fewer than two values or the bootstrap distribution is degenerate (every resample the same).
+has fewer than ``MIN_GROUP_FOR_INTERVAL`` values or the bootstrap distribution is degenerate.
 """
 
 from __future__ import annotations
@@ -28,6 +28,9 @@ from app.services.group_statistics import Groups, MetricComparison, samples_of
 
 MAGNITUDES = ((0.147, "negligible"), (0.33, "small"), (0.474, "medium"))
 BOOTSTRAP_RESAMPLES = 2000
+# Fewer values than this in a group: no interval. A resample of 2 or 3 values takes only a handful
+# of distinct values, and the BCa interval is then an artefact (an end stuck on the estimate).
+MIN_GROUP_FOR_INTERVAL = 5
 BOOTSTRAP_METHOD = "BCa"
 CONFIDENCE_LEVEL = 0.95
 Interval = tuple[float, float]
@@ -85,7 +88,7 @@ def _epsilon_of_groups(*groups: np.ndarray, axis: int = -1) -> np.ndarray:
 def _bootstrap(
     samples: tuple[tuple[float, ...], ...], statistic: Callable[..., np.ndarray], key: tuple[str, ...]
 ) -> Interval | None:
-    if any(len(sample) < 2 for sample in samples):
+    if any(len(sample) < MIN_GROUP_FOR_INTERVAL for sample in samples):
         return None
     from scipy.stats import bootstrap
 
@@ -106,7 +109,8 @@ def _bootstrap(
             rng=resampling_generator(*key),
         )
     low, high = float(result.confidence_interval.low), float(result.confidence_interval.high)
-    return (low, high) if math.isfinite(low) and math.isfinite(high) else None
+    # NaN: BCa undefined (every resample the same); low == high: no spread to report either
+    return (low, high) if math.isfinite(low) and math.isfinite(high) and low < high else None
 
 
 @lru_cache(maxsize=512)  # the pages of stored runs ask for the same intervals again and again
@@ -117,7 +121,8 @@ def _cached_interval(kind: str, samples: tuple[tuple[float, ...], ...], key: tup
 
 def cliffs_delta_interval(a: Sequence[float], b: Sequence[float], *key: str) -> Interval | None:
     """The 95 % BCa bootstrap interval of Cliff's delta of ``a`` against ``b`` (None: fewer than
-    two values in a group, or a degenerate bootstrap); ``key`` (metric, pair) seeds it."""
+    ``MIN_GROUP_FOR_INTERVAL`` values in a group, or a degenerate bootstrap); ``key`` (metric,
+    pair) seeds it."""
     return _cached_interval("cliffs_delta", (tuple(a), tuple(b)), key)
 
 

@@ -85,14 +85,22 @@ def test_intervals_come_from_scipys_bootstrap_with_the_seeded_generator():
     assert other_pair != (low, high)  # another key, another stream
 
 
-def test_rows_carry_the_intervals_and_degenerate_data_have_none():
-    [row] = kruskal_rows(GROUPS, compare_groups(GROUPS, ["deaths"]))
+# Five or more values per group: enough for an interval.
+LARGER = {
+    "parenting": [{"deaths": v} for v in (1, 2, 3, 5, 4, 2)],
+    "jpal": [{"deaths": v} for v in (2, 4, 6, 3, 5)],
+    "jpal-ha": [{"deaths": v} for v in (7, 8, 9, 10, 11, 12)],
+}
+
+
+def test_rows_carry_the_intervals_and_degenerate_or_small_data_have_none():
+    [row] = kruskal_rows(LARGER, compare_groups(LARGER, ["deaths"]))
     assert row.epsilon_squared_ci95_low <= row.epsilon_squared <= row.epsilon_squared_ci95_high
-    assert kruskal_rows(GROUPS, compare_groups(GROUPS, ["deaths"])) == [row]  # reproducible
-    pairs = pair_rows(GROUPS, compare_groups(GROUPS, ["deaths"]))
-    # parenting (1,2,3) lies below jpal-ha (7..10) in every resample: delta is -1 throughout, no interval
-    assert pairs[1].cliffs_delta == -1.0 and pairs[1].cliffs_delta_ci95_low is None
+    assert row.epsilon_squared_ci95_low < row.epsilon_squared_ci95_high
+    assert kruskal_rows(LARGER, compare_groups(LARGER, ["deaths"])) == [row]  # reproducible
+    pairs = pair_rows(LARGER, compare_groups(LARGER, ["deaths"]))
     assert pairs[0].cliffs_delta_ci95_low <= pairs[0].cliffs_delta <= pairs[0].cliffs_delta_ci95_high
-    single = {"a": [{"deaths": 1}], "b": [{"deaths": 2}, {"deaths": 3}]}
-    [lone] = pair_rows(single, compare_groups(single, ["deaths"]))
-    assert lone.cliffs_delta == -1.0 and lone.cliffs_delta_ci95_low is None  # a group of one value
+    # parenting (1..5) lies below jpal-ha (7..12) in every resample: delta is -1 throughout, no interval
+    assert pairs[1].cliffs_delta == -1.0 and pairs[1].cliffs_delta_ci95_low is None
+    [small] = kruskal_rows(GROUPS, compare_groups(GROUPS, ["deaths"]))  # groups of 3, 3 and 4 values
+    assert small.epsilon_squared is not None and small.epsilon_squared_ci95_low is None
