@@ -16,6 +16,7 @@ has fewer than ``MIN_GROUP_FOR_INTERVAL`` values or the bootstrap distribution i
 
 from __future__ import annotations
 
+import itertools
 import math
 import warnings
 from collections.abc import Callable, Sequence
@@ -63,26 +64,72 @@ def magnitude(delta: float | None) -> str:
 # ---- bootstrap intervals ----------------------------------------------------------------------
 
 
-def _delta_of_ranks(a: np.ndarray, b: np.ndarray, axis: int = -1) -> np.ndarray:
-    """Cliff's delta along ``axis`` (vectorised for the bootstrap): 2 U / (n_a n_b) - 1, with U
-    the Mann-Whitney statistic of ``a`` from midranks; it equals ``cliffs_delta``."""
+# Integer data (every counter) are ranked by counting values instead of sorting: a bootstrap of
+# two groups of 1000 trials takes a second instead of a minute. Used while the value histograms of
+# all rows stay this small; anything else is ranked by scipy.stats.rankdata.
+MAX_HISTOGRAM_CELLS = 4_000_000
+
+
+def _rank_sums(groups: Sequence[np.ndarray]) -> tuple[list[np.ndarray], np.ndarray]:
+    """Along the last axis: each group's sum of midranks within the union of the groups, and
+    the ties' sum of t^3 - t (for the tie correction), by counting or by sorting."""
+    lowest = min(float(group.min()) for group in groups)
+    width = int(max(float(group.max()) for group in groups) - lowest) + 1
+    rows = int(np.prod(groups[0].shape[:-1], dtype=np.int64))
+    integral = all(np.array_equal(group, np.round(group)) for group in groups)
+    if integral and rows * width <= MAX_HISTOGRAM_CELLS:
+        return _rank_sums_by_counting(groups, lowest, width)
+    return _rank_sums_by_sorting(groups)
+
+
+def _histograms(group: np.ndarray, lowest: float, width: int) -> np.ndarray:
+    rows = group.reshape(-1, group.shape[-1])
+    cells = (rows - lowest).astype(np.int64) + np.arange(rows.shape[0], dtype=np.int64)[:, None] * width
+    return np.bincount(cells.ravel(), minlength=rows.shape[0] * width).reshape(rows.shape[0], width)
+
+
+def _rank_sums_by_counting(
+    groups: Sequence[np.ndarray], lowest: float, width: int
+) -> tuple[list[np.ndarray], np.ndarray]:
+    counts = [_histograms(group, lowest, width).astype(np.float64) for group in groups]
+    total = np.sum(counts, axis=0)
+    midrank = np.cumsum(total, axis=1) - total + (total + 1) / 2  # of each value: below it + its middle
+    shape = groups[0].shape[:-1]
+    sums = [(count * midrank).sum(axis=1).reshape(shape) for count in counts]
+    return sums, (total**3 - total).sum(axis=1).reshape(shape)
+
+
+def _rank_sums_by_sorting(groups: Sequence[np.ndarray]) -> tuple[list[np.ndarray], np.ndarray]:
     from scipy.stats import rankdata
 
-    n_a, n_b = a.shape[axis], b.shape[axis]
-    ranks = rankdata(np.concatenate([a, b], axis=axis), axis=axis)
-    u = np.take(ranks, np.arange(n_a), axis=axis).sum(axis=axis) - n_a * (n_a + 1) / 2
-    return 2 * u / (n_a * n_b) - 1
+    ranks = rankdata(np.concatenate(groups, axis=-1), axis=-1)
+    n = ranks.shape[-1]
+    bounds = np.cumsum([0, *(group.shape[-1] for group in groups)])
+    sums = [ranks[..., low:high].sum(axis=-1) for low, high in itertools.pairwise(bounds)]
+    # with midranks, sum r^2 = n(n+1)(2n+1)/6 - sum(t^3 - t)/12
+    ties = 12 * (n * (n + 1) * (2 * n + 1) / 6 - (ranks**2).sum(axis=-1))
+    return sums, ties
+
+
+def _delta_of_ranks(a: np.ndarray, b: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Cliff's delta along the last axis (vectorised for the bootstrap): 2 U / (n_a n_b) - 1,
+    with U the Mann-Whitney statistic of ``a`` from midranks; it equals ``cliffs_delta``."""
+    n_a, n_b = a.shape[-1], b.shape[-1]
+    (sum_a, _sum_b), _ties = _rank_sums([a, b])
+    return 2 * (sum_a - n_a * (n_a + 1) / 2) / (n_a * n_b) - 1
 
 
 def _epsilon_of_groups(*groups: np.ndarray, axis: int = -1) -> np.ndarray:
-    """epsilon^2 along ``axis`` (vectorised); a resample whose values are all identical has no
-    H (scipy gives NaN) and no separation: it counts as 0."""
-    from scipy.stats import kruskal
-
-    n = sum(group.shape[axis] for group in groups)
+    """epsilon^2 along the last axis (vectorised) of the tie-corrected H of scipy.stats.kruskal;
+    a resample whose values are all identical has no H and no separation: it counts as 0."""
+    sizes = [group.shape[-1] for group in groups]
+    n = sum(sizes)
+    sums, ties = _rank_sums(groups)
+    h = 12 / (n * (n + 1)) * sum(total**2 / size for total, size in zip(sums, sizes, strict=True)) - 3 * (n + 1)
+    correction = 1 - ties / (n**3 - n)
     with np.errstate(invalid="ignore", divide="ignore"):
-        h = kruskal(*groups, axis=axis).statistic
-    return np.nan_to_num(np.asarray(h, dtype=np.float64), nan=0.0) / (n - 1)
+        corrected = np.where(correction > 0, h / np.where(correction > 0, correction, 1), 0.0)
+    return np.asarray(corrected, dtype=np.float64) / (n - 1)
 
 
 def _bootstrap(

@@ -104,3 +104,24 @@ def test_rows_carry_the_intervals_and_degenerate_or_small_data_have_none():
     assert pairs[1].cliffs_delta == -1.0 and pairs[1].cliffs_delta_ci95_low is None
     [small] = kruskal_rows(GROUPS, compare_groups(GROUPS, ["deaths"]))  # groups of 3, 3 and 4 values
     assert small.epsilon_squared is not None and small.epsilon_squared_ci95_low is None
+
+
+@pytest.mark.parametrize("integers", [True, False], ids=["counting", "sorting"])
+def test_the_bootstraps_statistics_equal_scipy_and_the_pair_count(integers, monkeypatch):
+    import numpy as np
+    from scipy.stats import kruskal
+
+    from app.services import effect_sizes
+
+    rng = np.random.default_rng(9)
+    groups = [rng.integers(0, 8, size=(5, n)).astype(float) for n in (6, 9, 7)]  # many ties
+    if not integers:
+        groups = [g + 0.5 * (g % 2) for g in groups]  # halves: ranked by sorting
+    epsilon = effect_sizes._epsilon_of_groups(*groups)
+    delta = effect_sizes._delta_of_ranks(groups[0], groups[1])
+    for row in range(5):
+        samples = [g[row] for g in groups]
+        assert epsilon[row] == pytest.approx(kruskal(*samples).statistic / (sum(map(len, samples)) - 1))
+        assert delta[row] == pytest.approx(cliffs_delta(list(samples[0]), list(samples[1])))
+    same = [np.full((2, 3), 4.0), np.full((2, 4), 4.0)]
+    assert list(effect_sizes._epsilon_of_groups(*same)) == [0.0, 0.0]  # all identical: no H, counted as 0
