@@ -49,3 +49,79 @@ def test_a_test_that_does_not_apply_has_no_effect_size():
     [row] = kruskal_rows(same, compare_groups(same, ["deaths"]))
     assert row.epsilon_squared is None and row.note and "identical" in row.note
     assert pair_rows(same, compare_groups(same, ["deaths"])) == []
+
+
+def test_the_vectorised_delta_of_the_bootstrap_is_cliffs_delta():
+    import numpy as np
+
+    from app.services.effect_sizes import _delta_of_ranks
+
+    rng = np.random.default_rng(5)
+    a, b = rng.integers(0, 6, size=(4, 7)), rng.integers(0, 6, size=(4, 9))  # many ties
+    by_rows = _delta_of_ranks(a.astype(float), b.astype(float))
+    assert by_rows == pytest.approx([cliffs_delta(list(x), list(y)) for x, y in zip(a, b, strict=True)])
+
+
+def test_intervals_come_from_scipys_bootstrap_with_the_seeded_generator():
+    import numpy as np
+    from scipy.stats import bootstrap
+
+    from app.core.randomness import resampling_generator
+    from app.services import effect_sizes
+
+    a, b = [1.0, 2, 3, 5, 8, 2, 4], [4.0, 5, 6, 2, 9, 7, 7, 6]
+    low, high = effect_sizes.cliffs_delta_interval(a, b, "deaths", "jpal", "jpal-ha")
+    expected = bootstrap(
+        (np.array(a), np.array(b)),
+        lambda x, y: cliffs_delta(list(x), list(y)),  # the by-hand delta, one resample at a time
+        n_resamples=2000,
+        method="BCa",
+        vectorized=False,
+        rng=resampling_generator("cliffs_delta", "deaths", "jpal", "jpal-ha"),
+    ).confidence_interval
+    assert (low, high) == pytest.approx((expected.low, expected.high))
+    assert low <= cliffs_delta(a, b) <= high and -1 <= low < high <= 1
+    other_pair = effect_sizes.cliffs_delta_interval(a, b, "deaths", "parenting", "jpal-ha")
+    assert other_pair != (low, high)  # another key, another stream
+
+
+# Five or more values per group: enough for an interval.
+LARGER = {
+    "parenting": [{"deaths": v} for v in (1, 2, 3, 5, 4, 2)],
+    "jpal": [{"deaths": v} for v in (2, 4, 6, 3, 5)],
+    "jpal-ha": [{"deaths": v} for v in (7, 8, 9, 10, 11, 12)],
+}
+
+
+def test_rows_carry_the_intervals_and_degenerate_or_small_data_have_none():
+    [row] = kruskal_rows(LARGER, compare_groups(LARGER, ["deaths"]))
+    assert row.epsilon_squared_ci95_low <= row.epsilon_squared <= row.epsilon_squared_ci95_high
+    assert row.epsilon_squared_ci95_low < row.epsilon_squared_ci95_high
+    assert kruskal_rows(LARGER, compare_groups(LARGER, ["deaths"])) == [row]  # reproducible
+    pairs = pair_rows(LARGER, compare_groups(LARGER, ["deaths"]))
+    assert pairs[0].cliffs_delta_ci95_low <= pairs[0].cliffs_delta <= pairs[0].cliffs_delta_ci95_high
+    # parenting (1..5) lies below jpal-ha (7..12) in every resample: delta is -1 throughout, no interval
+    assert pairs[1].cliffs_delta == -1.0 and pairs[1].cliffs_delta_ci95_low is None
+    [small] = kruskal_rows(GROUPS, compare_groups(GROUPS, ["deaths"]))  # groups of 3, 3 and 4 values
+    assert small.epsilon_squared is not None and small.epsilon_squared_ci95_low is None
+
+
+@pytest.mark.parametrize("integers", [True, False], ids=["counting", "sorting"])
+def test_the_bootstraps_statistics_equal_scipy_and_the_pair_count(integers, monkeypatch):
+    import numpy as np
+    from scipy.stats import kruskal
+
+    from app.services import effect_sizes
+
+    rng = np.random.default_rng(9)
+    groups = [rng.integers(0, 8, size=(5, n)).astype(float) for n in (6, 9, 7)]  # many ties
+    if not integers:
+        groups = [g + 0.5 * (g % 2) for g in groups]  # halves: ranked by sorting
+    epsilon = effect_sizes._epsilon_of_groups(*groups)
+    delta = effect_sizes._delta_of_ranks(groups[0], groups[1])
+    for row in range(5):
+        samples = [g[row] for g in groups]
+        assert epsilon[row] == pytest.approx(kruskal(*samples).statistic / (sum(map(len, samples)) - 1))
+        assert delta[row] == pytest.approx(cliffs_delta(list(samples[0]), list(samples[1])))
+    same = [np.full((2, 3), 4.0), np.full((2, 4), 4.0)]
+    assert list(effect_sizes._epsilon_of_groups(*same)) == [0.0, 0.0]  # all identical: no H, counted as 0
