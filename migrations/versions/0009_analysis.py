@@ -1,7 +1,7 @@
 """study_quality_thresholds: the participant-quality thresholds an experimenter sets per study
 
-Revision ID: 0008_analysis
-Revises: 0007
+Revision ID: 0009_analysis
+Revises: 0008_language
 Create Date: 2026-12-16 06:00:00.000000
 
 One row per study whose experimenter changed the thresholds of app.services.quality (very fast
@@ -14,8 +14,8 @@ from collections.abc import Sequence
 import sqlalchemy as sa
 from alembic import op
 
-revision: str = "0008_analysis"
-down_revision: str | None = "0007"
+revision: str = "0009_analysis"
+down_revision: str | None = "0008_language"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 
