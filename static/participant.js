@@ -61,6 +61,7 @@
     copyCode: $("copy-code"),
     copyFeedback: $("copy-feedback"),
     errorText: $("error-text"),
+    errorTitle: $("error-title"),
   };
 
   // ---- client state ---------------------------------------------------------------------------
@@ -146,6 +147,24 @@
       el.copyFeedback.parentNode.after(link);
     }
     showView("completion");
+  }
+
+  /** A timed-out (or declined) session: say so, and offer the study's screen-out redirect. */
+  function showScreenout(state) {
+    showError(
+      state.status === "timed_out"
+        ? t("This session has timed out because no answer came for a long time. Your answers so far are kept.")
+        : t("You chose not to take part. Thank you for your time.")
+    );
+    el.errorTitle.textContent = state.status === "timed_out" ? t("This session has timed out") : t("Thank you");
+    if (state.screenout_url && !$("screenout-link")) {
+      const link = document.createElement("a");
+      link.id = "screenout-link";
+      link.className = "btn";
+      link.href = String(state.screenout_url);
+      link.textContent = t("Return to the study platform");
+      el.errorText.after(link);
+    }
   }
 
   // ---- messages -------------------------------------------------------------------------------
@@ -624,6 +643,10 @@
     S.state = state;
     if (state.status === "finished") {
       showCompletion(state);
+      return;
+    }
+    if (state.status === "timed_out" || state.status === "declined") {
+      showScreenout(state);
       return;
     }
     if (state.status === "abandoned" || state.status === "failed") {

@@ -11,3 +11,4 @@ MAX_STUDY_NAME = 200  # characters of studies.name
 # How a participant's answer that differs from the simulated human's is handled (the
 # answer_check columns): asked again (the published interface) or accepted as given.
 ANSWER_CHECK_MODES: tuple[str, ...] = ("retry", "accept")
+MAX_PLATFORM_ID = 200  # characters of a stored recruitment id (participant_sessions.platform_id)

@@ -17,10 +17,12 @@ from sqlalchemy import (
     Text,
     UniqueConstraint,
     false,
+    true,
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
-from app.db import MAX_STUDY_NAME
+from app.db import MAX_PLATFORM_ID, MAX_STUDY_NAME
+from app.db.entry_keys import new_entry_key
 
 
 def utc_now() -> datetime:
@@ -36,6 +38,7 @@ class Study(Base):
     algorithms, assigned to new sessions in a balanced rotation."""
 
     __tablename__ = "studies"
+    __table_args__ = (Index("ix_studies_entry_key", "entry_key", unique=True),)
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     name: Mapped[str] = mapped_column(String(MAX_STUDY_NAME), unique=True)
@@ -63,6 +66,20 @@ class Study(Base):
     # then only admins see it). Others see it if it is shared with them (StudyShare). Accounts
     # are disabled, never deleted, so an owner stays.
     owner_id: Mapped[int | None] = mapped_column(ForeignKey("experimenters.id"), nullable=True, index=True)
+    # The study entry link /join/{entry_key} and what it does (docs/running-a-study.md, "Entry
+    # link"); see app.services.study_entry.
+    entry_key: Mapped[str] = mapped_column(String(32), default=new_entry_key, server_default="")
+    entry_state: Mapped[str] = mapped_column(String(16), default="open", server_default="open")  # open|paused|closed
+    max_participants: Mapped[int | None] = mapped_column(Integer, nullable=True)  # None: no quota
+    # whether abandoned, excluded, timed-out, declined and failed sessions count for the balance and the quota
+    count_inactive: Mapped[bool] = mapped_column(Boolean, default=True, server_default=true())
+    completion_code_mode: Mapped[str] = mapped_column(String(16), default="random", server_default="random")
+    fixed_completion_code: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    screenout_redirect_url: Mapped[str | None] = mapped_column(String(2000), nullable=True)
+    screenout_code: Mapped[str | None] = mapped_column(String(32), nullable=True)
+    seed_policy: Mapped[str] = mapped_column(String(16), default="random", server_default="random")  # random|fixed|list
+    seed_list: Mapped[list[int] | None] = mapped_column(JSON, nullable=True)  # fixed: one seed; list: in order
+    idle_limit_min: Mapped[int] = mapped_column(Integer, default=30, server_default="30")
 
 
 class Experimenter(Base):
@@ -125,6 +142,10 @@ class ParticipantSession(Base):
     stored, only its SHA-256."""
 
     __tablename__ = "participant_sessions"
+    __table_args__ = (
+        # one session per recruitment id and study (NULLs, i.e. no id, never collide)
+        Index("ix_participant_sessions_platform_id", "study_id", "platform", "platform_id", unique=True),
+    )
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     study_id: Mapped[int] = mapped_column(ForeignKey("studies.id", ondelete="CASCADE"), index=True)
@@ -153,6 +174,25 @@ class ParticipantSession(Base):
     started_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
     finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
     last_activity_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    # The recruitment platform (prolific, mturk, sona, participant) and its id for the
+    # participant, when the session came through the entry link with one.
+    platform: Mapped[str | None] = mapped_column(String(16), nullable=True)
+    platform_id: Mapped[str | None] = mapped_column(String(MAX_PLATFORM_ID), nullable=True)
+    # Seconds without an answer after which a created or running session that has been active
+    # becomes timed_out (the study's limit when it was made; None: never).
+    idle_limit_s: Mapped[int | None] = mapped_column(Integer, nullable=True)
+
+
+class SessionAccessToken(Base):
+    """A further token of a session, given when its recruitment id arrives again at the entry
+    link (only the SHA-256 is stored, as for the session's own token)."""
+
+    __tablename__ = "session_access_tokens"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    session_id: Mapped[int] = mapped_column(ForeignKey("participant_sessions.id", ondelete="CASCADE"), index=True)
+    token_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
 
 
 class SessionAnswer(Base):

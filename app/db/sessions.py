@@ -11,6 +11,7 @@ from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
+from app.db import entry
 from app.db.locking import for_writer
 from app.db.models import ParticipantSession, SessionAnswer, SessionEvent, Study, utc_now
 
@@ -37,7 +38,10 @@ def add_session(db: Session, participant_session: ParticipantSession) -> Partici
 
 
 def session_by_token_hash(db: Session, token_hash: str, *, lock: bool = False) -> ParticipantSession | None:
-    return db.scalar(for_writer(select(ParticipantSession).where(ParticipantSession.token_hash == token_hash), lock))
+    """The session of a token: its own, or one given when its recruitment id came back to the
+    entry link (a second indexed lookup, only for tokens that are not a session's own)."""
+    found = db.scalar(for_writer(select(ParticipantSession).where(ParticipantSession.token_hash == token_hash), lock))
+    return found if found is not None else entry.session_by_access_token(db, token_hash, lock=lock)
 
 
 def session_by_id(db: Session, session_id: int, *, lock: bool = False) -> ParticipantSession | None:

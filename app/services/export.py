@@ -29,6 +29,7 @@ from app.db import exports
 from app.db import robot as robot_queries
 from app.db.models import ParticipantSession, SessionEvent
 from app.errors import NotFound
+from app.services import idle
 from app.services.answers_table import ANSWER_COLUMNS, answer_records
 from app.services.columns import Column
 from app.services.quality import QUALITY_COLUMNS, quality_records
@@ -137,10 +138,28 @@ SESSION_COLUMNS: tuple[Column, ...] = (
         " or the agent's position when asked (the published code); replay uses it.",
     ),
     Column("map", "string", "The map as ASCII rows joined with '/' (# wall, W water, . road, A start, G goal)."),
-    Column("status", "string", "created, running, finished, abandoned or failed."),
+    Column(
+        "status",
+        "string",
+        "created, running, finished, abandoned, failed, timed_out (no answer within the study's"
+        " inactivity limit) or declined (consent refused).",
+    ),
     Column("excluded", "boolean", "Excluded from analysis by the experimenter."),
     Column("completion_code", "string", "The code shown to the participant at the end."),
     Column("url_params", "json", "Query parameters of the participant link (e.g. PROLIFIC_PID), as JSON."),
+    Column(
+        "platform",
+        "string",
+        "prolific, mturk, sona or participant: the recruitment id's source, for a session made by the study's entry"
+        " link (empty otherwise).",
+    ),
+    Column(
+        "platform_id",
+        "string",
+        "The participant's id on that platform (PROLIFIC_PID, workerId, survey_code or participant), control and"
+        " format characters removed, cut to 200 characters.",
+    ),
+    Column("idle_limit_s", "integer", "Seconds without an answer after which the session times out (empty: never)."),
     Column("created_at", "datetime", "When the session was created."),
     Column("started_at", "datetime", "When its first answer was stored."),
     Column("finished_at", "datetime", "When it finished."),
@@ -288,6 +307,7 @@ def study_label(factory: Factory, study_id: int) -> str:
 
 def session_records(factory: Factory, study_id: int | None = None, batch_size: int = BATCH_SIZE) -> Iterator[Record]:
     """One record per participant session (of ``study_id``, or of all studies), in id order."""
+    idle.expire_idle_of_study(factory, study_id)  # timed_out is a status: brought up to date on read
     after = 0
     while True:
         with factory() as db:
@@ -342,6 +362,9 @@ _SESSION_ATTRIBUTES = (
     "answers_count",
     "events_count",
     "misses",
+    "platform",
+    "platform_id",
+    "idle_limit_s",
 )
 
 

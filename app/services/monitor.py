@@ -17,7 +17,7 @@ from app.db import sessions as stored_sessions
 from app.db import studies as db_studies
 from app.db.models import ParticipantSession, utc_now
 from app.errors import Conflict
-from app.services import quality, robot, telemetry
+from app.services import idle, quality, robot, telemetry
 from app.services.participant import SessionNotFound
 from app.services.studies import URL_PARAM_NAMES, StudyNotFound
 
@@ -32,6 +32,7 @@ class SessionFinished(Conflict):
 def snapshot(factory: sessionmaker[Session], study_id: int, now: datetime | None = None) -> dict[str, Any]:
     """The monitor's JSON: ``{"study_id", "generated_at", "counts", "sessions": [row, ...]}``."""
     now = now or utc_now()
+    idle.expire_idle_of_study(factory, study_id)  # timed_out is a status: brought up to date on read
     with factory() as db:
         if stored_sessions.study_by_id(db, study_id) is None:
             raise StudyNotFound(f"no study has id {study_id}")
@@ -57,6 +58,8 @@ def snapshot(factory: sessionmaker[Session], study_id: int, now: datetime | None
 
 def participant_label(participant_session: ParticipantSession) -> str:
     """How the monitor names a session: its recruitment id if any, else its label, else its id."""
+    if participant_session.platform_id:
+        return f"{participant_session.platform_id} ({participant_session.platform})"
     params = participant_session.url_params or {}
     for name in URL_PARAM_NAMES:
         if params.get(name):
@@ -89,6 +92,8 @@ def _row(
         and idle_seconds is not None
         and idle_seconds > IDLE_AFTER_SECONDS,
         "excluded": participant_session.excluded,
+        "platform": participant_session.platform,
+        "platform_id": participant_session.platform_id,
     }
 
 

@@ -18,28 +18,34 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
-from urllib.parse import parse_qsl, quote, urlencode, urlsplit, urlunsplit
+from urllib.parse import quote
 
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, Algorithm, AtfqState, Setting
-from app.core.gridworld import ACTIONS, DEFAULT_MAP, GridMap, MapError
+from app.core.algorithms import Algorithm, AtfqState, Setting
+from app.core.gridworld import ACTIONS, GridMap, MapError
 from app.core.oracle import reachable_positions
 from app.db import ANSWER_CHECK_MODES, MAX_STUDY_NAME
+from app.db import entry as db_entry
 from app.db import sessions as stored_sessions
 from app.db import studies as db_studies
 from app.db.models import Study
 from app.errors import Invalid, NotFound
-from app.services.participant import SessionPlan, hash_token, new_session
+from app.services import completion
+from app.services.completion import parse_code, parse_code_mode, parse_redirect_template
+from app.services.entry_terms import EntryTerms, parse_quota
+from app.services.idle import parse_idle_limit
+from app.services.participant import hash_token, new_session
 from app.services.participant.events import LogEvent
+from app.services.seeds import parse_seed_policy
+from app.services.study_sessions import session_plan
 
 ALGORITHMS = tuple(a.value for a in Algorithm)
 SETTINGS = tuple(s.value for s in Setting)
 ATFQ_STATES = tuple(s.value for s in AtfqState)
 MAX_LINKS = 1000
 MAX_DESCRIPTION_LENGTH = 20_000
-MAX_URL_LENGTH = 2000
 MAP_SIDE = (2, 20)  # rows and columns, inclusive
 URL_PARAM_NAMES = (
     "PROLIFIC_PID",
@@ -52,7 +58,6 @@ URL_PARAM_NAMES = (
     "PID",
 )
 MAX_URL_PARAM_LENGTH = 200
-COMPLETION_PARAM = "cc"
 
 
 class StudyNotFound(NotFound):
@@ -86,6 +91,16 @@ class StudyForm:
     robot_timeout_s: str = "30"
     robot_shows_position: str = ""
     atfq_state: str = AtfqState.RECORDED.value
+    # the entry link and what comes after the session (app.services.study_entry, completion, seeds)
+    max_participants: str = ""
+    count_inactive: str = "on"
+    completion_code_mode: str = "random"
+    fixed_completion_code: str = ""
+    screenout_redirect_url: str = ""
+    screenout_code: str = ""
+    seed_policy: str = "random"
+    seeds: str = ""
+    idle_limit_min: str = "30"
 
 
 @dataclass(frozen=True)
@@ -107,6 +122,7 @@ class StudyDesign:
     robot_timeout_s: int = 30  # a robot silent for longer is reported (page and monitor)
     robot_shows_position: bool = False  # current-state questions drawn without the agent
     atfq_state: str = AtfqState.RECORDED.value
+    entry: EntryTerms = field(default_factory=lambda: EntryTerms())
 
 
 @dataclass(frozen=True)
@@ -142,12 +158,30 @@ def validate_study(form: StudyForm) -> tuple[StudyDesign, int]:
         p_atfq=checked("p_atfq", parse_probability, form.p_atfq),
         grid=checked("map_art", parse_map, form.map_art),
         answer_check=checked("answer_check", _answer_check, form.answer_check),
-        completion_redirect_url=checked("completion_redirect_url", parse_redirect_url, form.completion_redirect_url),
+        completion_redirect_url=checked(
+            "completion_redirect_url", parse_redirect_template, form.completion_redirect_url
+        ),
         robot_wait=checked("robot_wait", parse_checkbox, form.robot_wait),
         robot_timeout_s=checked("robot_timeout_s", parse_robot_timeout, form.robot_timeout_s),
         robot_shows_position=checked("robot_shows_position", parse_checkbox, form.robot_shows_position),
         atfq_state=checked("atfq_state", _atfq_state, form.atfq_state),
+        entry=EntryTerms(
+            max_participants=checked("max_participants", parse_quota, form.max_participants),
+            count_inactive=checked("count_inactive", parse_checkbox, form.count_inactive),
+            completion_code_mode=checked("completion_code_mode", parse_code_mode, form.completion_code_mode),
+            fixed_completion_code=checked("fixed_completion_code", parse_code, form.fixed_completion_code),
+            screenout_redirect_url=checked(
+                "screenout_redirect_url",
+                lambda v: parse_redirect_template(v, "screen-out redirect"),
+                form.screenout_redirect_url,
+            ),
+            screenout_code=checked("screenout_code", parse_code, form.screenout_code),
+            seeds=checked("seeds", lambda v: parse_seed_policy(form.seed_policy, v), form.seeds),
+            idle_limit_min=checked("idle_limit_min", parse_idle_limit, form.idle_limit_min),
+        ),
     )
+    if design.entry.completion_code_mode == "fixed" and not design.entry.fixed_completion_code and not errors:
+        errors["fixed_completion_code"] = "a fixed completion code mode needs the code"
     links = checked("links", parse_link_count, form.links)
     if errors:
         raise StudyValidationError(errors)
@@ -233,21 +267,6 @@ def parse_map(value: str) -> GridMap | None:
 def goal_reachable(grid: GridMap) -> bool:
     """Whether some walk from the start over free road ends on the goal."""
     return any(grid.move(position, action) == grid.goal for position in reachable_positions(grid) for action in ACTIONS)
-
-
-def parse_redirect_url(value: str) -> str | None:
-    """An absolute http(s) URL without a ``cc`` parameter (the completion code goes there)."""
-    url = value.strip()
-    if not url:
-        return None
-    parts = urlsplit(url)
-    if len(url) > MAX_URL_LENGTH or any(c.isspace() or ord(c) < 32 for c in url):
-        raise ValueError(f"a URL has at most {MAX_URL_LENGTH} characters and no spaces")
-    if parts.scheme not in ("http", "https") or not parts.hostname:
-        raise ValueError("the completion redirect must be an http:// or https:// URL")
-    if any(name == COMPLETION_PARAM for name, _ in parse_qsl(parts.query, keep_blank_values=True)):
-        raise ValueError(f"leave out the {COMPLETION_PARAM}= parameter: the completion code is appended as it")
-    return url
 
 
 ROBOT_TIMEOUT_S = (1, 3600)
@@ -343,6 +362,7 @@ def _study_row(design: StudyDesign) -> Study:
         robot_timeout_s=design.robot_timeout_s,
         robot_shows_position=design.robot_shows_position,
         atfq_state=design.atfq_state,
+        **design.entry.columns(),
     )
 
 
@@ -358,24 +378,15 @@ def balanced_assignment(algorithms: Sequence[str], counts: Mapping[str, int], co
     return chosen
 
 
-def effective_probabilities(study: Study) -> tuple[float, float, float]:
-    """(p_BTFQ, p_REC, p_ATFQ) the study's sessions run with."""
-    preset = SETTING_PROBABILITIES[Setting(study.setting)]
-    values = (study.p_btfq, study.p_rec, study.p_atfq)
-    return tuple(d if v is None else v for v, d in zip(values, preset, strict=True))  # type: ignore[return-value]
-
-
 def _add_links(db: Session, study: Study, count: int, base_url: str) -> list[NewLink]:
-    algorithms = balanced_assignment(study.algorithms, db_studies.algorithm_counts(db, study.id), count)
-    p_btfq, p_rec, p_atfq = effective_probabilities(study)
-    art = study.map_art or "\n".join(DEFAULT_MAP.art)
+    counts = db_entry.counted_algorithm_counts(db, study.id, study.count_inactive)
+    algorithms = balanced_assignment(study.algorithms, counts, count)
     openings: dict[str, LogEvent] = {}  # one fresh agent per algorithm (see new_session)
+    made = {a: db_entry.sessions_of_algorithm(db, study.id, a) for a in set(algorithms)}
     links = []
     for algorithm in algorithms:
-        config = AgentConfig.for_algorithm(
-            algorithm, study.setting, p_btfq=p_btfq, p_rec=p_rec, p_atfq=p_atfq, atfq_state=study.atfq_state
-        )
-        plan = SessionPlan(config, study.setting, art, study.answer_check)
+        plan = session_plan(db, study, algorithm, made[algorithm])
+        made[algorithm] += 1
         created = new_session(db, study, plan, openings.get(algorithm))
         openings.setdefault(algorithm, created.opening)
         links.append(NewLink(created.row.id, created.row.algorithm, f"{base_url.rstrip('/')}/s/{created.token}"))
@@ -458,16 +469,14 @@ def record_url_params(factory: sessionmaker[Session], token: str, query: Mapping
 
 
 def completion_url(factory: sessionmaker[Session], token: str, state: Mapping[str, Any]) -> str | None:
-    """The study's completion redirect with ``cc=<completion code>`` once the session is finished."""
-    code = state.get("completion_code")
-    if state.get("status") != "finished" or not code:
+    """The study's completion redirect (a template, app.services.completion) once finished."""
+    if state.get("status") != "finished" or not state.get("completion_code"):
         return None
-    with factory() as db:
-        participant_session = stored_sessions.session_by_token_hash(db, hash_token(token))
-        study = stored_sessions.study_by_id(db, participant_session.study_id) if participant_session else None
-        redirect = study.completion_redirect_url if study else None
-    if not redirect:
+    return completion.redirect_for_token(factory, token, "completion", str(state["completion_code"]))
+
+
+def screenout_url(factory: sessionmaker[Session], token: str, state: Mapping[str, Any]) -> str | None:
+    """The study's screen-out redirect for a timed-out or declined session (None otherwise)."""
+    if state.get("status") not in completion.SCREENOUT_STATUSES:
         return None
-    parts = urlsplit(redirect)
-    query = [*parse_qsl(parts.query, keep_blank_values=True), (COMPLETION_PARAM, str(code))]
-    return urlunsplit(parts._replace(query=urlencode(query)))
+    return completion.redirect_for_token(factory, token, "screenout")

@@ -23,7 +23,7 @@ from starlette.responses import Response
 
 from app.db import MAX_ROW_ID
 from app.db.models import Study
-from app.services import access, monitor, studies
+from app.services import access, monitor, seeds, studies, study_entry, study_sessions
 from app.services.studies import NewLink, StudyForm, StudyValidationError
 from app.web.access import check_session, check_study, check_writer
 from app.web.api_errors import error_responses
@@ -53,6 +53,14 @@ FIELD_LABELS = {
     "robot_wait": "Wait for the robot",
     "robot_timeout_s": "Robot timeout",
     "robot_shows_position": "The robot shows the position",
+    "max_participants": "Maximum participants",
+    "count_inactive": "Unfinished sessions count",
+    "completion_code_mode": "Completion code",
+    "fixed_completion_code": "Fixed completion code",
+    "screenout_redirect_url": "Screen-out redirect URL",
+    "screenout_code": "Screen-out code",
+    "seeds": "Seeds",
+    "idle_limit_min": "Inactivity limit",
 }
 
 Id = Annotated[int, PathParam(ge=1, le=MAX_ROW_ID)]
@@ -109,6 +117,7 @@ def _study_form(
         answer_checks=studies.ANSWER_CHECK_MODES,
         atfq_states=studies.ATFQ_STATES,
         max_links=studies.MAX_LINKS,
+        seed_max_candidates=seeds.DASHBOARD_MAX_CANDIDATES,
     )
 
 
@@ -131,6 +140,15 @@ def create_study(
     robot_timeout_s: Text = "30",
     robot_shows_position: Text = "",
     atfq_state: Text = "recorded",
+    max_participants: Text = "",
+    count_inactive: Text = "",
+    completion_code_mode: Text = "random",
+    fixed_completion_code: Text = "",
+    screenout_redirect_url: Text = "",
+    screenout_code: Text = "",
+    seed_policy: Text = "random",
+    seeds: Text = "",
+    idle_limit_min: Text = "30",
 ) -> Response:
     """Create the study (owned by the account) and its first links; invalid input gives the form
     again (422)."""
@@ -151,6 +169,15 @@ def create_study(
         robot_timeout_s=robot_timeout_s,
         robot_shows_position=robot_shows_position,
         atfq_state=atfq_state,
+        max_participants=max_participants,
+        count_inactive=count_inactive,
+        completion_code_mode=completion_code_mode,
+        fixed_completion_code=fixed_completion_code,
+        screenout_redirect_url=screenout_redirect_url,
+        screenout_code=screenout_code,
+        seed_policy=seed_policy,
+        seeds=seeds,
+        idle_limit_min=idle_limit_min,
     )
     try:
         design, count = studies.validate_study(form)
@@ -185,7 +212,7 @@ def _study_page(
         experimenter,
         status_code,
         study=study,
-        probabilities=studies.effective_probabilities(study),
+        probabilities=study_sessions.effective_probabilities(study),
         snapshot=monitor.snapshot(session_factory(request), study.id),
         idle_after=monitor.IDLE_AFTER_SECONDS,
         link_error=link_error,
@@ -194,6 +221,7 @@ def _study_page(
         shared_with=access.shared_with(session_factory(request), study.id),
         may_share=access.may_share(experimenter, study),
         share_error=share_error,
+        entry_url=study_entry.entry_url(_base_url(request), study.entry_key),
     )
 
 

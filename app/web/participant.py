@@ -11,7 +11,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from app.services import robot
 from app.services.participant import MAX_RESPONSE_MS, AnswerSubmission, SessionManager, hash_token
-from app.services.studies import completion_url, record_url_params
+from app.services.studies import completion_url, record_url_params, screenout_url
 from app.web.api_errors import error_responses
 from app.web.deps import Manager
 from app.web.messages import page_messages
@@ -80,8 +80,10 @@ def _with_robot(manager: SessionManager, token: str, state: dict[str, Any]) -> d
 
 
 def _with_completion_url(manager: SessionManager, token: str, state: dict[str, Any]) -> dict[str, Any]:
-    """Add ``completion_url``: the study's redirect with ``cc=`` once finished, else null."""
+    """Add ``completion_url`` (the study's redirect once finished, else null) and
+    ``screenout_url`` (its screen-out redirect once timed out or declined, else null)."""
     state["completion_url"] = completion_url(manager.session_factory, token, state)
+    state["screenout_url"] = screenout_url(manager.session_factory, token, state)
     return state
 
 

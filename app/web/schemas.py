@@ -16,7 +16,7 @@ from app.core.algorithms import Algorithm
 from app.core.queries import Origin
 
 Position = Annotated[list[int], Field(min_length=2, max_length=2, description="[row, col]")]
-SessionStatus = Literal["created", "running", "finished", "abandoned", "failed"]
+SessionStatus = Literal["created", "running", "finished", "abandoned", "failed", "timed_out", "declined"]
 
 
 class Shape(BaseModel):
@@ -168,6 +168,9 @@ class SessionState(Shape):
     optimal_found: bool
     completion_code: str | None
     completion_url: str | None
+    screenout_url: str | None = Field(
+        description="the study's screen-out redirect for a timed-out or declined session; null otherwise"
+    )
     grid: Grid
     agent: Position
     query: Query | None
@@ -226,6 +229,10 @@ class MonitorRow(Shape):
     idle: bool
     excluded: bool
     quality_flag: str | None = Field(description="why the answers look careless (app.services.quality); null if not")
+    platform: str | None = Field(
+        description="prolific, mturk, sona or participant: where the entry link's id came from"
+    )
+    platform_id: str | None = Field(description="the participant's id on that platform (cleaned, as stored)")
     robot: Literal["none", "idle", "moving", "late", "offline"]
 
 

@@ -27,6 +27,8 @@ POLICY = {
     ("GET", "/dashboard/studies/{study_id}"): "study-read",
     ("POST", "/dashboard/studies/{study_id}/links"): "study-change",
     ("POST", "/dashboard/studies/{study_id}/shares"): "study-share",
+    ("POST", "/dashboard/studies/{study_id}/entry-state"): "study-change",
+    ("GET", "/dashboard/api/seeds"): "writer",
     ("GET", "/dashboard/api/studies/{study_id}/monitor"): "study-read",
     ("GET", "/dashboard/api/studies/{study_id}/monitor/stream"): "study-read",
     ("POST", "/dashboard/sessions/{session_id}/exclude"): "session-change",

@@ -32,6 +32,8 @@ class SessionPlan:
     answer_check: str
     seed: int | None = None  # random if None
     label: str = ""
+    completion_code: str | None = None  # a new random one if None
+    idle_limit_s: int | None = None  # never times out if None (app.services.idle)
 
     def __post_init__(self) -> None:
         Setting(self.setting)  # a ValueError for an unknown one
@@ -82,5 +84,6 @@ def _session_row(study_id: int, token: str, plan: SessionPlan) -> ParticipantSes
         map_art=plan.map_art,
         seed=secrets.randbits(62) if plan.seed is None else plan.seed,
         answer_check=plan.answer_check,
-        completion_code=new_completion_code(),
+        completion_code=plan.completion_code or new_completion_code(),
+        idle_limit_s=plan.idle_limit_s,
     )

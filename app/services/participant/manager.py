@@ -29,7 +29,7 @@ from app.core.queries import Answer, Query
 from app.core.trial import simulated_human_for
 from app.db import sessions as stored_sessions
 from app.db.models import ParticipantSession, SessionAnswer, utc_now
-from app.services import telemetry
+from app.services import idle, telemetry
 from app.services.answer_limits import RateLimitedAnswers
 from app.services.participant import events, state
 from app.services.participant.creation import SessionPlan, new_session
@@ -42,7 +42,7 @@ from app.services.wire import WireError, answer_from_wire, answer_to_wire, query
 
 RETRY_MESSAGE = "Are you sure you gave the right answer? Please try again!"
 CAPPED_MESSAGE = "This question has been answered wrongly many times. Please contact the experimenter of this study."
-CLOSED_STATUSES = ("finished", "abandoned", "failed")
+CLOSED_STATUSES = ("finished", "abandoned", "failed", "timed_out", "declined")
 
 
 class _AnsweredMeanwhile(Exception):
@@ -102,6 +102,7 @@ class SessionManager:
     def state(self, token: str) -> dict[str, Any]:
         with self._live.lock_for(self._live.session_id(token)):
             participant_session, answers = self._live.load(token)
+            idle.expire_if_idle(self._factory, participant_session)  # no query unless past its limit
             return state.session_state(participant_session, self._live.agent_for(participant_session, answers))
 
     def page_context(self, token: str) -> dict[str, str]:
@@ -130,12 +131,13 @@ class SessionManager:
             self.rate_limit.take(session_id)
         with self._live.lock_for(session_id):
             participant_session, answers = self._live.load(token)
+            idle.expire_if_idle(self._factory, participant_session)  # no query unless past its limit
             agent = self._live.agent_for(participant_session, answers)
             pending_index = participant_session.answers_count
             if submission.seq < pending_index:
                 return self._repeat(participant_session, agent, submission)
             if participant_session.status in CLOSED_STATUSES or agent.pending is None:
-                raise SessionClosed(f"this session is {participant_session.status}; it takes no more answers")
+                raise SessionClosed(idle.closed_message(participant_session))
             if submission.seq > pending_index:
                 raise QueryOutOfOrder(
                     f"question {submission.seq} has not been asked yet; the pending one is {pending_index}"
