@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 from typer.exceptions import Abort, TyperException
 
-from app.cli import admin, participants, robot, serving, simulations
+from app.cli import admin, participants, robot, seeds, serving, simulations
 from app.cli.database import database_error
 
 app = typer.Typer(
@@ -39,6 +39,7 @@ def _root(
 
 app.command()(simulations.simulate)
 app.command()(simulations.sweep)
+app.command()(seeds.seeds)
 app.command()(serving.serve)
 app.command()(participants.link)
 app.command()(participants.bot)

@@ -33,12 +33,22 @@ def link(
     ] = None,
     seed: Annotated[int | None, typer.Option(min=0, max=MAX_SEED, help="Session seed (random if not given).")] = None,
     robot: Annotated[bool, typer.Option(help="Also print a robot key for the session (docs/robot.md).")] = False,
+    entry: Annotated[
+        bool, typer.Option("--entry", help="Print the study's entry link (one URL for every participant) instead.")
+    ] = False,
 ) -> None:
     """Create a participant session and print its link (one line; with --robot a second line: its robot key)."""
     if not study.strip() or len(study) > MAX_STUDY_NAME:
         raise typer.BadParameter(f"a study name has 1 to {MAX_STUDY_NAME} characters", param_hint="--study")
+    if entry and (robot or seed is not None):
+        raise typer.BadParameter("--entry makes no session: leave out --robot and --seed", param_hint="--entry")
     settings = get_settings()
     manager = migrated_manager(settings)
+    if entry:
+        from app.services.study_entry import entry_link_of
+
+        typer.echo(entry_link_of(manager.session_factory, study, settings.base_url))
+        return
     token, session_id = manager.create_session(
         study_name=study,
         algorithm=algorithm.value,

@@ -89,6 +89,10 @@ def serve(
         typer.echo(f"Demo participant links (study {DEMO_STUDY!r}):")
         for new_link in demo_links(manager.session_factory, base_url):
             typer.echo(f"  {new_link.algorithm:10} {new_link.url}")
+        from app.services.study_entry import entry_link_of
+
+        entry_link = entry_link_of(manager.session_factory, DEMO_STUDY, base_url)
+        typer.echo(f"Demo entry link (one URL for every participant): {entry_link}")
 
         password = reset_demo_experimenter(manager.session_factory)
         typer.echo(f"Dashboard: {base_url.rstrip('/')}/dashboard  user {DEMO_USERNAME}  password {password}")

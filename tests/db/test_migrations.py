@@ -217,3 +217,52 @@ def test_the_robot_migration_keeps_studies_and_sessions_and_takes_acks(data_dir_
                 {"s": session_id, "t": "2026-01-02"},
             )
     engine.dispose()
+
+
+def test_the_entry_migration_gives_each_study_its_own_key_and_leaves_sessions_as_they_were(data_dir_database):
+    command.upgrade(alembic_config(data_dir_database), "0007")
+    engine = create_engine(data_dir_database)
+    with engine.begin() as db:
+        for name in ("first", "second"):
+            db.execute(
+                text(
+                    "INSERT INTO studies (name, description, answer_check, algorithms, setting, atfq_state,"
+                    " robot_wait, robot_timeout_s, robot_shows_position, max_refusals_per_question, created_at)"
+                    " VALUES (:name, '', 'retry', '[\"jpal\"]', 'conservative', 'recorded', FALSE, 30, FALSE, 20,"
+                    " '2026-01-01')"
+                ),
+                {"name": name},
+            )
+        db.execute(
+            text(
+                "INSERT INTO participant_sessions (study_id, token_hash, label, algorithm, setting, p_btfq, p_rec,"
+                " p_atfq, map_art, seed, answer_check, numerics, atfq_state, status, completion_code, answers_count,"
+                " events_count, misses, excluded, url_params, created_at, last_activity_at) VALUES ((SELECT id FROM"
+                " studies WHERE name = 'first'), 'h', '', 'jpal', 'conservative', 0.95, 0.8, 0.8, :art, 1, 'retry',"
+                " 'fast', 'recorded', 'running', 'C', 3, 3, 0, FALSE, '{\"PROLIFIC_PID\": \"p\"}', '2026-01-01',"
+                " '2026-01-01')"
+            ),
+            {"art": "\n".join(DEFAULT_MAP.art)},
+        )
+    upgrade_to_head(data_dir_database)
+    with engine.connect() as db:
+        studies = db.execute(
+            text(
+                "SELECT entry_key, entry_state, count_inactive, completion_code_mode, seed_policy, idle_limit_min"
+                " FROM studies ORDER BY id"
+            )
+        ).all()
+        session = db.execute(
+            text("SELECT status, platform, platform_id, idle_limit_s, url_params FROM participant_sessions")
+        ).one()
+    engine.dispose()
+    keys = [row[0] for row in studies]
+    assert len(set(keys)) == 2 and all(len(key) >= 22 for key in keys)
+    assert [tuple(row[1:]) for row in studies] == [("open", True, "random", "random", 30)] * 2
+    # a session from before: no platform columns, no idle limit, so it does not time out on the upgrade
+    assert tuple(session[:4]) == ("running", None, None, None)
+    from app.db.engine import make_session_factory
+    from app.services.study_entry import join
+
+    factory = make_session_factory(make_engine(data_dir_database))
+    assert join(factory, keys[0], {"PROLIFIC_PID": "p"}).created  # the old url_params are not a platform id

@@ -93,7 +93,11 @@ def test_an_unplayable_map_is_refused_with_its_reason(map_art, reason):
         ({"answer_check": "maybe"}, "answer_check", "retry"),
         ({"completion_redirect_url": "javascript:alert(1)"}, "completion_redirect_url", "http"),
         ({"completion_redirect_url": "ftp://example.org/"}, "completion_redirect_url", "http"),
-        ({"completion_redirect_url": "https://example.org/?u={user}"}, "completion_redirect_url", "unknown placeholder"),
+        (
+            {"completion_redirect_url": "https://example.org/?u={user}"},
+            "completion_redirect_url",
+            "unknown placeholder",
+        ),
         ({"links": "0"}, "links", "1 to 1000"),
         ({"links": "1001"}, "links", "1 to 1000"),
         ({"links": "ten"}, "links", "1 to 1000"),

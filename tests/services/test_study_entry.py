@@ -1,0 +1,334 @@
+"""The study entry link: assignment, recruitment ids, resume, quota and state, completion and
+screen-out templates, seed policies and idle sessions (app.services.study_entry and friends)."""
+
+from __future__ import annotations
+
+from collections import Counter
+from concurrent.futures import ThreadPoolExecutor
+from datetime import timedelta
+from urllib.parse import parse_qsl, urlsplit
+
+import pytest
+from sqlalchemy import select, update
+
+from app.db.models import ParticipantSession, SessionAccessToken, Study, utc_now
+from app.services import monitor, study_entry
+from app.services.completion import parse_redirect_template, render_redirect
+from app.services.export import session_records
+from app.services.participant import AnswerSubmission, SessionClosed
+from app.services.recruitment import clean_value, recruitment_of
+from app.services.studies import StudyForm, StudyValidationError, create_study, validate_study
+from app.services.study_entry import EntryNotFound, join
+
+BASE = "http://lab.example"
+ALGORITHMS = ["parenting", "jpal", "jpal-ha"]
+
+
+@pytest.fixture
+def factory(manager):
+    return manager.session_factory
+
+
+def make_study(factory, **fields) -> Study:
+    form = StudyForm(name=fields.pop("name", "entry study"), links="1", **fields)
+    design, _ = validate_study(form)
+    study_id, _links = create_study(factory, design, 1, BASE)
+    with factory() as db, db.begin():
+        # the one link create_study insists on is not an arrival: start from an empty study
+        for row in db.scalars(select(ParticipantSession).where(ParticipantSession.study_id == study_id)):
+            db.delete(row)
+        study = db.get(Study, study_id)
+        db.expunge(study)
+    return study
+
+
+def rows(factory, study_id: int) -> list[ParticipantSession]:
+    with factory() as db:
+        found = list(db.scalars(select(ParticipantSession).where(ParticipantSession.study_id == study_id)))
+        db.expunge_all()
+    return found
+
+
+def session_of(factory, token: str) -> ParticipantSession:
+    from app.db import sessions as stored
+
+    with factory() as db:
+        found = stored.session_by_token_hash(db, study_entry.hash_token(token))
+        assert found is not None
+        db.expunge(found)
+    return found
+
+
+def answer_gate(manager, token: str) -> None:
+    state = manager.state(token)
+    query = state["query"]
+    manager.submit(token, AnswerSubmission(seq=query["seq"], kind="episode_gate", response_ms=10))
+
+
+# ---- the key ----------------------------------------------------------------------------------
+
+
+def test_every_study_has_its_own_key_and_a_bad_key_is_not_found(factory):
+    first, second = make_study(factory, name="a"), make_study(factory, name="b")
+    assert first.entry_key != second.entry_key and len(first.entry_key) >= 22
+    with pytest.raises(EntryNotFound):
+        join(factory, "x" * 22, {})
+    with pytest.raises(EntryNotFound):
+        join(factory, "<script>", {})  # not even looked up
+
+
+# ---- assignment -------------------------------------------------------------------------------
+
+
+def test_arrivals_are_balanced_across_the_algorithms(factory):
+    study = make_study(factory, algorithms=ALGORITHMS)
+    for _ in range(7):
+        assert join(factory, study.entry_key, {}).created
+    counts = sorted(Counter(r.algorithm for r in rows(factory, study.id)).values())
+    assert counts == [2, 2, 3]
+
+
+def test_unfinished_sessions_free_their_place_when_they_do_not_count(factory, manager):
+    counting = make_study(factory, name="counting", algorithms=["jpal", "jpal-ha"])
+    freeing = make_study(factory, name="freeing", algorithms=["jpal", "jpal-ha"], count_inactive="")
+    for study in (counting, freeing):
+        join(factory, study.entry_key, {})  # jpal
+        second = join(factory, study.entry_key, {})  # jpal-ha, then abandoned
+        monitor.abandon(factory, session_of(factory, second.token).id)
+        join(factory, study.entry_key, {})
+    assert Counter(r.algorithm for r in rows(factory, counting.id)) == {"jpal": 2, "jpal-ha": 1}
+    # the freeing study's third arrival replaced the abandoned jpal-ha session
+    assert Counter(r.algorithm for r in rows(factory, freeing.id)) == {"jpal": 1, "jpal-ha": 2}
+
+
+def test_concurrent_arrivals_never_exceed_the_quota_and_stay_balanced(factory):
+    study = make_study(factory, algorithms=ALGORITHMS, max_participants="9")
+    with ThreadPoolExecutor(8) as pool:
+        arrivals = list(pool.map(lambda i: join(factory, study.entry_key, {"participant": f"p{i}"}), range(24)))
+    assert sum(a.created for a in arrivals) == 9
+    assert Counter(a.reason for a in arrivals if not a.created) == {"full": 15}
+    assert sorted(Counter(r.algorithm for r in rows(factory, study.id)).values()) == [3, 3, 3]
+
+
+# ---- recruitment ids and resume ---------------------------------------------------------------
+
+
+PROLIFIC = {"PROLIFIC_PID": "5f1e-pid", "STUDY_ID": "st-1", "SESSION_ID": "se-1", "utm_source": "x"}
+
+
+def test_the_platform_id_is_stored_and_the_same_id_resumes_its_session(factory, manager):
+    study = make_study(factory)
+    first = join(factory, study.entry_key, PROLIFIC)
+    answer_gate(manager, first.token)
+    pending = manager.state(first.token)["query"]
+    again = join(factory, study.entry_key, PROLIFIC)
+    assert not again.created and again.token != first.token
+    (row,) = rows(factory, study.id)
+    assert (row.platform, row.platform_id) == ("prolific", "5f1e-pid")
+    assert row.url_params == {"PROLIFIC_PID": "5f1e-pid", "STUDY_ID": "st-1", "SESSION_ID": "se-1"}
+    assert manager.state(again.token)["query"] == pending  # the same question, nothing lost
+    assert manager.state(first.token)["query"] == pending  # the first tab still works
+
+
+def test_each_platform_is_recognised_in_order(factory):
+    assert recruitment_of({"workerId": "W1", "assignmentId": "A", "hitId": "H"}).platform == "mturk"
+    assert recruitment_of({"survey_code": "123"}).platform == "sona"
+    assert recruitment_of({"participant": "7"}).platform == "participant"
+    assert recruitment_of({"participant": "7", "PROLIFIC_PID": "p"}).platform == "prolific"
+    assert recruitment_of({"STUDY_ID": "only"}).platform is None
+
+
+def test_a_re_arrival_keeps_a_bounded_number_of_access_tokens(factory):
+    study = make_study(factory)
+    tokens = [
+        join(factory, study.entry_key, {"participant": "same"}).token for _ in range(study_entry.MAX_ACCESS_TOKENS + 3)
+    ]
+    with factory() as db:
+        kept = db.scalars(select(SessionAccessToken)).all()
+    assert len(kept) == study_entry.MAX_ACCESS_TOKENS
+    assert session_of(factory, tokens[-1]).id == session_of(factory, tokens[0]).id  # tokens[0]: its own
+
+
+def test_the_cookie_resumes_a_session_without_an_id(factory):
+    study = make_study(factory)
+    first = join(factory, study.entry_key, {})
+    assert join(factory, study.entry_key, {}, cookie_token=first.token).token == first.token
+    other = make_study(factory, name="other")
+    assert join(factory, other.entry_key, {}, cookie_token=first.token).created  # another study's cookie
+
+
+def test_a_finished_session_sees_already_completed_with_its_code(factory):
+    study = make_study(factory, completion_redirect_url="https://done.example/?pid={PROLIFIC_PID}")
+    first = join(factory, study.entry_key, PROLIFIC)
+    with factory() as db, db.begin():
+        db.execute(update(ParticipantSession).values(status="finished"))
+    again = join(factory, study.entry_key, PROLIFIC)
+    code = session_of(factory, first.token).completion_code
+    assert (again.kind, again.completion_code) == ("completed", code)
+    assert dict(parse_qsl(urlsplit(again.redirect_url).query)) == {"pid": "5f1e-pid", "cc": code}
+
+
+def test_hostile_ids_are_cleaned_cut_and_kept_as_typed_otherwise(factory):
+    hostile = "<b>x</b>\x00\n\u202e" + "y" * 500
+    assert clean_value(hostile) == ("<b>x</b>" + "y" * 500)[:200]
+    study = make_study(factory)
+    join(factory, study.entry_key, {"PROLIFIC_PID": hostile})
+    assert join(factory, study.entry_key, {"PROLIFIC_PID": hostile}).created is False  # the same cleaned id
+    (row,) = rows(factory, study.id)
+    assert row.platform_id == clean_value(hostile) and len(row.platform_id) == 200
+    assert join(factory, study.entry_key, {"PROLIFIC_PID": "\x00\x01 "}).created  # empty once cleaned: no id
+    assert rows(factory, study.id)[-1].platform is None
+
+
+# ---- quota and state --------------------------------------------------------------------------
+
+
+def test_a_full_paused_or_closed_study_makes_no_session_and_offers_the_screenout(factory):
+    study = make_study(
+        factory, max_participants="1", screenout_redirect_url="https://p.example/so?x=1", screenout_code="SO1"
+    )
+    assert join(factory, study.entry_key, {}).created
+    full = join(factory, study.entry_key, {"PROLIFIC_PID": "late"})
+    assert (full.kind, full.reason) == ("unavailable", "full")
+    assert dict(parse_qsl(urlsplit(full.redirect_url).query)) == {"x": "1", "cc": "SO1"}
+    for state in ("paused", "closed"):
+        study_entry.set_entry_state(factory, study.id, state)
+        assert join(factory, study.entry_key, {}).reason == state
+    study_entry.set_entry_state(factory, study.id, "open")
+    assert join(factory, study.entry_key, {}).reason == "full"
+    assert len(rows(factory, study.id)) == 1
+    with pytest.raises(ValueError, match="one of open, paused, closed"):
+        study_entry.set_entry_state(factory, study.id, "gone")
+
+
+# ---- completion codes and redirect templates --------------------------------------------------
+
+
+def test_redirect_templates_are_filled_url_encoded_and_merged():
+    params = {"PROLIFIC_PID": "a b&c", "STUDY_ID": "s/1"}
+    url = render_redirect("https://x.example/p/{STUDY_ID}?cc=OLD&cc=AGAIN&pid={PROLIFIC_PID}", "K-1", params)
+    assert url == "https://x.example/p/s%2F1?cc=K-1&pid=a+b%26c"
+    placed = render_redirect("https://x.example/?code={code}&s={SESSION_ID}", "K-1", params)
+    assert placed == "https://x.example/?code=K-1&s="
+    assert render_redirect("https://x.example/", None, {}) == "https://x.example/"
+
+
+@pytest.mark.parametrize(
+    ("template", "reason"),
+    [
+        ("https://x.example/?u={user}", "unknown placeholder"),
+        ("https://x.example/?u={code", "brace"),
+        ("ftp://x.example/", "http"),
+        ("https://{code}.example/", "http"),
+        ("https://x.example/ a", "no spaces"),
+    ],
+)
+def test_bad_templates_are_refused(template, reason):
+    with pytest.raises(ValueError, match=reason):
+        parse_redirect_template(template)
+
+
+def test_a_fixed_completion_code_is_every_sessions_code(factory):
+    study = make_study(factory, completion_code_mode="fixed", fixed_completion_code="C1A2B3")
+    for _ in range(3):
+        join(factory, study.entry_key, {})
+    assert {r.completion_code for r in rows(factory, study.id)} == {"C1A2B3"}
+    random_codes = make_study(factory, name="random")
+    for _ in range(3):
+        join(factory, random_codes.entry_key, {})
+    assert len({r.completion_code for r in rows(factory, random_codes.id)}) == 3
+
+
+@pytest.mark.parametrize(
+    ("fields", "field"),
+    [
+        ({"max_participants": "0"}, "max_participants"),
+        ({"max_participants": "many"}, "max_participants"),
+        ({"completion_code_mode": "fixed"}, "fixed_completion_code"),
+        ({"completion_code_mode": "sometimes"}, "completion_code_mode"),
+        ({"fixed_completion_code": "a b"}, "fixed_completion_code"),
+        ({"screenout_code": "x" * 33}, "screenout_code"),
+        ({"screenout_redirect_url": "javascript:alert(1)"}, "screenout_redirect_url"),
+        ({"seed_policy": "fixed", "seeds": "1 2"}, "seeds"),
+        ({"seed_policy": "list", "seeds": "1, x"}, "seeds"),
+        ({"seed_policy": "random", "seeds": "4"}, "seeds"),
+        ({"seed_policy": "other"}, "seeds"),
+        ({"seed_policy": "fixed", "seeds": "-1"}, "seeds"),
+        ({"idle_limit_min": "0"}, "idle_limit_min"),
+        ({"idle_limit_min": "1441"}, "idle_limit_min"),
+        ({"count_inactive": "maybe"}, "count_inactive"),
+    ],
+)
+def test_bad_entry_fields_are_refused_with_their_reason(fields, field):
+    with pytest.raises(StudyValidationError) as error:
+        validate_study(StudyForm(name="s", **fields))
+    assert field in error.value.errors
+
+
+# ---- seeds ------------------------------------------------------------------------------------
+
+
+def test_a_fixed_seed_and_a_seed_list_in_order_per_algorithm_wrapping(factory):
+    fixed = make_study(factory, name="fixed", algorithms=["jpal", "jpal-ha"], seed_policy="fixed", seeds="77")
+    listed = make_study(factory, name="list", algorithms=["jpal", "jpal-ha"], seed_policy="list", seeds="5, 6")
+    for _ in range(6):
+        join(factory, fixed.entry_key, {})
+        join(factory, listed.entry_key, {})
+    assert {r.seed for r in rows(factory, fixed.id)} == {77}
+    by_algorithm = {a: [r.seed for r in rows(factory, listed.id) if r.algorithm == a] for a in ("jpal", "jpal-ha")}
+    assert by_algorithm == {"jpal": [5, 6, 5], "jpal-ha": [5, 6, 5]}
+
+
+# ---- idle sessions ----------------------------------------------------------------------------
+
+
+def idle_for(factory, study_id: int, minutes: int) -> None:
+    with factory() as db, db.begin():
+        db.execute(
+            update(ParticipantSession)
+            .where(ParticipantSession.study_id == study_id)
+            .values(last_activity_at=utc_now() - timedelta(minutes=minutes))
+        )
+
+
+def test_an_idle_session_times_out_on_read_keeps_its_answers_and_refuses_more(factory, manager):
+    study = make_study(
+        factory, idle_limit_min="5", screenout_redirect_url="https://p.example/so?c={code}", screenout_code="TO"
+    )
+    arrival = join(factory, study.entry_key, PROLIFIC)
+    answer_gate(manager, arrival.token)
+    idle_for(factory, study.id, 4)
+    assert manager.state(arrival.token)["status"] == "running"  # not yet
+    idle_for(factory, study.id, 6)
+    state = manager.state(arrival.token)
+    assert state["status"] == "timed_out" and state["questions_answered"] == 0
+    assert session_of(factory, arrival.token).answers_count == 1  # kept
+    with pytest.raises(SessionClosed, match="timed out after 5 minutes"):
+        manager.submit(
+            arrival.token,
+            AnswerSubmission(seq=1, kind="justified_pair", preference="first", warning=False, response_ms=5),
+        )
+    from app.services.studies import screenout_url
+
+    assert screenout_url(factory, arrival.token, state) == "https://p.example/so?c=TO"
+
+
+def test_the_monitor_and_the_export_bring_idle_sessions_up_to_date(factory):
+    study = make_study(factory, idle_limit_min="1")
+    join(factory, study.entry_key, {"participant": "<i>p</i>"})
+    idle_for(factory, study.id, 2)
+    (row,) = monitor.snapshot(factory, study.id)["sessions"]
+    assert (row["status"], row["platform"], row["platform_id"]) == ("timed_out", "participant", "<i>p</i>")
+    study2 = make_study(factory, name="export", idle_limit_min="1")
+    join(factory, study2.entry_key, {})
+    idle_for(factory, study2.id, 2)
+    (record,) = list(session_records(factory, study2.id))
+    assert (record["status"], record["idle_limit_s"]) == ("timed_out", 60)
+
+
+def test_a_timed_out_session_frees_its_place_when_unfinished_ones_do_not_count(factory):
+    study = make_study(factory, max_participants="1", count_inactive="", idle_limit_min="1")
+    assert join(factory, study.entry_key, {}).created
+    assert join(factory, study.entry_key, {}).reason == "full"
+    idle_for(factory, study.id, 2)
+    assert join(factory, study.entry_key, {}).created
