@@ -182,7 +182,7 @@ def validate_study(form: StudyForm) -> tuple[StudyDesign, int]:
     )
     if design.entry.completion_code_mode == "fixed" and not design.entry.fixed_completion_code and not errors:
         errors["fixed_completion_code"] = "a fixed completion code mode needs the code"
-    links = checked("links", parse_link_count, form.links)
+    links = checked("links", lambda v: parse_link_count(v, minimum=0), form.links)
     if errors:
         raise StudyValidationError(errors)
     return design, links
@@ -290,14 +290,16 @@ def parse_robot_timeout(value: str) -> int:
     return seconds
 
 
-def parse_link_count(value: str | int) -> int:
-    """The number of links to create: an integer from 1 to 1000."""
+def parse_link_count(value: str | int, minimum: int = 1) -> int:
+    """The number of links to create: an integer from ``minimum`` (1; a new study may start with
+    none, its entry link makes the sessions) to 1000."""
+    message = f"the number of links is a whole number from {minimum} to {MAX_LINKS}"
     try:
         count = int(str(value).strip())
     except ValueError:
-        raise ValueError(f"the number of links is a whole number from 1 to {MAX_LINKS}") from None
-    if not 1 <= count <= MAX_LINKS:
-        raise ValueError(f"the number of links is a whole number from 1 to {MAX_LINKS}")
+        raise ValueError(message) from None
+    if not minimum <= count <= MAX_LINKS:
+        raise ValueError(message)
     return count
 
 

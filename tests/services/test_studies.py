@@ -98,9 +98,9 @@ def test_an_unplayable_map_is_refused_with_its_reason(map_art, reason):
             "completion_redirect_url",
             "unknown placeholder",
         ),
-        ({"links": "0"}, "links", "1 to 1000"),
-        ({"links": "1001"}, "links", "1 to 1000"),
-        ({"links": "ten"}, "links", "1 to 1000"),
+        ({"links": "-1"}, "links", "0 to 1000"),
+        ({"links": "1001"}, "links", "0 to 1000"),
+        ({"links": "ten"}, "links", "0 to 1000"),
     ],
 )
 def test_bad_fields_are_refused_with_their_reason(fields, field, reason):
@@ -111,7 +111,7 @@ def test_bad_fields_are_refused_with_their_reason(fields, field, reason):
 
 def test_every_problem_is_reported_at_once():
     with pytest.raises(StudyValidationError) as error:
-        design(name="", p_btfq="2", links="0")
+        design(name="", p_btfq="2", links="-1")
     assert set(error.value.errors) == {"name", "p_btfq", "links"}
 
 
