@@ -1,0 +1,199 @@
+"""The study entry link end to end, against a real `jpal serve` and Debian's chromium: a
+Prolific-style arrival plays a JPAL-HA session with the keyboard and is sent back to a local
+stand-in for the platform with the right code and parameters; the same PID coming back mid-session
+resumes at the same question; a quota-2 study shows "full" to the third arrival; and a join flood
+on two workers creates exactly one balanced session per id.
+
+The participant's walk is a list of steps (``PROTOCOL``): protocol pages that come before or
+after the training (consent, practice, questionnaire) are inserted there as further steps.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import Counter
+from collections.abc import Callable, Iterator
+from http.server import BaseHTTPRequestHandler, HTTPServer
+from urllib.parse import parse_qsl, urlsplit
+
+import httpx
+import pytest
+
+from benchmarks.join_load import algorithm_counts, flood
+from tests.e2e.test_participant_browser import keys_for, token_of, wait_ready
+
+PROLIFIC = {"PROLIFIC_PID": "60f1a2b3c4d5e6f7a8b9c0d1", "STUDY_ID": "study-42", "SESSION_ID": "sess-7"}
+FIXED_CODE = "C1JPALHA"
+SEED = 2315  # a JPAL-HA session of a few dozen questions (tests/e2e/test_participant_browser.py)
+
+
+class Platform:
+    """A tiny HTTP server standing in for the recruitment platform: records what it receives."""
+
+    def __init__(self) -> None:
+        received: list[str] = []
+        self.received = received
+
+        class Handler(BaseHTTPRequestHandler):
+            def do_GET(self) -> None:
+                received.append(self.path)
+                self.send_response(200)
+                self.send_header("Content-Type", "text/html")
+                self.end_headers()
+                self.wfile.write(b"<html><body><h1 id='platform'>Back on the platform</h1></body></html>")
+
+            def log_message(self, *args: object) -> None:
+                pass
+
+        self._server = HTTPServer(("127.0.0.1", 0), Handler)
+        self.base_url = f"http://127.0.0.1:{self._server.server_address[1]}"
+        self._thread = threading.Thread(target=self._server.serve_forever, daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        self._server.shutdown()
+        self._server.server_close()
+
+
+@pytest.fixture
+def platform() -> Iterator[Platform]:
+    stand_in = Platform()
+    yield stand_in
+    stand_in.close()
+
+
+def entry_study(server, name: str, **fields: str) -> str:
+    """A study made through the services on the server's database; returns its entry link."""
+    from app.db.engine import make_engine, make_session_factory
+    from app.db.models import Study
+    from app.services.studies import StudyForm, create_study, validate_study
+
+    engine = make_engine(server.database_url)
+    try:
+        factory = make_session_factory(engine)
+        design, _ = validate_study(StudyForm(name=name, links="0", **fields))
+        study_id, _ = create_study(factory, design, 0, server.base_url)
+        with factory() as db:
+            key = db.get(Study, study_id).entry_key
+    finally:
+        engine.dispose()
+    return f"{server.base_url}/join/{key}"
+
+
+# ---- the participant's walk, step by step -----------------------------------------------------
+
+
+def start_instructions(page, server) -> None:
+    page.wait_for_function("() => document.body.dataset.view === 'instructions'")
+    page.keyboard.press("Enter")
+
+
+def answer(page, server, count: int | None = None) -> dict | None:
+    """Answer ``count`` questions (all if None) as the simulated human; the pending one after."""
+    token = token_of(urlsplit(page.url).path)
+    seq, answered = None, 0
+    while (count is None or answered < count) and (shown := wait_ready(page, seq)) is not None:
+        query = httpx.get(f"{server.base_url}/api/sessions/{token}", timeout=60).json()["query"]
+        assert (query["seq"], query["kind"]) == (shown["seq"], shown["kind"])
+        for key in keys_for(query):
+            page.keyboard.press(key)
+        seq, answered = query["seq"], answered + 1
+        assert answered < 400, "the session should have finished long ago"
+    return wait_ready(page, seq) if count is not None else None
+
+
+def finish_training(page, server) -> None:
+    answer(page, server)
+    page.wait_for_function("() => document.body.dataset.view === 'completion'")
+
+
+def continue_to_platform(page, server) -> None:
+    page.click("#completion-link")
+    page.wait_for_selector("#platform")
+
+
+# consent and practice go before the training, the questionnaire and debrief after it
+PROTOCOL: list[Callable] = [start_instructions, finish_training, continue_to_platform]
+
+
+# ---- the tests ----------------------------------------------------------------------------------
+
+
+def test_a_prolific_arrival_trains_resumes_and_returns_to_the_platform_with_the_code(server, browser, platform):
+    join = entry_study(
+        server,
+        "prolific e2e",
+        algorithms=["jpal-ha"],
+        seed_policy="fixed",
+        seeds=str(SEED),
+        completion_code_mode="fixed",
+        fixed_completion_code=FIXED_CODE,
+        completion_redirect_url=f"{platform.base_url}/complete?cc={{code}}&pid={{PROLIFIC_PID}}&study={{STUDY_ID}}"
+        "&session={SESSION_ID}",
+    )
+    first_visit = browser.new_context(viewport={"width": 1280, "height": 720})
+    page = first_visit.new_page()
+    page.goto(join + "?" + "&".join(f"{k}={v}" for k, v in PROLIFIC.items()))
+    assert urlsplit(page.url).path.startswith("/s/")
+    start_instructions(page, server)
+    pending = answer(page, server, count=5)
+    assert pending is not None
+    first_visit.close()
+
+    # The same PID comes back from the platform in a fresh browser (no cookie): its own session.
+    second_visit = browser.new_context(viewport={"width": 1280, "height": 720})
+    page = second_visit.new_page()
+    page.goto(join + "?" + "&".join(f"{k}={v}" for k, v in PROLIFIC.items()))
+    assert wait_ready(page, None) == pending
+    assert page.evaluate("document.body.dataset.view") == "training"
+    for step in PROTOCOL[PROTOCOL.index(finish_training) :]:
+        step(page, server)
+    second_visit.close()
+
+    (path,) = [p for p in platform.received if p != "/favicon.ico"]  # chromium asks for one
+    assert urlsplit(path).path == "/complete"
+    assert dict(parse_qsl(urlsplit(path).query)) == {
+        "cc": FIXED_CODE,
+        "pid": PROLIFIC["PROLIFIC_PID"],
+        "study": PROLIFIC["STUDY_ID"],
+        "session": PROLIFIC["SESSION_ID"],
+    }
+    again = httpx.get(join, params=PROLIFIC, timeout=60)  # finished: "already completed", with the code
+    assert again.status_code == 200 and "already completed" in again.text and FIXED_CODE in again.text
+
+
+def test_the_third_arrival_at_a_quota_2_study_sees_full(server, page):
+    join = entry_study(server, "quota e2e", algorithms=["jpal", "jpal-ha"], max_participants="2")
+    for pid in ("first", "second"):
+        assert httpx.get(join, params={"PROLIFIC_PID": pid}, timeout=60).status_code == 303
+    page.goto(join + "?PROLIFIC_PID=third")
+    assert page.evaluate("document.body.dataset.entry") == "full"
+    assert page.text_content("#entry-title") == "This study is full"
+
+
+@pytest.mark.parametrize("server", [2], indirect=True)
+def test_a_join_flood_on_two_workers_makes_one_balanced_session_per_id(server):
+    study_url = entry_study(server, "flood e2e", algorithms=["parenting", "jpal", "jpal-ha"])
+    key = study_url.rsplit("/", 1)[1]
+    pids = [f"flood-{i}" for i in range(60)]
+    first = flood(server.base_url, key, pids, concurrency=20)
+    study_id = _study_id(server, key)
+    counts = algorithm_counts(server.database_url, study_id)
+    again = flood(server.base_url, key, pids, concurrency=20)
+    assert Counter(first.statuses) == Counter(again.statuses) == {303: 60}  # no 5xx
+    assert sum(counts.values()) == 60 and max(counts.values()) - min(counts.values()) <= 1 and len(counts) == 3
+    assert algorithm_counts(server.database_url, study_id) == counts  # the same ids again: nothing new
+
+
+def _study_id(server, key: str) -> int:
+    from sqlalchemy import select
+
+    from app.db.engine import make_engine
+    from app.db.models import Study
+
+    engine = make_engine(server.database_url)
+    try:
+        with engine.connect() as db:
+            return int(db.scalar(select(Study.id).where(Study.entry_key == key)))
+    finally:
+        engine.dispose()
