@@ -7,7 +7,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Form, Query, Request
 from fastapi import Path as PathParam
-from fastapi.responses import RedirectResponse
+from fastapi.responses import HTMLResponse, RedirectResponse
 from starlette.concurrency import run_in_threadpool
 
 from app.core.algorithms import AgentConfig, Algorithm, Setting
@@ -18,6 +18,7 @@ from app.services.studies import parse_probability
 from app.web.access import check_study, check_writer
 from app.web.api_errors import error_responses
 from app.web.deps import CsrfChecked, CurrentExperimenter, session_factory
+from app.web.schemas import SeedSearch
 
 router = APIRouter(prefix="/dashboard", tags=["dashboard"])
 
@@ -27,8 +28,8 @@ Id = Annotated[int, PathParam(ge=1, le=MAX_ROW_ID)]
 @router.post(
     "/studies/{study_id}/entry-state",
     dependencies=[CsrfChecked],
+    response_class=HTMLResponse,
     status_code=303,
-    responses=error_responses(403, 404, 422),
 )
 def set_entry_state(
     request: Request,
@@ -42,7 +43,7 @@ def set_entry_state(
     return RedirectResponse(f"/dashboard/studies/{study_id}", status_code=303)
 
 
-@router.get("/api/seeds", responses=error_responses(403, 422, 429))
+@router.get("/api/seeds", response_model=SeedSearch, responses=error_responses(403, 422, 429))
 async def representative_seeds(
     request: Request,
     experimenter: CurrentExperimenter,

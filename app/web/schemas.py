@@ -236,6 +236,26 @@ class MonitorRow(Shape):
     robot: Literal["none", "idle", "moving", "late", "offline"]
 
 
+class RankedSeed(Shape):
+    """A candidate seed, its distance to the candidates' mean counters and its counters."""
+
+    seed: int
+    distance: float
+    counters: dict[str, int]
+
+
+class SeedSearch(Shape):
+    """Representative seeds (app.services.seeds): the closest first, over the optimal candidates."""
+
+    algorithm: Algorithm
+    setting: str
+    candidates: int
+    optimal: int
+    means: dict[str, float]
+    sds: dict[str, float]
+    seeds: list[RankedSeed]
+
+
 class MonitorSnapshot(Shape):
     """The live monitor of a study; ``counts`` has the sessions per status, excluded, idle and
     robot_stuck (a robot late or offline)."""

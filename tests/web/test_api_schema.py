@@ -14,7 +14,7 @@ from app.services.answer_limits import RateLimitedAnswers
 from app.services.bot import play
 from app.services.participant import AnswerSubmission, hash_token
 from app.services.simulation_runs import RunRequest, create_run
-from app.services.studies import completion_url
+from app.services.studies import completion_url, screenout_url
 from app.web.app import ROUTERS
 from tests.web.login_helpers import log_in_as
 
@@ -101,6 +101,7 @@ def as_the_route_sends_it(manager, token, state):
     """The service's state with what the participant routes add: the completion URL and the
     robot's fields (app/web/participant.py)."""
     state["completion_url"] = completion_url(manager.session_factory, token, state)
+    state["screenout_url"] = screenout_url(manager.session_factory, token, state)
     return robot.with_robot(manager.session_factory, hash_token(token), state)
 
 
