@@ -101,19 +101,24 @@ def create_entry_study(database_url: str, name: str, quota: int | None = None) -
 def flood(base_url: str, key: str, pids: Sequence[str], concurrency: int) -> Flood:
     """GET /join/KEY?PROLIFIC_PID=pid for each pid, ``concurrency`` at a time (no redirects followed)."""
     limits = httpx.Limits(max_connections=concurrency, max_keepalive_connections=concurrency)
-    with httpx.Client(base_url=base_url, timeout=60.0, limits=limits) as client:
+    # One connection pool, but a client (a cookie jar) per arrival: each is another browser.
+    transport = httpx.HTTPTransport(limits=limits)
 
-        def arrive(pid: str) -> tuple[int, float]:
-            started = time.perf_counter()
-            try:
-                response = client.get(f"/join/{key}", params={"PROLIFIC_PID": pid, "STUDY_ID": "bench"})
-                status = response.status_code
-            except httpx.HTTPError:
-                status = 0  # no answer at all
-            return status, (time.perf_counter() - started) * 1000
+    def arrive(pid: str) -> tuple[int, float]:
+        client = httpx.Client(base_url=base_url, timeout=60.0, transport=transport)  # not closed: that closes the pool
+        started = time.perf_counter()
+        try:
+            response = client.get(f"/join/{key}", params={"PROLIFIC_PID": pid, "STUDY_ID": "bench"})
+            status = response.status_code
+        except httpx.HTTPError:
+            status = 0  # no answer at all
+        return status, (time.perf_counter() - started) * 1000
 
+    try:
         with ThreadPoolExecutor(concurrency) as pool:
             results = list(pool.map(arrive, pids))
+    finally:
+        transport.close()
     return Flood([status for status, _ in results], [ms for _, ms in results])
 
 

@@ -84,11 +84,23 @@ def join(
     if not plausible_key(key):
         raise EntryNotFound("no study has this entry link")
     recruit = recruitment_of(query)
-    with transaction(factory) as db:
-        study = db_entry.study_by_entry_key(db, key, lock=True)
+    # First without the write lock: a finished session, or a cookie that already holds the
+    # arrival's own session, needs no write at all.
+    with transaction(factory, read_only=True) as db:
+        study = db_entry.study_by_entry_key(db, key)
         if study is None:
             raise EntryNotFound("no study has this entry link")
         known = _known_session(db, study, recruit, cookie_token)
+        quick = None if known is None else _resume_without_writing(db, study, known, cookie_token)
+    if quick is not None:
+        return quick
+    # One writer per process at a time: the others wait here, in order, rather than polling
+    # SQLite's busy timeout (or PostgreSQL's row lock) all at once.
+    with _WRITERS, transaction(factory) as db:
+        study = db_entry.study_by_entry_key(db, key, lock=True)
+        if study is None:
+            raise EntryNotFound("no study has this entry link")
+        known = _known_session(db, study, recruit, cookie_token)  # read again: it may be new
         if known is not None:
             return _resume(db, study, known, cookie_token)
         if not study.count_inactive:
@@ -99,6 +111,9 @@ def join(
             redirect = completion.screenout_redirect(study, recruit.params)
             return Arrival("unavailable", study.name, reason=reason, redirect_url=redirect)
         return _new_arrival(db, study, recruit, counts)
+
+
+_WRITERS = threading.Lock()
 
 
 def _known_session(
@@ -112,7 +127,10 @@ def _known_session(
     return found if found is not None and found.study_id == study.id else None
 
 
-def _resume(db: Session, study: Study, known: ParticipantSession, cookie_token: str | None) -> Arrival:
+def _resume_without_writing(
+    db: Session, study: Study, known: ParticipantSession, cookie_token: str | None
+) -> Arrival | None:
+    """ "Already completed", or the cookie's own token back; None if a new token is needed."""
     if known.status == "finished":
         redirect = completion.completion_redirect(study, known)
         return Arrival("completed", study.name, completion_code=known.completion_code, redirect_url=redirect)
@@ -120,6 +138,13 @@ def _resume(db: Session, study: Study, known: ParticipantSession, cookie_token: 
         holder = stored_sessions.session_by_token_hash(db, hash_token(cookie_token))
         if holder is not None and holder.id == known.id:
             return Arrival("session", study.name, token=cookie_token)
+    return None
+
+
+def _resume(db: Session, study: Study, known: ParticipantSession, cookie_token: str | None) -> Arrival:
+    quick = _resume_without_writing(db, study, known, cookie_token)
+    if quick is not None:
+        return quick
     token = new_token()
     db_entry.add_access_token(db, known.id, hash_token(token), MAX_ACCESS_TOKENS)
     return Arrival("session", study.name, token=token)

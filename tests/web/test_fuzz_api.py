@@ -23,7 +23,9 @@ from tests.web.login_helpers import log_in_as
 
 CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance, response_schema_conformance]
 # The monitor stream never ends while the study exists: it is tested by hand in test_dashboard.py.
-FUZZED_PATHS = r"^/api/|^/dashboard/api/(?!studies/\{study_id\}/monitor/stream)"
+# The seed search simulates up to 20 trials per request by design: its bounds are tested by hand
+# in tests/web/test_entry.py.
+FUZZED_PATHS = r"^/api/|^/dashboard/api/(?!studies/\{study_id\}/monitor/stream|seeds)"
 OPERATIONS = {
     "GET /api/sessions/{token}",
     "POST /api/sessions/{token}/answers",
