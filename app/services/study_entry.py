@@ -34,12 +34,13 @@ from app.errors import Invalid, NotFound
 from app.services import completion, idle
 from app.services.participant import new_session
 from app.services.participant.creation import SessionPlan
-from app.services.participant.events import LogEvent
+from app.services.participant.events import LogEvent, opening_event
+from app.services.participant.live import new_agent
 from app.services.participant.tokens import hash_token, new_token
 from app.services.participant.transactions import transaction
 from app.services.recruitment import Recruitment, recruitment_of
 from app.services.studies import balanced_assignment
-from app.services.study_sessions import session_plan
+from app.services.study_sessions import plan_without_seed, session_plan, transient_session
 
 ENTRY_STATES = ("open", "paused", "closed")
 MAX_ACCESS_TOKENS = 5  # further tokens kept per session: a sixth re-arrival retires the oldest
@@ -94,6 +95,7 @@ def join(
         quick = None if known is None else _resume_without_writing(db, study, known, cookie_token)
     if quick is not None:
         return quick
+    _OPENINGS.warm(study)  # a fresh agent per algorithm is built here, not under the write lock
     # One writer per process at a time: the others wait here, in order, rather than polling
     # SQLite's busy timeout (or PostgreSQL's row lock) all at once.
     with _WRITERS, transaction(factory) as db:
@@ -185,6 +187,14 @@ class _Openings:
 
     def get(self, plan: SessionPlan) -> LogEvent | None:
         return self._entries.get(self._key(plan))
+
+    def warm(self, study: Study) -> None:
+        """Build the opening of each of the study's algorithms not yet known (outside any
+        transaction: building an agent takes a while, and the write lock must not wait on it)."""
+        for algorithm in study.algorithms:
+            plan = plan_without_seed(study, algorithm)
+            if self.get(plan) is None:
+                self.remember(plan, opening_event(new_agent(transient_session(plan))))
 
     def remember(self, plan: SessionPlan, opening: LogEvent) -> None:
         with self._lock:

@@ -9,7 +9,7 @@ from sqlalchemy.orm import Session
 from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, Setting
 from app.core.gridworld import DEFAULT_MAP
 from app.db import entry as db_entry
-from app.db.models import Study
+from app.db.models import ParticipantSession, Study
 from app.services.participant import SessionPlan
 from app.services.participant.tokens import new_completion_code
 from app.services.seeds import SeedPolicy
@@ -32,21 +32,43 @@ def completion_code_for(study: Study) -> str:
     return new_completion_code()
 
 
-def session_plan(db: Session, study: Study, algorithm: str, made_before: int | None = None) -> SessionPlan:
-    """The plan of the study's next session of ``algorithm``; ``made_before`` is how many of its
-    sessions run that algorithm already (counted here if not given; the seed list needs it)."""
+def plan_without_seed(study: Study, algorithm: str) -> SessionPlan:
+    """What the study's sessions of ``algorithm`` run, whatever their seed and code."""
     p_btfq, p_rec, p_atfq = effective_probabilities(study)
     config = AgentConfig.for_algorithm(
         algorithm, study.setting, p_btfq=p_btfq, p_rec=p_rec, p_atfq=p_atfq, atfq_state=study.atfq_state
     )
+    return SessionPlan(config, study.setting, study.map_art or "\n".join(DEFAULT_MAP.art), study.answer_check)
+
+
+def transient_session(plan: SessionPlan) -> ParticipantSession:
+    """An unsaved session row of ``plan`` (seed 0), to build its fresh agent from."""
+    config = plan.config
+    return ParticipantSession(
+        algorithm=config.algorithm.value,
+        setting=plan.setting,
+        p_btfq=config.p_btfq,
+        p_rec=config.p_rec,
+        p_atfq=config.p_atfq,
+        atfq_state=config.atfq_state.value,
+        map_art=plan.map_art,
+        seed=0,
+        numerics="fast",
+    )
+
+
+def session_plan(db: Session, study: Study, algorithm: str, made_before: int | None = None) -> SessionPlan:
+    """The plan of the study's next session of ``algorithm``; ``made_before`` is how many of its
+    sessions run that algorithm already (counted here if not given; the seed list needs it)."""
+    base = plan_without_seed(study, algorithm)
     policy = seed_policy_of(study)
     if policy.policy == "list" and made_before is None:
         made_before = db_entry.sessions_of_algorithm(db, study.id, algorithm)
     return SessionPlan(
-        config,
-        study.setting,
-        study.map_art or "\n".join(DEFAULT_MAP.art),
-        study.answer_check,
+        base.config,
+        base.setting,
+        base.map_art,
+        base.answer_check,
         seed=None if policy.policy == "random" else policy.seed_for(made_before or 0),
         completion_code=completion_code_for(study),
         idle_limit_s=study.idle_limit_min * 60 if study.idle_limit_min else None,
