@@ -195,7 +195,7 @@ def test_more_links_from_the_study_page_continue_the_rotation(client, csrf):
         ({"p_btfq": "1.5"}, "a probability must be within [0, 1], got 1.5"),
         ({"p_atfq": "-1"}, "a probability must be within [0, 1], got -1"),
         ({"completion_redirect_url": "javascript:alert(1)"}, "http:// or https://"),
-        ({"links": "0"}, "1 to 1000"),
+        ({"links": "-1"}, "0 to 1000"),
         ({"algorithms": []}, "choose at least one algorithm"),
     ],
 )
