@@ -44,16 +44,26 @@ def link(
         str | None,
         typer.Option(help="Participants' language of a new study (en, or a catalogue of locales/); default en."),
     ] = None,
+    entry: Annotated[
+        bool, typer.Option("--entry", help="Print the study's entry link (one URL for every participant) instead.")
+    ] = False,
 ) -> None:
     """Create a participant session and print its link (one line; with --robot a second line: its robot key)."""
     if not study.strip() or len(study) > MAX_STUDY_NAME:
         raise typer.BadParameter(f"a study name has 1 to {MAX_STUDY_NAME} characters", param_hint="--study")
     if language is not None and language not in shipped_languages():
         raise typer.BadParameter(f"the language is one of {', '.join(shipped_languages())}", param_hint="--language")
+    if entry and (robot or seed is not None):
+        raise typer.BadParameter("--entry makes no session: leave out --robot and --seed", param_hint="--entry")
     from app.services.participant.errors import InvalidLanguage
 
     settings = get_settings()
     manager = migrated_manager(settings)
+    if entry:
+        from app.services.study_entry import entry_link_of
+
+        typer.echo(entry_link_of(manager.session_factory, study, settings.base_url))
+        return
     try:
         token, session_id = manager.create_session(
             study_name=study,
