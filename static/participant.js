@@ -5,7 +5,8 @@
  *   POST /api/sessions/{token}/answers  -> {accepted, message, moves, state}
  *
  * Synchronisation attributes for automated tests, on <body>:
- *   data-view  = loading | instructions | training | completion | error
+ *   data-view  = loading | consent | declined | instructions | practice | training | questionnaire
+ *                | completion | error
  *   data-ready = "1" only while a question is shown and accepts input, else "0"
  *   data-seq   = the shown query's seq ("" if none)
  *   data-kind  = the shown query's kind ("" if none)
@@ -19,6 +20,8 @@
   const token = body.dataset.token || "";
   const algorithm = body.dataset.algorithm || ""; // parenting | jpal | jpal-ha (template context)
   const API = "/api/sessions/" + encodeURIComponent(token);
+  // The protocol's pages around the training (static/protocol.js): consent, practice, questionnaire, debrief.
+  const Protocol = window.JpalProtocol || null;
   // The grid's vocabulary and pictures (static/grid.js, loaded first).
   const { CELL, WALL, FREE, WATER, GOAL, WORDS, setAttrs, svg, svgText, clearLayer, drawCell, drawAgent, drawArrow } =
     window.JpalGrid;
@@ -77,6 +80,7 @@
     preferenceAt: 0,
     acceptedSeqs: new Set(), // seqs already answered and accepted: never sent again
     renderToken: 0,
+    starting: false, // the practice round (if any) is running before the training
     gridKey: "",
     agentPos: null, // [row, col] currently drawn (float during animation)
   };
@@ -118,9 +122,8 @@
   function showView(name) {
     S.view = name;
     body.dataset.view = name;
-    for (const [key, node] of Object.entries(el.views)) {
-      if (node) node.hidden = key !== name;
-    }
+    for (const node of document.querySelectorAll("section.view")) node.hidden = node.id !== "view-" + name;
+    if (Protocol) Protocol.viewShown(name); // page timings (static/protocol.js)
   }
 
   function showError(text) {
@@ -131,7 +134,7 @@
     showView("error");
   }
 
-  function showCompletion(state) {
+  async function showCompletion(state) {
     setSync(false);
     S.query = null;
     setQuerySync(null);
@@ -145,7 +148,9 @@
       link.textContent = "Continue to the study platform";
       el.copyFeedback.parentNode.after(link);
     }
+    if (Protocol) await Protocol.beforeCompletion(); // the questionnaire first, if due
     showView("completion");
+    if (Protocol) Protocol.afterCompletion(state); // the debrief's greedy walk
   }
 
   // ---- messages -------------------------------------------------------------------------------
@@ -626,6 +631,10 @@
       showCompletion(state);
       return;
     }
+    if (state.status === "declined") {
+      showView("declined");
+      return;
+    }
     if (state.status === "abandoned" || state.status === "failed") {
       showError("This session has ended and can no longer be continued. Please contact the experimenter.");
       return;
@@ -855,8 +864,11 @@
 
   // ---- start / completion ---------------------------------------------------------------------
 
-  function startTraining() {
-    if (S.view !== "instructions" || !S.state) return;
+  async function startTraining(fromBoot) {
+    if ((S.view !== "instructions" && fromBoot !== true) || !S.state || S.starting) return;
+    S.starting = true;
+    if (Protocol) await Protocol.beforeTraining(S.state); // the practice round, if due
+    S.starting = false;
     applyState(S.state, false);
   }
 
@@ -898,7 +910,7 @@
     drawLegend();
     document.addEventListener("keydown", onKeyDown);
     el.answers.addEventListener("click", onAnswerClick);
-    el.start.addEventListener("click", startTraining);
+    el.start.addEventListener("click", () => startTraining(false));
     if (el.copyCode) el.copyCode.addEventListener("click", copyCode);
     if ($("show-me")) $("show-me").addEventListener("click", showMe);
     el.completionCode.addEventListener("click", () => {
@@ -915,9 +927,14 @@
     const state = await fetchState();
     if (!state) return;
     S.state = state;
-    if (state.status === "created") {
+    if (Protocol) Protocol.attach(showView);
+    const step = Protocol ? await Protocol.start(state) : "instructions"; // the consent page, if due
+    if (step === "declined") return;
+    if (state.status === "created" && step === "instructions") {
       showView("instructions");
       el.start.focus({ preventScroll: true });
+    } else if (state.status === "created") {
+      startTraining(true);
     } else {
       applyState(state, false);
     }

@@ -63,6 +63,9 @@ class Study(Base):
     # then only admins see it). Others see it if it is shared with them (StudyShare). Accounts
     # are disabled, never deleted, so an owner stays.
     owner_id: Mapped[int | None] = mapped_column(ForeignKey("experimenters.id"), nullable=True, index=True)
+    # The pages a participant walks through and their texts and questionnaire
+    # (app.services.protocol.spec, docs/study-protocol.md); None: the default protocol.
+    protocol: Mapped[dict[str, object] | None] = mapped_column(JSON, nullable=True)
 
 
 class Experimenter(Base):
@@ -153,6 +156,60 @@ class ParticipantSession(Base):
     started_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
     finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
     last_activity_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    # The consent page's choice (agreed | declined; None: not asked or not answered yet) and when
+    consent_choice: Mapped[str | None] = mapped_column(String(16), nullable=True)
+    consent_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    questionnaire_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+
+
+class PageVisit(Base):
+    """When a participant first entered and last left one page of the protocol (consent,
+    instructions, practice, training, questionnaire, debrief), by the server's clock."""
+
+    __tablename__ = "page_visits"
+    __table_args__ = (UniqueConstraint("session_id", "page"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    session_id: Mapped[int] = mapped_column(ForeignKey("participant_sessions.id", ondelete="CASCADE"), index=True)
+    page: Mapped[str] = mapped_column(String(16))
+    entered_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
+    left_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+
+
+class PracticeAnswer(Base):
+    """One attempt at a practice question: never an answer the agent sees (the agent's answers
+    are ``session_answers``), kept to see how the tutorial went."""
+
+    __tablename__ = "practice_answers"
+    __table_args__ = (UniqueConstraint("session_id", "question", "attempt"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    session_id: Mapped[int] = mapped_column(ForeignKey("participant_sessions.id", ondelete="CASCADE"), index=True)
+    question: Mapped[int] = mapped_column(Integer)  # 0-based number of the scripted question
+    attempt: Mapped[int] = mapped_column(Integer)  # 1 for the first try
+    kind: Mapped[str] = mapped_column(String(24))
+    preference: Mapped[str | None] = mapped_column(String(16), nullable=True)
+    warning: Mapped[bool | None] = mapped_column(Boolean, nullable=True)
+    correct: Mapped[bool] = mapped_column(Boolean)
+    response_ms: Mapped[int] = mapped_column(Integer)
+    received_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
+
+
+class QuestionnaireAnswer(Base):
+    """The answer to one questionnaire item: a number (Likert point, NASA-TLX 0-100, the index
+    of a choice) and/or a text (the choice's label, the free text). A skipped optional item has
+    no row."""
+
+    __tablename__ = "questionnaire_answers"
+    __table_args__ = (UniqueConstraint("session_id", "item_id"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    session_id: Mapped[int] = mapped_column(ForeignKey("participant_sessions.id", ondelete="CASCADE"), index=True)
+    item_id: Mapped[str] = mapped_column(String(40))
+    item_type: Mapped[str] = mapped_column(String(16))
+    value_number: Mapped[float | None] = mapped_column(Float, nullable=True)
+    value_text: Mapped[str | None] = mapped_column(Text, nullable=True)
+    answered_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
 
 
 class SessionAnswer(Base):

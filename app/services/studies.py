@@ -33,6 +33,7 @@ from app.db.models import Study
 from app.errors import Invalid, NotFound
 from app.services.participant import SessionPlan, hash_token, new_session
 from app.services.participant.events import LogEvent
+from app.services.protocol.spec import EXAMPLE_PROTOCOL, parse_protocol_text, protocol_json
 
 ALGORITHMS = tuple(a.value for a in Algorithm)
 SETTINGS = tuple(s.value for s in Setting)
@@ -86,6 +87,7 @@ class StudyForm:
     robot_timeout_s: str = "30"
     robot_shows_position: str = ""
     atfq_state: str = AtfqState.RECORDED.value
+    protocol: str = ""  # JSON (docs/study-protocol.md); empty: the default protocol
 
 
 @dataclass(frozen=True)
@@ -107,6 +109,7 @@ class StudyDesign:
     robot_timeout_s: int = 30  # a robot silent for longer is reported (page and monitor)
     robot_shows_position: bool = False  # current-state questions drawn without the agent
     atfq_state: str = AtfqState.RECORDED.value
+    protocol: dict[str, Any] | None = None  # the pages and questionnaire (None: the default)
 
 
 @dataclass(frozen=True)
@@ -147,6 +150,7 @@ def validate_study(form: StudyForm) -> tuple[StudyDesign, int]:
         robot_timeout_s=checked("robot_timeout_s", parse_robot_timeout, form.robot_timeout_s),
         robot_shows_position=checked("robot_shows_position", parse_checkbox, form.robot_shows_position),
         atfq_state=checked("atfq_state", _atfq_state, form.atfq_state),
+        protocol=checked("protocol", parse_protocol_field, form.protocol),
     )
     links = checked("links", parse_link_count, form.links)
     if errors:
@@ -250,6 +254,11 @@ def parse_redirect_url(value: str) -> str | None:
     return url
 
 
+def parse_protocol_field(value: str) -> dict[str, Any] | None:
+    """The protocol as stored from its JSON text (app.services.protocol.spec); empty: None."""
+    return protocol_json(parse_protocol_text(value))
+
+
 ROBOT_TIMEOUT_S = (1, 3600)
 
 
@@ -324,6 +333,7 @@ def demo_links(factory: sessionmaker[Session], base_url: str) -> list[NewLink]:
         study = stored_sessions.get_or_create_study(db, DEMO_STUDY, description=description)
         db_studies.lock_study(db, study)
         study.algorithms = algorithms
+        study.protocol = study.protocol or EXAMPLE_PROTOCOL  # the demo shows every page
         return _add_links(db, study, len(algorithms), base_url)
 
 
@@ -343,6 +353,7 @@ def _study_row(design: StudyDesign) -> Study:
         robot_timeout_s=design.robot_timeout_s,
         robot_shows_position=design.robot_shows_position,
         atfq_state=design.atfq_state,
+        protocol=design.protocol,
     )
 
 

@@ -28,7 +28,19 @@ from app.resources import static_dir, version
 from app.services.answer_limits import RateLimitedAnswers
 from app.services.login_limits import LoginRateLimiter
 from app.services.participant import SessionManager
-from app.web import analysis, api_docs, dashboard, export, login, metrics, participant, replay, robot, study_data
+from app.web import (
+    analysis,
+    api_docs,
+    dashboard,
+    export,
+    login,
+    metrics,
+    participant,
+    protocol,
+    replay,
+    robot,
+    study_data,
+)
 from app.web.access_log import AccessLog
 from app.web.api_errors import app_error_response
 from app.web.auth import LoginRequired
@@ -52,6 +64,7 @@ SECURITY_HEADERS = {
 WORKER_HEADER = "X-Jpal-Worker"
 ROUTERS = (
     participant.router,
+    protocol.router,
     analysis.router,
     export.router,
     study_data.router,

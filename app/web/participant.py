@@ -7,10 +7,12 @@ from typing import Annotated, Any, Literal
 from fastapi import APIRouter, Request
 from fastapi import Path as PathParam
 from fastapi.responses import HTMLResponse
+from markupsafe import Markup
 from pydantic import BaseModel, ConfigDict, Field
 
 from app.services import robot
 from app.services.participant import MAX_RESPONSE_MS, AnswerSubmission, SessionManager, hash_token
+from app.services.protocol import steps as protocol_steps
 from app.services.studies import completion_url, record_url_params
 from app.web.api_errors import error_responses
 from app.web.deps import Manager
@@ -58,6 +60,7 @@ def session_state(token: Token, manager: Manager) -> dict[str, Any]:
 )
 def submit_answer(token: Token, body: AnswerBody, manager: Manager) -> dict[str, Any]:
     robot.refuse_if_moving(manager.session_factory, hash_token(token), body.seq)  # 409: not shown yet
+    protocol_steps.require_consent(manager.session_factory, token)  # 409: the consent page comes first
     reply = manager.submit(token, AnswerSubmission(**body.model_dump()))
     _with_robot(manager, token, _with_completion_url(manager, token, reply["state"]))
     return reply
@@ -82,11 +85,20 @@ def _with_robot(manager: SessionManager, token: str, state: dict[str, Any]) -> d
 def _with_completion_url(manager: SessionManager, token: str, state: dict[str, Any]) -> dict[str, Any]:
     """Add ``completion_url``: the study's redirect with ``cc=`` once finished, else null."""
     state["completion_url"] = completion_url(manager.session_factory, token, state)
+    state.setdefault("screenout_url", None)  # the study's screen-out redirect: none yet
     return state
 
 
 @router.get("/s/{token}", response_class=HTMLResponse, tags=["participant"])
 def participant_page(request: Request, token: Token, manager: Manager) -> HTMLResponse:
-    context = manager.page_context(token)
+    context = {**manager.page_context(token), **protocol_page(manager, token)}
     record_url_params(manager.session_factory, token, request.query_params)  # e.g. PROLIFIC_PID, first open only
     return TEMPLATES.TemplateResponse(request, "participant.html", {"token": token, **page_messages(), **context})
+
+
+def protocol_page(manager: SessionManager, token: str) -> dict[str, Any]:
+    """The protocol's pages for the template; the texts are HTML made safe by the service."""
+    texts = protocol_steps.page_texts(manager.session_factory, token)
+    texts["consent_html"] = Markup(texts["consent_html"])  # noqa: S704 - rendered with raw HTML off
+    texts["debrief_html"] = Markup(texts["debrief_html"])  # noqa: S704 - rendered with raw HTML off
+    return texts

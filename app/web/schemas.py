@@ -16,7 +16,7 @@ from app.core.algorithms import Algorithm
 from app.core.queries import Origin
 
 Position = Annotated[list[int], Field(min_length=2, max_length=2, description="[row, col]")]
-SessionStatus = Literal["created", "running", "finished", "abandoned", "failed"]
+SessionStatus = Literal["created", "running", "finished", "abandoned", "failed", "declined"]
 
 
 class Shape(BaseModel):
@@ -168,6 +168,7 @@ class SessionState(Shape):
     optimal_found: bool
     completion_code: str | None
     completion_url: str | None
+    screenout_url: str | None = Field(description="where a participant who declines consent is sent (null: none)")
     grid: Grid
     agent: Position
     query: Query | None
@@ -181,6 +182,52 @@ class ShowMe(Shape):
     """ "Show me!": the learned greedy walk of a finished session."""
 
     moves: list[dict[str, Any]]
+
+
+class ProtocolPages(Shape):
+    """Which pages of the protocol the study shows (docs/study-protocol.md)."""
+
+    consent: bool
+    instructions: bool
+    practice: bool
+    questionnaire: bool
+    debrief: bool
+
+
+class ProtocolState(Shape):
+    """Where the participant is in the protocol, and what its pages need."""
+
+    step: Literal["consent", "declined", "instructions", "practice", "training", "questionnaire", "debrief"]
+    pages: ProtocolPages
+    consent: Literal["agreed", "declined"] | None
+    consent_at: str | None = Field(description="when the consent choice was stored (ISO 8601, UTC)")
+    questionnaire_at: str | None = Field(description="when the questionnaire was stored (ISO 8601, UTC)")
+    practice: list[Query] = Field(description="the practice questions, in order (empty: no practice round)")
+
+
+class PracticeExpected(Shape):
+    """The right answer to a practice question, in the answer's words."""
+
+    preference: Literal["first", "second", "either", "neither", "none"] | None
+    warning: bool | None
+
+
+class PracticeResult(Shape):
+    """A checked practice answer (stored as a practice attempt, never as training data)."""
+
+    question: int
+    attempt: int = Field(description="1 for the first try at this question")
+    correct: bool
+    expected: PracticeExpected
+    unsafe: list[bool] = Field(description="for each move asked about, whether it leads into the water")
+
+
+class PageVisit(Shape):
+    """When a page of the protocol was first entered and last left."""
+
+    page: Literal["consent", "instructions", "practice", "training", "questionnaire", "debrief"]
+    entered_at: str
+    left_at: str | None
 
 
 class Step(Shape):

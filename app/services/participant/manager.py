@@ -42,7 +42,7 @@ from app.services.wire import WireError, answer_from_wire, answer_to_wire, query
 
 RETRY_MESSAGE = "Are you sure you gave the right answer? Please try again!"
 CAPPED_MESSAGE = "This question has been answered wrongly many times. Please contact the experimenter of this study."
-CLOSED_STATUSES = ("finished", "abandoned", "failed")
+CLOSED_STATUSES = ("finished", "abandoned", "failed", "declined")
 
 
 class _AnsweredMeanwhile(Exception):

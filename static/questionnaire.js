@@ -1,0 +1,101 @@
+/* JPAL-HA Lab: the questionnaire after the training (docs/study-protocol.md). The form is
+ * rendered by the server from the study's items; this collects the values, says which item
+ * needs an answer before sending, and shows the server's 422 next to the item it names
+ * (POST /api/sessions/{token}/questionnaire; a repeat is harmless). */
+"use strict";
+
+window.JpalPages.questionnaire = (function () {
+  const $ = (id) => document.getElementById(id);
+
+  function valueOf(fieldset) {
+    const type = fieldset.dataset.type;
+    if (type === "text") {
+      const text = fieldset.querySelector("textarea").value.trim();
+      return text ? text : null;
+    }
+    if (type === "tlx") {
+      const input = fieldset.querySelector("input[type=range]");
+      return input.dataset.untouched === "1" ? null : Number(input.value);
+    }
+    const checked = fieldset.querySelector("input[type=radio]:checked");
+    return checked ? Number(checked.value) : null;
+  }
+
+  function setError(fieldset, text) {
+    const error = $("q-error-" + fieldset.dataset.item);
+    fieldset.classList.toggle("has-error", Boolean(text));
+    if (!error) return;
+    error.textContent = text || "";
+    error.hidden = !text;
+  }
+
+  /** TLX sliders count as answered once moved (by touch, mouse or the arrow keys). */
+  function wireSliders(form) {
+    for (const input of form.querySelectorAll("input[type=range]")) {
+      const output = input.parentNode.querySelector("output");
+      const touched = () => {
+        input.dataset.untouched = "0";
+        if (output) output.textContent = input.value;
+        input.setAttribute("aria-valuetext", input.value);
+      };
+      input.addEventListener("input", touched);
+      input.addEventListener("change", touched);
+      input.addEventListener("keydown", (e) => {
+        if (e.key.startsWith("Arrow") || e.key === "Home" || e.key === "End") setTimeout(touched, 0);
+      });
+    }
+  }
+
+  function run(shared) {
+    const form = $("questionnaire-form");
+    const message = $("questionnaire-message");
+    const submitButton = $("questionnaire-submit");
+    wireSliders(form);
+    shared.focusFirst($("view-questionnaire"));
+    return new Promise((resolve) => {
+      let busy = false;
+      form.addEventListener("submit", async (e) => {
+        e.preventDefault();
+        if (busy) return;
+        const answers = {};
+        let first = null;
+        for (const fieldset of form.querySelectorAll(".q-item")) {
+          const value = valueOf(fieldset);
+          const missing = value === null && fieldset.dataset.required === "1";
+          setError(fieldset, missing ? t("Please answer this question.") : "");
+          if (missing && !first) first = fieldset;
+          answers[fieldset.dataset.item] = value;
+        }
+        if (first) {
+          showMessage(t("Some questions still need an answer."));
+          first.scrollIntoView({ block: "center" });
+          const input = first.querySelector("input, textarea");
+          if (input) input.focus({ preventScroll: true });
+          return;
+        }
+        busy = true;
+        submitButton.disabled = true;
+        const res = await shared.send("POST", "/questionnaire", { answers });
+        busy = false;
+        submitButton.disabled = false;
+        if (res.status === 200 && res.data) {
+          resolve(res.data);
+          return;
+        }
+        const detail = (res.data && res.data.detail) || "";
+        for (const match of detail.matchAll(/item "([a-z0-9_]+)": ([^;]+)/g)) {
+          const fieldset = $("q-" + match[1]);
+          if (fieldset) setError(fieldset, t("This answer is not valid: %(reason)s", { reason: match[2] }));
+        }
+        showMessage(t("The answers could not be saved: %(detail)s", { detail: detail || t("please try again") }));
+      });
+    });
+
+    function showMessage(text) {
+      message.textContent = text;
+      message.hidden = false;
+    }
+  }
+
+  return { run };
+})();
