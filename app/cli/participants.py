@@ -33,12 +33,21 @@ def link(
     ] = None,
     seed: Annotated[int | None, typer.Option(min=0, max=MAX_SEED, help="Session seed (random if not given).")] = None,
     robot: Annotated[bool, typer.Option(help="Also print a robot key for the session (docs/robot.md).")] = False,
+    protocol: Annotated[
+        Path | None,
+        typer.Option(help="A JSON file: the study's pages and questionnaire (docs/study-protocol.md).", dir_okay=False),
+    ] = None,
 ) -> None:
     """Create a participant session and print its link (one line; with --robot a second line: its robot key)."""
     if not study.strip() or len(study) > MAX_STUDY_NAME:
         raise typer.BadParameter(f"a study name has 1 to {MAX_STUDY_NAME} characters", param_hint="--study")
+    spec = _protocol_file(protocol) if protocol is not None else None
     settings = get_settings()
     manager = migrated_manager(settings)
+    if protocol is not None:
+        from app.services.protocol.assign import give_protocol
+
+        give_protocol(manager.session_factory, study, spec)
     token, session_id = manager.create_session(
         study_name=study,
         algorithm=algorithm.value,
@@ -51,6 +60,20 @@ def link(
         from app.services.robot import new_robot_key
 
         typer.echo(f"robot key: {new_robot_key(manager.session_factory, session_id)}")
+
+
+def _protocol_file(path: Path) -> dict[str, object] | None:
+    """The protocol of a JSON file, checked (a ValueError, the CLI's one error line, if not)."""
+    from app.services.studies import parse_protocol_field
+
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as error:
+        raise typer.BadParameter(f"cannot read {path}: {error}", param_hint="--protocol") from None
+    try:
+        return parse_protocol_field(text)
+    except ValueError as error:
+        raise typer.BadParameter(str(error), param_hint="--protocol") from None
 
 
 def bot(

@@ -84,3 +84,33 @@ def questionnaire_rows(
     if study_id is not None:
         query = query.where(ParticipantSession.study_id == study_id)
     return [(answer, session) for answer, session in db.execute(query).all()]
+
+
+def tlx_answers(db: Session, session_ids: Sequence[int]) -> Sequence[QuestionnaireAnswer]:
+    """The NASA-TLX answers of the sessions."""
+    return db.scalars(
+        select(QuestionnaireAnswer).where(
+            QuestionnaireAnswer.session_id.in_(session_ids), QuestionnaireAnswer.item_type == "tlx"
+        )
+    ).all()
+
+
+def study_numeric_answers(db: Session, study_id: int) -> list[tuple[int, str, str, float]]:
+    """(session id, algorithm, item id, value) of the numeric questionnaire answers of the
+    study's sessions that are not excluded."""
+    rows = db.execute(
+        select(
+            QuestionnaireAnswer.session_id,
+            ParticipantSession.algorithm,
+            QuestionnaireAnswer.item_id,
+            QuestionnaireAnswer.value_number,
+        )
+        .join(ParticipantSession, ParticipantSession.id == QuestionnaireAnswer.session_id)
+        .where(
+            ParticipantSession.study_id == study_id,
+            ParticipantSession.excluded.is_(False),
+            QuestionnaireAnswer.value_number.is_not(None),
+        )
+        .order_by(QuestionnaireAnswer.id)
+    ).all()
+    return [(session_id, algorithm, item_id, float(value or 0)) for session_id, algorithm, item_id, value in rows]

@@ -31,6 +31,8 @@ from app.db.models import ParticipantSession, SessionEvent
 from app.errors import NotFound
 from app.services.answers_table import ANSWER_COLUMNS, answer_records
 from app.services.columns import Column
+from app.services.protocol.records import QUESTIONNAIRE_COLUMNS, SESSION_PROTOCOL_COLUMNS, questionnaire_records
+from app.services.protocol.records import session_fields as protocol_fields
 from app.services.quality import QUALITY_COLUMNS, quality_records
 from app.services.wire import QUERY_KINDS
 
@@ -137,7 +139,7 @@ SESSION_COLUMNS: tuple[Column, ...] = (
         " or the agent's position when asked (the published code); replay uses it.",
     ),
     Column("map", "string", "The map as ASCII rows joined with '/' (# wall, W water, . road, A start, G goal)."),
-    Column("status", "string", "created, running, finished, abandoned or failed."),
+    Column("status", "string", "created, running, finished, abandoned, failed or declined (consent refused)."),
     Column("excluded", "boolean", "Excluded from analysis by the experimenter."),
     Column("completion_code", "string", "The code shown to the participant at the end."),
     Column("url_params", "json", "Query parameters of the participant link (e.g. PROLIFIC_PID), as JSON."),
@@ -150,6 +152,7 @@ SESSION_COLUMNS: tuple[Column, ...] = (
     Column("misses", "integer", "Answers refused in retry mode."),
     *_final_columns(),
     *_timing_columns(),
+    *SESSION_PROTOCOL_COLUMNS,
 )
 
 EVENT_COLUMNS: tuple[Column, ...] = (
@@ -193,7 +196,9 @@ EVENT_COLUMNS: tuple[Column, ...] = (
 )
 
 CODEBOOK_COLUMNS: tuple[Column, ...] = (
-    Column("file", "string", "sessions.csv, events.csv, answers.csv, quality.csv or robot_moves.csv."),
+    Column(
+        "file", "string", "sessions.csv, events.csv, answers.csv, quality.csv, robot_moves.csv or questionnaire.csv."
+    ),
     Column("column", "string", "Column name."),
     Column("type", "string", "integer, number, boolean, string, datetime or json."),
     Column("description", "string", "What the column holds."),
@@ -219,6 +224,7 @@ FILES: dict[str, tuple[Column, ...]] = {
     "answers.csv": ANSWER_COLUMNS,
     "quality.csv": QUALITY_COLUMNS,
     "robot_moves.csv": ROBOT_MOVE_COLUMNS,
+    "questionnaire.csv": QUESTIONNAIRE_COLUMNS,
 }
 _EVENT_FIELDS = frozenset(c.name for c in EVENT_COLUMNS[5:-1])  # payload fields with a column of their own
 
@@ -292,8 +298,13 @@ def session_records(factory: Factory, study_id: int | None = None, batch_size: i
     while True:
         with factory() as db:
             rows = exports.session_batch(db, study_id, after, batch_size)
-            times = _times_by_session(exports.response_times(db, [row[0].id for row in rows])) if rows else {}
-            records = [_session_record(ps, name, finished, times.get(ps.id, {})) for ps, name, finished in rows]
+            ids = [row[0].id for row in rows]
+            times = _times_by_session(exports.response_times(db, ids)) if rows else {}
+            protocol = protocol_fields(db, ids) if rows else {}
+            records = [
+                {**_session_record(ps, name, finished, times.get(ps.id, {})), **protocol.get(ps.id, {})}
+                for ps, name, finished in rows
+            ]
         yield from records
         if len(rows) < batch_size:
             return
@@ -312,6 +323,7 @@ def _session_record(
 ) -> dict[str, Any]:
     record: dict[str, Any] = {name: getattr(ps, name) for name in _SESSION_ATTRIBUTES}
     record.update(session_id=ps.id, study=study, map="/".join(ps.map_art.split("\n")), url_params=ps.url_params)
+    record.update(consent=ps.consent_choice, consent_at=ps.consent_at, questionnaire_at=ps.questionnaire_at)
     counters = finished.payload if finished is not None else {}
     for name in (*COUNTER_NAMES, *FINAL_EXTRAS):
         record[f"final_{name}"] = counters.get(name)
@@ -469,6 +481,7 @@ def export_files(factory: Factory, study_id: int | None = None) -> dict[str, Exp
         "answers.csv": (ANSWER_COLUMNS, lambda: answer_records(factory, study_id)),
         "quality.csv": (QUALITY_COLUMNS, lambda: quality_records(factory, study_id)),
         "robot_moves.csv": (ROBOT_MOVE_COLUMNS, lambda: robot_move_records(factory, study_id)),
+        "questionnaire.csv": (QUESTIONNAIRE_COLUMNS, lambda: questionnaire_records(factory, study_id)),
         "codebook.csv": (CODEBOOK_COLUMNS, codebook_records),
     }
 
@@ -482,7 +495,8 @@ def open_private(path: Path) -> TextIO:
 
 
 def export_to_directory(factory: Factory, out_dir: Path, study_id: int | None = None) -> dict[str, int]:
-    """Write sessions.csv, events.csv, answers.csv, quality.csv, robot_moves.csv and codebook.csv into
+    """Write sessions.csv, events.csv, answers.csv, quality.csv, robot_moves.csv, questionnaire.csv and
+    codebook.csv into
     ``out_dir`` (created if missing);
     return the number of data rows of each."""
     if study_id is not None:
@@ -510,7 +524,8 @@ def codebook_markdown() -> str:
         "session), `events.csv` (one row per event of a session's log), `answers.csv` (one row per",
         "question served, with its answer), `quality.csv` (one row per session: agreement with the",
         "simulated human, very fast answers, the quality flag and the time to train, with the default",
-        "thresholds) and `codebook.csv` (this table, with the columns file, column, type, description).",
+        "thresholds), `questionnaire.csv` (one row per questionnaire item answer, docs/study-protocol.md)",
+        "and `codebook.csv` (this table, with the columns file, column, type, description).",
         "`jpal export --bundle` zips them with a `datapackage.json` (Frictionless Table Schema) made",
         "from the same column definitions; see docs/data.md.",
         "",

@@ -17,6 +17,7 @@ from app.db import MAX_ROW_ID
 from app.services import analysis_tables, plots, robot, study_analysis
 from app.services import simulation_runs as runs_service
 from app.services.group_statistics import TABLE1_METRICS, compare_groups, metric_label, samples_of, summary_table
+from app.services.protocol.summary import questionnaire_summary
 from app.services.simulation_runs import RunError
 from app.web.access import check_study, check_writer
 from app.web.api_errors import error_responses, status_of
@@ -222,6 +223,7 @@ def study_analysis_page(request: Request, study_id: StudyId, experimenter: Curre
         "extra_tables": analysis_tables.study_tables(factory, study_id, groups),
         "table_link": lambda name: f"/dashboard/studies/{study_id}/analysis/tables/{name}.csv",
         "robot_times": robot.robot_times(factory, study_id),  # docs/robot.md
+        "questionnaire": questionnaire_summary(factory, study_id),  # docs/study-protocol.md
     }
     return _page(request, experimenter, "analysis.html", context)
 

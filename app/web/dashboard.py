@@ -24,6 +24,7 @@ from starlette.responses import Response
 from app.db import MAX_ROW_ID
 from app.db.models import Study
 from app.services import access, monitor, studies
+from app.services.protocol.spec import EXAMPLE_PROTOCOL
 from app.services.studies import NewLink, StudyForm, StudyValidationError
 from app.web.access import check_session, check_study, check_writer
 from app.web.api_errors import error_responses
@@ -53,6 +54,7 @@ FIELD_LABELS = {
     "robot_wait": "Wait for the robot",
     "robot_timeout_s": "Robot timeout",
     "robot_shows_position": "The robot shows the position",
+    "protocol": "Protocol",
 }
 
 Id = Annotated[int, PathParam(ge=1, le=MAX_ROW_ID)]
@@ -109,6 +111,7 @@ def _study_form(
         answer_checks=studies.ANSWER_CHECK_MODES,
         atfq_states=studies.ATFQ_STATES,
         max_links=studies.MAX_LINKS,
+        example_protocol=json.dumps(EXAMPLE_PROTOCOL, indent=2),
     )
 
 
@@ -131,6 +134,7 @@ def create_study(
     robot_timeout_s: Text = "30",
     robot_shows_position: Text = "",
     atfq_state: Text = "recorded",
+    protocol: Text = "",
 ) -> Response:
     """Create the study (owned by the account) and its first links; invalid input gives the form
     again (422)."""
@@ -151,6 +155,7 @@ def create_study(
         robot_timeout_s=robot_timeout_s,
         robot_shows_position=robot_shows_position,
         atfq_state=atfq_state,
+        protocol=protocol,
     )
     try:
         design, count = studies.validate_study(form)

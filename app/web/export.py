@@ -33,6 +33,7 @@ class ExportFile(StrEnum):
     answers = "answers"
     quality = "quality"
     robot_moves = "robot_moves"
+    questionnaire = "questionnaire"
     codebook = "codebook"
 
 

@@ -99,6 +99,6 @@ def participant_page(request: Request, token: Token, manager: Manager) -> HTMLRe
 def protocol_page(manager: SessionManager, token: str) -> dict[str, Any]:
     """The protocol's pages for the template; the texts are HTML made safe by the service."""
     texts = protocol_steps.page_texts(manager.session_factory, token)
-    texts["consent_html"] = Markup(texts["consent_html"])  # noqa: S704 - rendered with raw HTML off
-    texts["debrief_html"] = Markup(texts["debrief_html"])  # noqa: S704 - rendered with raw HTML off
+    for name in ("consent_html", "debrief_html"):
+        texts[name] = Markup(texts[name])  # nosec B704 # Markdown rendered with raw HTML off (protocol.markdown)
     return texts

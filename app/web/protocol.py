@@ -58,9 +58,7 @@ def protocol_state(token: Token, manager: Manager) -> dict[str, Any]:
     return steps.protocol_state(manager.session_factory, token)
 
 
-@router.post(
-    "/api/sessions/{token}/consent", response_model=ProtocolState, responses=error_responses(404, 409, 422)
-)
+@router.post("/api/sessions/{token}/consent", response_model=ProtocolState, responses=error_responses(404, 409, 422))
 def consent(token: Token, body: ConsentBody, manager: Manager) -> dict[str, Any]:
     return steps.give_consent(manager.session_factory, token, body.choice)
 
@@ -70,9 +68,7 @@ def page_visit(token: Token, body: VisitBody, manager: Manager) -> dict[str, Any
     return steps.record_visit(manager.session_factory, token, body.page, body.event)
 
 
-@router.post(
-    "/api/sessions/{token}/practice", response_model=PracticeResult, responses=error_responses(404, 409, 422)
-)
+@router.post("/api/sessions/{token}/practice", response_model=PracticeResult, responses=error_responses(404, 409, 422))
 def practice(token: Token, body: PracticeBody, manager: Manager) -> dict[str, Any]:
     return steps.practice_answer(manager.session_factory, token, steps.PracticeAttempt(**body.model_dump()))
 

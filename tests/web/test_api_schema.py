@@ -57,7 +57,13 @@ def test_every_json_route_has_a_response_schema_and_every_other_one_names_its_me
             assert content or method == "POST", (method, path)  # no body only for redirecting posts
     participant = {p for p in json_routes if p.startswith("/api/sessions/{token}")}
     dashboard = {p for p in json_routes if p.startswith("/dashboard/")}
-    assert participant == {"/api/sessions/{token}", "/api/sessions/{token}/answers", "/api/sessions/{token}/show-me"}
+    protocol = {
+        f"/api/sessions/{{token}}/{page}" for page in ("protocol", "consent", "pages", "practice", "questionnaire")
+    }
+    assert (
+        participant
+        == {"/api/sessions/{token}", "/api/sessions/{token}/answers", "/api/sessions/{token}/show-me"} | protocol
+    )
     assert {"/dashboard/api/studies/{study_id}/monitor", "/dashboard/api/simulations/{run_id}"} <= dashboard
     assert {"/dashboard/api/sessions/{session_id}/timeline", "/dashboard/api/sessions/{session_id}/policy"} <= dashboard
 
@@ -98,9 +104,10 @@ def state_from_service(manager, token: str) -> dict[str, Any]:
 
 
 def as_the_route_sends_it(manager, token, state):
-    """The service's state with what the participant routes add: the completion URL and the
-    robot's fields (app/web/participant.py)."""
+    """The service's state with what the participant routes add: the completion and screen-out
+    URLs and the robot's fields (app/web/participant.py)."""
     state["completion_url"] = completion_url(manager.session_factory, token, state)
+    state["screenout_url"] = None  # no screen-out redirect in this study
     return robot.with_robot(manager.session_factory, hash_token(token), state)
 
 

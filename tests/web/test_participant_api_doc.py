@@ -16,7 +16,11 @@ from app.web.schemas import QUERY_SHAPES
 DOC = Path(__file__).resolve().parents[2] / "docs" / "participant-api.md"
 EXAMPLE = re.compile(r"<!-- shape: (\w+) -->\n```json\n(.*?)\n```", re.S)
 QUERY_TABLE = re.compile(r"<!-- shape-table: queries -->\n((?:\|.*\|\n)+)")
-PARTICIPANT_ROUTES = ("/api/sessions/{token}", "/api/sessions/{token}/answers")
+PARTICIPANT_ROUTES = (
+    "/api/sessions/{token}",
+    "/api/sessions/{token}/answers",
+    *(f"/api/sessions/{{token}}/{page}" for page in ("protocol", "consent", "pages", "practice", "questionnaire")),
+)
 
 
 @pytest.fixture(scope="module")

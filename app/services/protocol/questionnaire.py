@@ -66,8 +66,8 @@ def _answer(item: Item, value: Any) -> ItemAnswer:
     low, high = span
     if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
         raise ValueError(f"a whole number from {low} to {high} is expected")
-    text = item.options[value] if item.type == "choice" else None
-    return ItemAnswer(item.id, item.type, float(value), text)
+    label = item.options[value] if item.type == "choice" else None
+    return ItemAnswer(item.id, item.type, float(value), label)
 
 
 def same_answers(stored: Sequence[ItemAnswer], submitted: Sequence[ItemAnswer]) -> bool:

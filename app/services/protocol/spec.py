@@ -32,7 +32,7 @@ MAX_LABEL = 100
 MAX_OPTIONS = 12
 MAX_FREE_TEXT = 2000
 DEFAULT_FREE_TEXT = 500
-MAX_SPEC_LENGTH = 100_000
+MAX_SPEC_LENGTH = 50_000
 ITEM_ID = re.compile(r"^[a-z][a-z0-9_]{0,39}$")
 
 # The six subscales of the NASA Task Load Index (Hart & Staveland 1988), raw (unweighted):
@@ -65,6 +65,15 @@ TLX_SUBSCALES: tuple[tuple[str, str, str, str, str], ...] = (
     ),
 )
 TLX_IDS = tuple(subscale[0] for subscale in TLX_SUBSCALES)
+
+
+DEFAULT_PAGES: dict[str, bool] = {
+    "consent": False,
+    "instructions": True,
+    "practice": False,
+    "questionnaire": False,
+    "debrief": False,
+}
 
 
 class ProtocolSpecError(Invalid):
@@ -128,7 +137,6 @@ class ProtocolSpec:
         return bool(self.pages.get(page, False))
 
 
-DEFAULT_PAGES = {"consent": False, "instructions": True, "practice": False, "questionnaire": False, "debrief": False}
 DEFAULT_PROTOCOL = ProtocolSpec()
 
 
@@ -259,7 +267,9 @@ def _tlx_item(subscale: tuple[str, str, str, str, str], required: bool) -> Item:
     return Item(item_id, "tlx", text, required, low=low, high=high, name=name, builtin=True)
 
 
-def _typed_item(kind: str, raw: Mapping[str, Any], item_id: str, text: str, required: bool, problems: list[str]) -> Item:
+def _typed_item(
+    kind: str, raw: Mapping[str, Any], item_id: str, text: str, required: bool, problems: list[str]
+) -> Item:
     if kind == "likert":
         points = raw.get("points", 7)
         if points not in LIKERT_POINTS or isinstance(points, bool):
