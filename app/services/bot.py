@@ -82,6 +82,7 @@ def play(
     http = client or httpx.Client(base_url=base, timeout=60.0)
     try:
         state = _after_the_robot(http, token, _checked(http.get(f"/api/sessions/{token}")))
+        _agree_if_asked(http, token)
         human = SimulatedHuman(GridMap.from_ascii(state["grid"]["art"]))
         answers = refused = 0
         while state["query"] is not None and (max_answers is None or answers < max_answers):
@@ -103,6 +104,14 @@ def play(
 
 
 MAX_RATE_LIMITED_RETRIES = 30
+
+
+def _agree_if_asked(http: httpx.Client, token: str) -> None:
+    """A study with a consent page takes answers once the participant agrees: the bot agrees
+    (docs/study-protocol.md). A server without the protocol's endpoint asks nothing."""
+    protocol = http.get(f"/api/sessions/{token}/protocol")
+    if protocol.status_code == 200 and protocol.json().get("step") == "consent":
+        _checked(http.post(f"/api/sessions/{token}/consent", json={"choice": "agreed"}))
 
 
 def _post_answer(http: httpx.Client, token: str, submission: dict[str, Any]) -> httpx.Response:

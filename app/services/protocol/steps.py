@@ -236,8 +236,9 @@ def practice_answer(factory: Factory, token: str, attempt: PracticeAttempt) -> d
                     question=attempt.question,
                     attempt=number,
                     kind=attempt.kind,
-                    preference=attempt.preference,
-                    warning=attempt.warning,
+                    # only the fields the question's kind takes (as the agent's answers are stored)
+                    preference=None if attempt.kind == "hypothetical" else attempt.preference,
+                    warning=attempt.warning if attempt.kind in ("justified_pair", "hypothetical") else None,
                     correct=check.correct,
                     response_ms=attempt.response_ms,
                 ),
