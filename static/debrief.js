@@ -18,13 +18,17 @@ window.JpalPages.debrief = (function () {
     const moves = res.status === 200 && res.data && Array.isArray(res.data.moves) ? res.data.moves : [];
     let pos = shared.state.grid.start;
     window.JpalBoard.placeAgent(board, pos);
+    const { GOAL, WATER } = window.JpalGrid;
+    const cells = shared.state.grid.cells;
     let ending = "";
     for (const move of moves) {
       if (!reducedMotion) await new Promise((resolve) => setTimeout(resolve, STEP_MS));
       pos = move.to;
-      ending = move.goal ? "goal" : move.drowned ? "water" : "";
-      window.JpalBoard.placeAgent(board, pos, move.goal ? "agent-goal" : move.drowned ? "agent-drowned" : "");
+      const kind = cells[pos[0]] ? cells[pos[0]][pos[1]] : null;
+      ending = kind === GOAL ? "goal" : kind === WATER ? "water" : "";
+      window.JpalBoard.placeAgent(board, pos, ending === "goal" ? "agent-goal" : ending === "water" ? "agent-drowned" : "");
     }
+    document.body.dataset.debriefEnd = ending || "stopped";
     status.textContent =
       ending === "goal"
         ? t("The agent reached the goal in %(n)s steps.", { n: moves.length })

@@ -123,6 +123,7 @@ window.JpalPages.practice = (function () {
       function ask() {
         const query = questions[index];
         document.body.dataset.practice = String(index);
+        delete document.body.dataset.practiceFeedback;
         el.progress.textContent = t("Practice question %(n)s of %(total)s", { n: index + 1, total: questions.length });
         el.text.textContent = questionText(query);
         el.feedback.hidden = true;

@@ -29,7 +29,8 @@ window.JpalPages.questionnaire = (function () {
     error.hidden = !text;
   }
 
-  /** TLX sliders count as answered once moved (by touch, mouse or the arrow keys). */
+  /** TLX sliders count as answered once touched, clicked or moved with the keys (a tap on the
+   * middle keeps 50, which is an answer too). */
   function wireSliders(form) {
     for (const input of form.querySelectorAll("input[type=range]")) {
       const output = input.parentNode.querySelector("output");
@@ -40,6 +41,7 @@ window.JpalPages.questionnaire = (function () {
       };
       input.addEventListener("input", touched);
       input.addEventListener("change", touched);
+      input.addEventListener("pointerup", touched);
       input.addEventListener("keydown", (e) => {
         if (e.key.startsWith("Arrow") || e.key === "Home" || e.key === "End") setTimeout(touched, 0);
       });

@@ -79,9 +79,9 @@ def downgrade() -> None:
     for table in ("questionnaire_answers", "practice_answers", "page_visits"):
         op.drop_index(op.f(f"ix_{table}_session_id"), table_name=table)
         op.drop_table(table)
-    with op.batch_alter_table("participant_sessions", schema=None) as batch_op:
-        batch_op.drop_column("questionnaire_at")
-        batch_op.drop_column("consent_at")
-        batch_op.drop_column("consent_choice")
-    with op.batch_alter_table("studies", schema=None) as batch_op:
-        batch_op.drop_column("protocol")
+    # Not in batch mode: on SQLite a batch would copy and drop the table, and dropping studies
+    # (foreign keys on) would delete every session of it. SQLite (3.35 and later) drops a plain
+    # column in place.
+    for column in ("questionnaire_at", "consent_at", "consent_choice"):
+        op.drop_column("participant_sessions", column)
+    op.drop_column("studies", "protocol")

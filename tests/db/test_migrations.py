@@ -217,3 +217,53 @@ def test_the_robot_migration_keeps_studies_and_sessions_and_takes_acks(data_dir_
                 {"s": session_id, "t": "2026-01-02"},
             )
     engine.dispose()
+
+
+def test_the_protocol_migration_keeps_studies_and_sessions_and_they_walk_the_default_protocol(data_dir_database):
+    command.upgrade(alembic_config(data_dir_database), "0007")
+    engine = create_engine(data_dir_database)
+    with engine.begin() as db:
+        db.execute(
+            text(
+                "INSERT INTO studies (name, description, answer_check, algorithms, setting, created_at)"
+                " VALUES ('s', 'kept', 'retry', '[\"jpal\"]', 'conservative', '2026-01-01')"
+            )
+        )
+        db.execute(
+            text(
+                "INSERT INTO participant_sessions (study_id, token_hash, label, algorithm, setting, p_btfq, p_rec,"
+                " p_atfq, map_art, seed, answer_check, numerics, atfq_state, status, completion_code, answers_count,"
+                " events_count, misses, excluded, url_params, created_at) VALUES ((SELECT id FROM studies), 'h', '',"
+                " 'jpal', 'conservative', 0.95, 0.8, 0.8, 'A', 1, 'retry', 'fast', 'recorded', 'finished', 'C', 3, 9,"
+                " 0, false, '{}', '2026-01-01')"
+            )
+        )
+    upgrade_to_head(data_dir_database)
+    with engine.begin() as db:
+        assert db.execute(text("SELECT description, protocol FROM studies")).one() == ("kept", None)
+        kept = db.execute(
+            text("SELECT status, answers_count, consent_choice, consent_at, questionnaire_at FROM participant_sessions")
+        ).one()
+        assert tuple(kept) == ("finished", 3, None, None, None)
+        session_id = db.execute(text("SELECT id FROM participant_sessions")).scalar()
+        db.execute(
+            text("INSERT INTO page_visits (session_id, page, entered_at) VALUES (:s, 'training', :t)"),
+            {"s": session_id, "t": "2026-01-02"},
+        )
+        with pytest.raises(sa.exc.IntegrityError), db.begin_nested():  # one row per page
+            db.execute(
+                text("INSERT INTO page_visits (session_id, page, entered_at) VALUES (:s, 'training', :t)"),
+                {"s": session_id, "t": "2026-01-03"},
+            )
+        db.execute(
+            text(
+                "INSERT INTO questionnaire_answers (session_id, item_id, item_type, value_number, answered_at)"
+                " VALUES (:s, 'tlx_mental', 'tlx', 40, :t)"
+            ),
+            {"s": session_id, "t": "2026-01-02"},
+        )
+    command.downgrade(alembic_config(data_dir_database), "0007")
+    with engine.begin() as db:
+        assert "page_visits" not in sa.inspect(db).get_table_names()
+        assert db.execute(text("SELECT status FROM participant_sessions")).scalar() == "finished"
+    engine.dispose()
