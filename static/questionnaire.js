@@ -53,6 +53,13 @@ window.JpalPages.questionnaire = (function () {
     const message = $("questionnaire-message");
     const submitButton = $("questionnaire-submit");
     wireSliders(form);
+    const answered = (e) => {
+      const fieldset = e.target.closest(".q-item");
+      if (fieldset && valueOf(fieldset) !== null) setError(fieldset, "");
+    };
+    form.addEventListener("input", answered);
+    form.addEventListener("change", answered);
+    form.addEventListener("pointerup", answered);
     shared.focusFirst($("view-questionnaire"));
     return new Promise((resolve) => {
       let busy = false;

@@ -28,6 +28,9 @@ CASES: dict[str, tuple[list[str], str]] = {
     "link-seed-too-big": (["link", "--seed", str(2**63)], ""),
     "link-study-name-too-long": (["link", "--study", "s" * 201], ""),
     "link-study-name-blank": (["link", "--study", " "], ""),
+    "link-protocol-not-json": (["link", "--protocol", "{file}"], ""),
+    "link-protocol-bad-item": (["link", "--protocol", "{protocol}"], ""),
+    "link-protocol-missing": (["link", "--protocol", "{dir}"], ""),
     "bot-not-a-url": (["bot", "not a url"], ""),
     "bot-unreachable": (["bot", UNREACHABLE], ""),
     "export-unknown-study": (["export", "--study", "999", "--out", "{dir}"], ""),
@@ -56,7 +59,9 @@ def results(tmp_path_factory, fresh_database) -> Iterator[dict[str, subprocess.C
         assert created.returncode == 0, created.stderr  # also migrates the database once, before the rest
         a_file = data_dir.path / "not-a-directory"
         a_file.write_text("x", encoding="utf-8")
-        paths = {"{dir}": str(data_dir.path / "export"), "{file}": str(a_file)}
+        bad_protocol = data_dir.path / "protocol.json"
+        bad_protocol.write_text('{"questionnaire": [{"type": "likert", "id": "x"}]}', encoding="utf-8")
+        paths = {"{dir}": str(data_dir.path / "export"), "{file}": str(a_file), "{protocol}": str(bad_protocol)}
 
         def run(case: tuple[list[str], str]) -> subprocess.CompletedProcess:
             args, stdin = case
