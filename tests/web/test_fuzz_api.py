@@ -28,6 +28,11 @@ OPERATIONS = {
     "GET /api/sessions/{token}",
     "POST /api/sessions/{token}/answers",
     "POST /api/sessions/{token}/show-me",  # docs/robot.md
+    "GET /api/sessions/{token}/protocol",  # docs/study-protocol.md
+    "POST /api/sessions/{token}/consent",
+    "POST /api/sessions/{token}/pages",
+    "POST /api/sessions/{token}/practice",
+    "POST /api/sessions/{token}/questionnaire",
     "GET /dashboard/api/studies/{study_id}/monitor",
     "GET /dashboard/api/sessions/{session_id}/timeline",
     "GET /dashboard/api/sessions/{session_id}/policy",
