@@ -82,7 +82,7 @@ def test_study_downloads_are_csv_attachments_matching_the_database(client, manag
         stored = stored_sessions.events_of(db, session)
     assert [(e["seq"], e["event_type"]) for e in events] == [(str(e.seq), e.event_type) for e in stored]
     codebook = rows_of(client.get(f"/dashboard/studies/{study}/export/codebook.csv").text)
-    assert {"sessions.csv", "events.csv", "answers.csv", "quality.csv", "robot_moves.csv"} == {
+    assert {"sessions.csv", "events.csv", "answers.csv", "quality.csv", "robot_moves.csv", "questionnaire.csv"} == {
         r["file"] for r in codebook
     }
 
