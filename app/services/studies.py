@@ -333,7 +333,8 @@ def demo_links(factory: sessionmaker[Session], base_url: str) -> list[NewLink]:
         study = stored_sessions.get_or_create_study(db, DEMO_STUDY, description=description)
         db_studies.lock_study(db, study)
         study.algorithms = algorithms
-        study.protocol = study.protocol or EXAMPLE_PROTOCOL  # the demo shows every page
+        if not db_studies.algorithm_counts(db, study.id):  # a new demo shows every page; an old one keeps its own
+            study.protocol = EXAMPLE_PROTOCOL
         return _add_links(db, study, len(algorithms), base_url)
 
 

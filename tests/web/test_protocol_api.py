@@ -222,3 +222,14 @@ def test_a_study_with_sessions_keeps_its_protocol(manager):
     give_protocol(manager.session_factory, "fixed", None)  # the same: fine
     with pytest.raises(ProtocolChange):
         give_protocol(manager.session_factory, "fixed", json.loads('{"pages": {"practice": true}}'))
+
+
+def test_the_demo_study_shows_the_whole_protocol(client, manager):
+    from app.services.studies import demo_links
+
+    links = demo_links(manager.session_factory, "http://testserver")
+    token = links[0].url.rsplit("/", 1)[1]
+    state = client.get(f"/api/sessions/{token}/protocol").json()
+    assert state["step"] == "consent" and all(state["pages"].values()) and state["practice"]
+    page = client.get(f"/s/{token}").text
+    assert 'id="view-consent"' in page and 'id="view-questionnaire"' in page and 'id="debrief-grid"' in page
