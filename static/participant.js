@@ -632,7 +632,8 @@
       return;
     }
     if (state.status === "declined") {
-      showView("declined");
+      if (Protocol) Protocol.declined(state); // the screen-out redirect, or the closing message
+      else showView("declined");
       return;
     }
     if (state.status === "abandoned" || state.status === "failed") {

@@ -151,5 +151,15 @@ window.JpalProtocol = (function () {
     showView = viewSwitch;
   }
 
-  return Object.freeze({ attach, start, viewShown, instructionsDue, beforeTraining, beforeCompletion, afterCompletion, send });
+  return Object.freeze({
+    attach,
+    start,
+    viewShown,
+    instructionsDue,
+    beforeTraining,
+    beforeCompletion,
+    afterCompletion,
+    declined: showDeclined,
+    send,
+  });
 })();
