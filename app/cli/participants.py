@@ -47,6 +47,10 @@ def link(
     entry: Annotated[
         bool, typer.Option("--entry", help="Print the study's entry link (one URL for every participant) instead.")
     ] = False,
+    protocol: Annotated[
+        Path | None,
+        typer.Option(help="A JSON file: the study's pages and questionnaire (docs/study-protocol.md).", dir_okay=False),
+    ] = None,
 ) -> None:
     """Create a participant session and print its link (one line; with --robot a second line: its robot key)."""
     if not study.strip() or len(study) > MAX_STUDY_NAME:
@@ -57,8 +61,13 @@ def link(
         raise typer.BadParameter("--entry makes no session: leave out --robot and --seed", param_hint="--entry")
     from app.services.participant.errors import InvalidLanguage
 
+    spec = _protocol_file(protocol) if protocol is not None else None
     settings = get_settings()
     manager = migrated_manager(settings)
+    if protocol is not None:
+        from app.services.protocol.assign import give_protocol
+
+        give_protocol(manager.session_factory, study, spec, language)
     if entry:
         from app.services.study_entry import entry_link_of
 
@@ -80,6 +89,20 @@ def link(
         from app.services.robot import new_robot_key
 
         typer.echo(f"robot key: {new_robot_key(manager.session_factory, session_id)}")
+
+
+def _protocol_file(path: Path) -> dict[str, object] | None:
+    """The protocol of a JSON file, checked (a ValueError, the CLI's one error line, if not)."""
+    from app.services.studies import parse_protocol_field
+
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as error:
+        raise typer.BadParameter(f"cannot read {path}: {error}", param_hint="--protocol") from None
+    try:
+        return parse_protocol_field(text)
+    except ValueError as error:
+        raise typer.BadParameter(str(error), param_hint="--protocol") from None
 
 
 def bot(

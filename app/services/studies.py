@@ -39,6 +39,7 @@ from app.services.entry_terms import EntryTerms, parse_quota
 from app.services.idle import parse_idle_limit
 from app.services.participant import hash_token, new_session
 from app.services.participant.events import LogEvent
+from app.services.protocol.spec import EXAMPLE_PROTOCOL, parse_protocol_text, protocol_json
 from app.services.seeds import parse_seed_policy
 from app.services.study_sessions import session_plan
 
@@ -103,6 +104,7 @@ class StudyForm:
     seed_policy: str = "random"
     seeds: str = ""
     idle_limit_min: str = "30"
+    protocol: str = ""  # JSON (docs/study-protocol.md); empty: the default protocol
 
 
 @dataclass(frozen=True)
@@ -126,6 +128,7 @@ class StudyDesign:
     atfq_state: str = AtfqState.RECORDED.value
     language: str = SOURCE_LANGUAGE  # of the participant pages: one of shipped_languages()
     entry: EntryTerms = field(default_factory=lambda: EntryTerms())
+    protocol: dict[str, Any] | None = None  # the pages and questionnaire (None: the default)
 
 
 @dataclass(frozen=True)
@@ -183,6 +186,7 @@ def validate_study(form: StudyForm) -> tuple[StudyDesign, int]:
             seeds=checked("seeds", lambda v: parse_seed_policy(form.seed_policy, v), form.seeds),
             idle_limit_min=checked("idle_limit_min", parse_idle_limit, form.idle_limit_min),
         ),
+        protocol=checked("protocol", parse_protocol_field, form.protocol),
     )
     if design.entry.completion_code_mode == "fixed" and not design.entry.fixed_completion_code and not errors:
         errors["fixed_completion_code"] = "a fixed completion code mode needs the code"
@@ -225,6 +229,11 @@ def _atfq_state(value: str) -> str:
     if value not in ATFQ_STATES:
         raise ValueError(f"an after-the-fact query is about one of {', '.join(ATFQ_STATES)}")
     return value
+
+
+def parse_protocol_field(value: str) -> dict[str, Any] | None:
+    """The protocol as stored from its JSON text (app.services.protocol.spec); empty: None."""
+    return protocol_json(parse_protocol_text(value))
 
 
 def parse_language(value: str) -> str:
@@ -356,6 +365,8 @@ def demo_links(factory: sessionmaker[Session], base_url: str) -> list[NewLink]:
         study = stored_sessions.get_or_create_study(db, DEMO_STUDY, description=description)
         db_studies.lock_study(db, study)
         study.algorithms = algorithms
+        if not db_studies.algorithm_counts(db, study.id):  # a new demo shows every page; an old one keeps its own
+            study.protocol = EXAMPLE_PROTOCOL
         return _add_links(db, study, len(algorithms), base_url)
 
 
@@ -377,6 +388,7 @@ def _study_row(design: StudyDesign) -> Study:
         atfq_state=design.atfq_state,
         language=design.language,
         **design.entry.columns(),
+        protocol=design.protocol,
     )
 
 

@@ -17,6 +17,7 @@ from app.db import MAX_ROW_ID
 from app.services import analysis_tables, plots, quality, robot, study_analysis
 from app.services import simulation_runs as runs_service
 from app.services.group_statistics import TABLE1_METRICS, compare_groups, metric_label, samples_of, summary_table
+from app.services.protocol.summary import questionnaire_summary
 from app.services.simulation_runs import RunError
 from app.web.access import check_study, check_writer
 from app.web.api_errors import error_responses, status_of
@@ -265,6 +266,7 @@ def _study_analysis(
         "threshold_form": threshold_form or {k: _plain(v) for k, v in thresholds.as_dict().items()},
         "threshold_labels": quality.THRESHOLD_LABELS,
         "threshold_error": threshold_error,
+        "questionnaire": questionnaire_summary(factory, study_id),  # docs/study-protocol.md
     }
     return _page(request, experimenter, "analysis.html", context, status)
 

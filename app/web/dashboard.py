@@ -25,6 +25,7 @@ from app.db import MAX_ROW_ID
 from app.db.models import Study
 from app.languages import SOURCE_LANGUAGE, language_name, shipped_languages
 from app.services import access, monitor, seeds, studies, study_entry, study_sessions
+from app.services.protocol.spec import EXAMPLE_PROTOCOL
 from app.services.studies import NewLink, StudyForm, StudyValidationError
 from app.web.access import check_session, check_study, check_writer
 from app.web.api_errors import error_responses
@@ -63,6 +64,7 @@ FIELD_LABELS = {
     "screenout_code": "Screen-out code",
     "seeds": "Seeds",
     "idle_limit_min": "Inactivity limit",
+    "protocol": "Protocol",
 }
 
 Id = Annotated[int, PathParam(ge=1, le=MAX_ROW_ID)]
@@ -121,6 +123,7 @@ def _study_form(
         languages=[(language, language_name(language)) for language in shipped_languages()],
         max_links=studies.MAX_LINKS,
         seed_max_candidates=seeds.DASHBOARD_MAX_CANDIDATES,
+        example_protocol=json.dumps(EXAMPLE_PROTOCOL, indent=2),
     )
 
 
@@ -153,6 +156,7 @@ def create_study(
     seed_policy: Text = "random",
     seeds: Text = "",
     idle_limit_min: Text = "30",
+    protocol: Text = "",
 ) -> Response:
     """Create the study (owned by the account) and its first links; invalid input gives the form
     again (422)."""
@@ -183,6 +187,7 @@ def create_study(
         seed_policy=seed_policy,
         seeds=seeds,
         idle_limit_min=idle_limit_min,
+        protocol=protocol,
     )
     try:
         design, count = studies.validate_study(form)
