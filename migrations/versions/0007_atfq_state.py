@@ -34,5 +34,6 @@ def upgrade() -> None:
 
 def downgrade() -> None:
     for table in TABLES:
-        with op.batch_alter_table(table, schema=None) as batch_op:
-            batch_op.drop_column("atfq_state")
+        # a plain ALTER TABLE (SQLite >= 3.35): a batch rebuild of studies would cascade-delete
+        # its sessions
+        op.drop_column(table, "atfq_state")

@@ -25,5 +25,5 @@ def upgrade() -> None:
 
 
 def downgrade() -> None:
-    with op.batch_alter_table("studies", schema=None) as batch_op:
-        batch_op.drop_column("language")
+    # a plain ALTER TABLE (SQLite >= 3.35): a batch rebuild of studies would cascade-delete its sessions
+    op.drop_column("studies", "language")
