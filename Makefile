@@ -3,7 +3,7 @@ PYTHON ?= python3.11
 VENV   := .venv
 BIN    := $(VENV)/bin
 
-.PHONY: run test test-postgres test-pythons system-deps lock install install-dev lint typecheck unit unit-postgres bench clean
+.PHONY: run test test-postgres test-pythons test-image system-deps lock install install-dev lint typecheck unit unit-postgres bench clean
 
 # Quiet installs (the first screen of `make run` is the demo links): pip's errors still show, its
 # version nag and setuptools' notice about editable installs do not.
@@ -60,6 +60,12 @@ test-postgres: install-dev unit-postgres
 # (~/.cache/jpal-lab/venv-3.12, ...; JPAL_PYTHON_VENVS moves them); TEST_PYTHONS="3.13" picks others. .ci/run calls it after make test.
 test-pythons:
 	scripts/test-pythons.sh
+
+# The Docker image built for real and served from (scripts/test-image.sh): as root, installs
+# Debian's docker.io and debootstrap, starts an engine of its own, builds a Debian base and the
+# image on it from scratch, runs tests/e2e/test_image.py, stops the engine. .ci/run calls it.
+test-image: install-dev
+	scripts/test-image.sh
 
 # The server deployment's pinned dependencies with their hashes (what the Dockerfile installs); the
 # loose ranges stay in pyproject.toml for library use. Made with pip-tools on Python 3.11.

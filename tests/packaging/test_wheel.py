@@ -1,4 +1,5 @@
-"""The wheel works outside the source tree: built with `pip wheel .`, installed (not editable)
+"""The wheel works outside the source tree: built with `pip wheel .` (from a copy of the tree's
+sources, so that no stale `build/` of the checkout goes into it), installed (not editable)
 into a fresh venv in a temporary directory, `jpal serve` runs from there on a new SQLite file and
 `jpal bot` plays a whole session against it.
 
@@ -16,6 +17,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import signal
 import socket
 import subprocess
@@ -64,11 +66,30 @@ def _project_version() -> str:
     return str(tomllib.loads((PROJECT_ROOT / "pyproject.toml").read_text())["project"]["version"])
 
 
+# What the wheel is built from (pyproject.toml's packages and package dirs, its readme).
+SOURCE = ("pyproject.toml", "README.md", "app", "templates", "static", "migrations")
+
+
+def _source_copy(root: Path) -> Path:
+    """A copy of the files the wheel is built from. `pip wheel .` builds in the tree it is given
+    and setuptools reuses that tree's `build/`, so a checkout's stale `build/lib` (a file since
+    deleted or renamed) would end up in the wheel; a fresh copy has no `build/`."""
+    copy = root / "source"
+    for name in SOURCE:
+        source = PROJECT_ROOT / name
+        if source.is_dir():
+            shutil.copytree(source, copy / name, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+        else:
+            copy.mkdir(exist_ok=True)
+            shutil.copy2(source, copy / name)
+    return copy
+
+
 @pytest.fixture(scope="module")
 def installed(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Installed]:
     root = tmp_path_factory.mktemp("wheel")
     built = subprocess.run(
-        [*PIP, "wheel", "--quiet", "--no-deps", "--wheel-dir", str(root / "dist"), str(PROJECT_ROOT)],
+        [*PIP, "wheel", "--quiet", "--no-deps", "--wheel-dir", str(root / "dist"), str(_source_copy(root))],
         capture_output=True,
         text=True,
         timeout=600,
@@ -101,6 +122,8 @@ def test_the_wheel_carries_every_module_and_data_file_of_the_source_tree(install
                 expected.add(f"{inside}/{path.relative_to(PROJECT_ROOT / folder).as_posix()}")
     assert expected - names == set()
     assert "app/migrations/alembic.ini" in names
+    # and nothing else: no module the sources no longer have (what a stale build/ would add)
+    assert {name for name in names if ".dist-info/" not in name} - expected == set()
 
 
 def test_the_installed_package_is_the_wheel_not_the_source_tree(installed: Installed) -> None:
