@@ -3,6 +3,7 @@
 # (scripts/with-docker.sh starts one):
 #
 #   scripts/with-docker.sh scripts/build-image.sh [TAG]      (TAG default jpal-ha-lab:local)
+#   scripts/build-image.sh --base                           (step 1 alone)
 #
 # 1. The base, JPAL_BASE_IMAGE (default jpal-base:<codename>), unless the engine has it: a minimal
 #    debootstrap of the Debian release this machine runs (/etc/os-release) with python3 and
@@ -18,6 +19,8 @@
 #    torch==2.13.0+cpu (the lock's pin) and the build stops.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+base_only=false
+[ "${1:-}" != --base ] || { base_only=true; shift; }
 tag=${1:-jpal-ha-lab:local}
 DOCKER=${DOCKER:-docker}
 # shellcheck disable=SC1091
@@ -41,13 +44,17 @@ root_file_system() {  # the base's root file system, as a tarball written to $1
   local root="$work/root"
   command -v debootstrap >/dev/null || { echo "$0: debootstrap is missing: apt-get install debootstrap" >&2; exit 1; }
   echo "build-image: debootstrap $codename (minbase, python3, python3-venv)" >&2
+  # dpkg without an fsync per file while the throwaway tree is made (as mmdebstrap does); the
+  # setting is removed again below
+  mkdir -p "$root/etc/dpkg/dpkg.cfg.d"
+  echo force-unsafe-io >"$root/etc/dpkg/dpkg.cfg.d/00-build-image-unsafe-io"
   debootstrap --variant=minbase --include=python3,python3-venv "$codename" "$root" \
     "${JPAL_DEBIAN_MIRROR:-http://deb.debian.org/debian}" >"$work/debootstrap.log" 2>&1 || {
     tail -n 30 "$work/debootstrap.log" >&2
     exit 1
   }
   # what serving never reads: package lists and caches, manuals, translations (copyrights stay)
-  rm -rf "$root"/var/lib/apt/lists/* "$root"/var/cache/apt/* "$root"/var/log/* \
+  rm -rf "$root/etc/dpkg/dpkg.cfg.d/00-build-image-unsafe-io" "$root"/var/lib/apt/lists/* "$root"/var/cache/apt/* "$root"/var/log/* \
     "$root"/usr/share/man "$root"/usr/share/info "$root"/usr/share/locale "$root"/usr/share/doc-base
   find "$root/usr/share/doc" -type f ! -name copyright -delete
   tar --numeric-owner -C "$root" -cf "$1" .
@@ -62,8 +69,9 @@ if ! "$DOCKER" image inspect "$base" >/dev/null 2>&1; then
     --change 'CMD ["/bin/bash"]' \
     --message "debootstrap --variant=minbase --include=python3,python3-venv $codename" \
     "$tarball" "$base" >/dev/null
-  echo "build-image: imported $base" >&2
+  echo "build-image: imported $base ($SECONDS s)" >&2
 fi
+! $base_only || exit 0
 
 local_wheels() {  # the first local find-links folder that holds a torch wheel
   local entry dir
@@ -86,7 +94,7 @@ if [ -n "$wheels" ]; then
   echo "build-image: the build finds $wheels at http://127.0.0.1:$port/" >&2
 fi
 [ -z "${PIP_INDEX_URL:-}" ] || build_args+=(--build-arg "PIP_INDEX_URL=$PIP_INDEX_URL")
-extra=$(printf '%s\n' ${PIP_EXTRA_INDEX_URL:-} | grep -E '^https?://' | paste -sd ' ' || true)
+extra=$(tr ' ' '\n' <<<"${PIP_EXTRA_INDEX_URL:-}" | grep -E '^https?://' | paste -sd ' ' || true)
 [ -z "$extra" ] || build_args+=(--build-arg "PIP_EXTRA_INDEX_URL=$extra")
 ca=${PIP_CERT:-/etc/ssl/certs/ca-certificates.crt}
 [ ! -s "$ca" ] || build_args+=(--secret "id=ca,src=$ca")
@@ -96,4 +104,5 @@ DOCKER_BUILDKIT=1 "$DOCKER" build --progress plain --network host "${build_args[
   echo "$0: docker build failed" >&2
   exit 1
 }
+echo "build-image: built $tag ($SECONDS s in all)" >&2
 "$DOCKER" image ls "$tag"

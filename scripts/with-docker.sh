@@ -10,6 +10,11 @@
 # under the directory and deletes it; the exit status is CMD's. So nothing is shared with a
 # system Docker, and every run starts from an empty image cache (as CI does).
 #
+# JPAL_DOCKER_TMPFS=SIZE (e.g. 12g) puts the directory on a tmpfs of at most SIZE, and CMD's
+# TMPDIR in it: no disk writes while images are built, and deleting the images afterwards is
+# instant (unmounting). It needs that much free memory at most; tests/e2e/test_image.py's images
+# and build cache take about 5 GB.
+#
 # JPAL_DOCKER_ROOT=DIR keeps the engine's data (images, build cache) in DIR instead, for
 # quicker rebuilds by hand; DIR is not deleted. Storage: overlay2 (vfs where overlay2 does not
 # mount, e.g. on an overlay root: JPAL_DOCKER_STORAGE=vfs). cgroupfs, since there is no systemd.
@@ -42,9 +47,7 @@ dockerd_pid=""
 
 stop_engine() {
   if [ -n "$dockerd_pid" ] && kill -0 "$dockerd_pid" 2>/dev/null; then
-    local running
-    running=$("$DOCKER" ps -q 2>/dev/null || true)
-    [ -z "$running" ] || "$DOCKER" rm -f $running >/dev/null 2>&1 || true
+    { "$DOCKER" ps -q 2>/dev/null || true; } | xargs -r "$DOCKER" rm -f >/dev/null 2>&1 || true
     kill -TERM "$dockerd_pid" 2>/dev/null || true
     for _ in $(seq 1 60); do
       kill -0 "$dockerd_pid" 2>/dev/null || break
@@ -53,8 +56,12 @@ stop_engine() {
     kill -KILL "$dockerd_pid" 2>/dev/null || true
     wait "$dockerd_pid" 2>/dev/null || true
   fi
+  if mountpoint -q "$run_dir"; then
+    echo "with-docker: the tmpfs held $(df -h --output=used "$run_dir" | tail -1 | tr -d ' ') at the end" >&2
+  fi
   unmount_under "$run_dir/"
   [ -z "${JPAL_DOCKER_ROOT:-}" ] || unmount_under "$JPAL_DOCKER_ROOT/"
+  ! mountpoint -q "$run_dir" || umount "$run_dir" || umount -l "$run_dir"
   rm -rf "$run_dir"
 }
 
@@ -68,6 +75,11 @@ trap stop_engine EXIT
 trap 'exit 130' INT
 trap 'exit 143' TERM HUP
 
+if [ -n "${JPAL_DOCKER_TMPFS:-}" ]; then
+  mount -t tmpfs -o "size=$JPAL_DOCKER_TMPFS,mode=0711" jpal-docker "$run_dir"
+  mkdir -p "$run_dir/tmp"
+  export TMPDIR="$run_dir/tmp"
+fi
 mkdir -p "$data_root"
 "$DOCKERD" \
   --data-root "$data_root" \

@@ -1,4 +1,4 @@
-"""compose.yaml (not run here: no Docker engine) wires the app to its PostgreSQL service."""
+"""compose.yaml wires the app to its PostgreSQL service (tests/e2e/test_image.py runs its app for real)."""
 
 from pathlib import Path
 
