@@ -39,10 +39,11 @@ if [ ${#need[@]} -gt 0 ]; then
   apt-get update -qq
   apt-get install -y -qq --no-install-recommends "${need[@]}" >/dev/null
 fi
-# The engine's data in memory (about 5 GB at the end) where 14 GiB are free: no disk writes, and
-# no minutes spent deleting the layers afterwards; JPAL_DOCKER_TMPFS= (empty) keeps it on disk.
-if [ -z "${JPAL_DOCKER_TMPFS+set}" ] && [ "$(awk '/MemAvailable/ {print $2}' /proc/meminfo)" -ge $((14 * 1024 * 1024)) ]; then
-  export JPAL_DOCKER_TMPFS=12g
+# The engine's data in memory (1.7 GB at the end: base, both images, build cache) where 10 GiB
+# are free: no disk writes, and no minutes spent deleting the layers afterwards (about 2 on this
+# disk); JPAL_DOCKER_TMPFS= (empty) keeps it on disk.
+if [ -z "${JPAL_DOCKER_TMPFS+set}" ] && [ "$(awk '/MemAvailable/ {print $2}' /proc/meminfo)" -ge $((10 * 1024 * 1024)) ]; then
+  export JPAL_DOCKER_TMPFS=6g
 fi
 started=$(date +%s)
 status=0

@@ -10,10 +10,10 @@
 # under the directory and deletes it; the exit status is CMD's. So nothing is shared with a
 # system Docker, and every run starts from an empty image cache (as CI does).
 #
-# JPAL_DOCKER_TMPFS=SIZE (e.g. 12g) puts the directory on a tmpfs of at most SIZE, and CMD's
+# JPAL_DOCKER_TMPFS=SIZE (e.g. 6g) puts the directory on a tmpfs of at most SIZE, and CMD's
 # TMPDIR in it: no disk writes while images are built, and deleting the images afterwards is
-# instant (unmounting). It needs that much free memory at most; tests/e2e/test_image.py's images
-# and build cache take about 5 GB.
+# instant (unmounting). It takes as much memory as it holds: make test-image's images and build
+# cache came to 1.7 GB.
 #
 # JPAL_DOCKER_ROOT=DIR keeps the engine's data (images, build cache) in DIR instead, for
 # quicker rebuilds by hand; DIR is not deleted. Storage: overlay2 (vfs where overlay2 does not
