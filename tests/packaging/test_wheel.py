@@ -66,8 +66,10 @@ def _project_version() -> str:
     return str(tomllib.loads((PROJECT_ROOT / "pyproject.toml").read_text())["project"]["version"])
 
 
-# What the wheel is built from (pyproject.toml's packages and package dirs, its readme).
-SOURCE = ("pyproject.toml", "README.md", "app", "templates", "static", "migrations")
+# What the wheel is built from: pyproject.toml, its readme and the folders its package dirs map
+# in (read from it, so that a data folder added there is copied too).
+_PACKAGE_DIRS = tomllib.loads((PROJECT_ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["package-dir"]
+SOURCE = ("pyproject.toml", "README.md", *sorted({folder.split("/")[0] for folder in _PACKAGE_DIRS.values()}))
 
 
 def _source_copy(root: Path) -> Path:
