@@ -1,15 +1,16 @@
 """The study entry link end to end, against a real `jpal serve` and Debian's chromium: a
-Prolific-style arrival plays a JPAL-HA session with the keyboard and is sent back to a local
-stand-in for the platform with the right code and parameters; the same PID coming back mid-session
-resumes at the same question; a quota-2 study shows "full" to the third arrival; and a join flood
-on two workers creates exactly one balanced session per id.
+Prolific-style arrival walks the whole protocol with the keyboard (consent, instructions,
+practice, a full JPAL-HA training, questionnaire, debrief) and is sent back to a local stand-in
+for the platform with the right code and parameters; the same PID coming back mid-session resumes
+at the same question; a decline lands on the study's screen-out URL; a quota-2 study shows "full"
+to the third arrival; and a join flood on two workers creates exactly one balanced session per id.
 
-The participant's walk is a list of steps (``PROTOCOL``): protocol pages that come before or
-after the training (consent, practice, questionnaire) are inserted there as further steps.
+The participant's walk is a list of steps (``PROTOCOL``), one per protocol page.
 """
 
 from __future__ import annotations
 
+import json
 import threading
 from collections import Counter
 from collections.abc import Callable, Iterator
@@ -19,6 +20,7 @@ from urllib.parse import parse_qsl, urlsplit
 import httpx
 import pytest
 
+from app.services.protocol.spec import EXAMPLE_PROTOCOL, TLX_IDS
 from benchmarks.join_load import algorithm_counts, flood
 from tests.e2e.test_participant_browser import keys_for, token_of, wait_ready
 
@@ -83,28 +85,77 @@ def entry_study(server, name: str, **fields: str) -> str:
 # ---- the participant's walk, step by step -----------------------------------------------------
 
 
-def start_instructions(page, server) -> None:
-    page.wait_for_function("() => document.body.dataset.view === 'instructions'")
+def wait_view(page, view: str) -> None:
+    page.wait_for_function("v => document.body.dataset.view === v", arg=view, timeout=60_000)
+
+
+def agree_to_consent(page, server) -> None:
+    wait_view(page, "consent")
+    page.focus("#consent-agree")
     page.keyboard.press("Enter")
 
 
-def answer(page, server, count: int | None = None) -> dict | None:
-    """Answer ``count`` questions (all if None) as the simulated human; the pending one after."""
+def start_instructions(page, server) -> None:
+    wait_view(page, "instructions")
+    page.keyboard.press("Enter")
+
+
+def pass_practice(page, server) -> None:
+    wait_view(page, "practice")
     token = token_of(urlsplit(page.url).path)
-    seq, answered = None, 0
-    while (count is None or answered < count) and (shown := wait_ready(page, seq)) is not None:
+    questions = httpx.get(f"{server.base_url}/api/sessions/{token}/protocol", timeout=60).json()["practice"]
+    for number, question in enumerate(questions):
+        page.wait_for_function("n => document.body.dataset.practice === n", arg=str(number))
+        for key in keys_for(question):
+            page.keyboard.press(key)
+        page.wait_for_function("() => document.body.dataset.practiceFeedback === 'success'")
+        page.keyboard.press("Enter")
+
+
+def answer(page, server, count: int | None = None) -> dict | None:
+    """Answer ``count`` training questions (all if None) as the simulated human; the pending
+    one after (None once the training is over)."""
+    token = token_of(urlsplit(page.url).path)
+    seq, answered = -1, 0
+    while count is None or answered < count:
+        page.wait_for_function(
+            "prev => document.body.dataset.view !== 'training' ||"
+            " (document.body.dataset.ready === '1' && document.body.dataset.seq !== String(prev))",
+            arg=seq,
+            timeout=60_000,
+        )
+        if page.evaluate("document.body.dataset.view") != "training":
+            return None
         query = httpx.get(f"{server.base_url}/api/sessions/{token}", timeout=60).json()["query"]
-        assert (query["seq"], query["kind"]) == (shown["seq"], shown["kind"])
+        shown = (int(page.evaluate("document.body.dataset.seq")), page.evaluate("document.body.dataset.kind"))
+        assert (query["seq"], query["kind"]) == shown
         for key in keys_for(query):
             page.keyboard.press(key)
         seq, answered = query["seq"], answered + 1
         assert answered < 400, "the session should have finished long ago"
-    return wait_ready(page, seq) if count is not None else None
+    return wait_ready(page, seq)
 
 
 def finish_training(page, server) -> None:
-    answer(page, server)
-    page.wait_for_function("() => document.body.dataset.view === 'completion'")
+    wait_view(page, "training")
+    assert answer(page, server) is None
+
+
+def fill_questionnaire(page, server) -> None:
+    wait_view(page, "questionnaire")
+    for item in TLX_IDS:
+        page.focus(f"#q-input-{item}")
+        page.keyboard.press("ArrowRight")
+    for item, value in (("understood", "6"), ("device", "1")):
+        page.focus(f'#q-{item} input[value="{value}"]')
+        page.keyboard.press("Space")
+    page.focus("#questionnaire-submit")
+    page.keyboard.press("Enter")
+
+
+def watch_the_debrief(page, server) -> None:
+    wait_view(page, "completion")
+    page.wait_for_function("() => document.body.dataset.debrief === 'done'", timeout=60_000)
 
 
 def continue_to_platform(page, server) -> None:
@@ -112,8 +163,15 @@ def continue_to_platform(page, server) -> None:
     page.wait_for_selector("#platform")
 
 
-# consent and practice go before the training, the questionnaire and debrief after it
-PROTOCOL: list[Callable] = [start_instructions, finish_training, continue_to_platform]
+PROTOCOL: list[Callable] = [
+    agree_to_consent,
+    start_instructions,
+    pass_practice,
+    finish_training,
+    fill_questionnaire,
+    watch_the_debrief,
+    continue_to_platform,
+]
 
 
 # ---- the tests ----------------------------------------------------------------------------------
@@ -130,12 +188,15 @@ def test_a_prolific_arrival_trains_resumes_and_returns_to_the_platform_with_the_
         fixed_completion_code=FIXED_CODE,
         completion_redirect_url=f"{platform.base_url}/complete?cc={{code}}&pid={{PROLIFIC_PID}}&study={{STUDY_ID}}"
         "&session={SESSION_ID}",
+        protocol=json.dumps(EXAMPLE_PROTOCOL),  # every page on
     )
     first_visit = browser.new_context(viewport={"width": 1280, "height": 720})
     page = first_visit.new_page()
     page.goto(join + "?" + "&".join(f"{k}={v}" for k, v in PROLIFIC.items()))
     assert urlsplit(page.url).path.startswith("/s/")
-    start_instructions(page, server)
+    for step in PROTOCOL[: PROTOCOL.index(finish_training)]:
+        step(page, server)
+    wait_view(page, "training")
     pending = answer(page, server, count=5)
     assert pending is not None
     first_visit.close()
@@ -145,7 +206,7 @@ def test_a_prolific_arrival_trains_resumes_and_returns_to_the_platform_with_the_
     page = second_visit.new_page()
     page.goto(join + "?" + "&".join(f"{k}={v}" for k, v in PROLIFIC.items()))
     assert wait_ready(page, None) == pending
-    assert page.evaluate("document.body.dataset.view") == "training"
+    assert page.evaluate("document.body.dataset.view") == "training"  # consent and practice are behind
     for step in PROTOCOL[PROTOCOL.index(finish_training) :]:
         step(page, server)
     second_visit.close()
@@ -160,6 +221,24 @@ def test_a_prolific_arrival_trains_resumes_and_returns_to_the_platform_with_the_
     }
     again = httpx.get(join, params=PROLIFIC, timeout=60)  # finished: "already completed", with the code
     assert again.status_code == 200 and "already completed" in again.text and FIXED_CODE in again.text
+
+
+def test_a_decline_lands_on_the_screen_out_url_with_the_screen_out_code(server, page, platform):
+    join = entry_study(
+        server,
+        "decline e2e",
+        algorithms=["jpal"],
+        protocol=json.dumps(EXAMPLE_PROTOCOL),
+        screenout_redirect_url=f"{platform.base_url}/screenout?cc={{code}}&pid={{PROLIFIC_PID}}",
+        screenout_code="SCREENED",
+    )
+    page.goto(join + "?PROLIFIC_PID=declines")
+    wait_view(page, "consent")
+    page.click("#consent-decline")
+    page.wait_for_selector("#platform")
+    (path,) = [p for p in platform.received if p != "/favicon.ico"]
+    assert urlsplit(path).path == "/screenout"
+    assert dict(parse_qsl(urlsplit(path).query)) == {"cc": "SCREENED", "pid": "declines"}
 
 
 def test_the_third_arrival_at_a_quota_2_study_sees_full(server, page):
