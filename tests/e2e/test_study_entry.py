@@ -254,13 +254,13 @@ def test_the_third_arrival_at_a_quota_2_study_sees_full(server, page):
 def test_a_join_flood_on_two_workers_makes_one_balanced_session_per_id(server):
     study_url = entry_study(server, "flood e2e", algorithms=["parenting", "jpal", "jpal-ha"])
     key = study_url.rsplit("/", 1)[1]
-    pids = [f"flood-{i}" for i in range(60)]
-    first = flood(server.base_url, key, pids, concurrency=20)
+    pids = [f"flood-{i}" for i in range(300)]  # the 300 arrivals, 30 at a time
+    first = flood(server.base_url, key, pids, concurrency=30)
     study_id = _study_id(server, key)
     counts = algorithm_counts(server.database_url, study_id)
-    again = flood(server.base_url, key, pids, concurrency=20)
-    assert Counter(first.statuses) == Counter(again.statuses) == {303: 60}  # no 5xx
-    assert sum(counts.values()) == 60 and max(counts.values()) - min(counts.values()) <= 1 and len(counts) == 3
+    again = flood(server.base_url, key, pids, concurrency=30)
+    assert Counter(first.statuses) == Counter(again.statuses) == {303: 300}  # no 5xx
+    assert sum(counts.values()) == 300 and max(counts.values()) - min(counts.values()) <= 1 and len(counts) == 3
     assert algorithm_counts(server.database_url, study_id) == counts  # the same ids again: nothing new
 
 
