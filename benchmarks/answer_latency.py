@@ -1,12 +1,15 @@
 """Server time from answer received to next query ready, for JPAL-HA sessions on `jpal serve`.
 
-    .venv/bin/python benchmarks/answer_latency.py [--sessions 4] [--concurrency 1,4]
+    .venv/bin/python benchmarks/answer_latency.py [--sessions 4] [--concurrency 1,4] [--seed 1]
 
 Starts a real `jpal serve` (SQLite file in a temporary directory) and plays whole JPAL-HA
 sessions with the participant bot, `--concurrency` of them at a time. For every accepted answer
 it records the server's own time for the request (the Server-Timing header: the answer is
 validated, the agent trained, everything committed, and the next query built) and the round
-trip seen by the client. Prints p50 / p95 / p99 / max per concurrency level.
+trip seen by the client. Prints p50 / p95 / p99 / max per concurrency level, and the server
+process's CPU per accepted answer (user + system time from /proc during the level's answers,
+divided by their number; Linux only, NaN elsewhere): what an answer costs the machine, whatever
+it waits for.
 """
 
 from __future__ import annotations
@@ -19,11 +22,14 @@ import sys
 import tempfile
 import threading
 import time
+from pathlib import Path
 
 import httpx
 import numpy as np
 
 from app.services.bot import play
+
+LINK_COMMAND = [sys.executable, "-m", "app.cli", "link", "--algorithm", "jpal-ha", "--study", "latency"]
 
 
 def free_port() -> int:
@@ -48,16 +54,28 @@ class TimingClient(httpx.Client):
         return response
 
 
-def run_level(base_url: str, env: dict[str, str], sessions: int, concurrency: int) -> list[tuple[float, float]]:
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds so far of process ``pid`` (Linux /proc; NaN elsewhere)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return float("nan")
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def run_level(
+    base_url: str, env: dict[str, str], sessions: int, concurrency: int, server_pid: int, seed: int
+) -> tuple[list[tuple[float, float]], float]:
+    """The (server ms, round-trip ms) of every answer, and the server's CPU seconds meanwhile."""
     links = [
         subprocess.run(
-            [sys.executable, "-m", "app.cli", "link", "--algorithm", "jpal-ha", "--study", "latency"],
+            [*LINK_COMMAND, "--seed", str(seed + i)],
             env=env,
             capture_output=True,
             text=True,
             check=True,
         ).stdout.strip()
-        for _ in range(sessions)
+        for i in range(sessions)
     ]
     samples: list[tuple[float, float]] = []
     lock = threading.Lock()
@@ -70,19 +88,21 @@ def run_level(base_url: str, env: dict[str, str], sessions: int, concurrency: in
         with lock:
             samples.extend(local)
 
+    cpu_before = cpu_seconds(server_pid)
     chunks = [links[i::concurrency] for i in range(concurrency)]
     threads = [threading.Thread(target=worker, args=(chunk,)) for chunk in chunks if chunk]
     for thread in threads:
         thread.start()
     for thread in threads:
         thread.join()
-    return samples
+    return samples, cpu_seconds(server_pid) - cpu_before
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sessions", type=int, default=4, help="sessions per concurrency level")
     parser.add_argument("--concurrency", default="1,4", help="comma-separated numbers of simultaneous bots")
+    parser.add_argument("--seed", type=int, default=1, help="the sessions' seeds are SEED, SEED + 1, ...")
     args = parser.parse_args()
     levels = [int(x) for x in args.concurrency.split(",")]
     with tempfile.TemporaryDirectory() as data_dir:
@@ -103,16 +123,18 @@ def main() -> None:
                         break
                 except httpx.HTTPError:
                     time.sleep(0.1)
-            header = ["bots", "answers", "server p50", "p95", "p99", "max", "round-trip p50", "p95"]
-            widths = [4, 8, 11, 8, 8, 8, 15, 8]
+            header = ["bots", "answers", "server p50", "p95", "p99", "max", "round-trip p50", "p95", "CPU/answer"]
+            widths = [4, 8, 11, 8, 8, 8, 15, 8, 11]
             print(" ".join(f"{h:>{w}}" for h, w in zip(header, widths, strict=True)), " (ms)")
             for concurrency in levels:
-                samples = np.array(run_level(base_url, env, args.sessions, concurrency))
+                measured, cpu = run_level(base_url, env, args.sessions, concurrency, server.pid, args.seed)
+                samples = np.array(measured)
                 server_ms, round_trip = samples[:, 0], samples[:, 1]
                 values = [
                     *np.percentile(server_ms, [50, 95, 99]),
                     server_ms.max(),
                     *np.percentile(round_trip, [50, 95]),
+                    cpu / len(samples) * 1000,
                 ]
                 cells = [f"{concurrency:>4}", f"{len(samples):>8}"]
                 cells += [f"{v:>{w}.1f}" for v, w in zip(values, widths[2:], strict=True)]
