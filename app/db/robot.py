@@ -5,16 +5,59 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from datetime import datetime
+from typing import NamedTuple
 
 from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
 
-from app.db.models import ParticipantSession, RobotAck, RobotLink, SessionEvent
+from app.db.models import ParticipantSession, RobotAck, RobotLink, SessionEvent, Study
 
 # The event types a robot command comes from, in log order: a move, the end of an episode (the
 # robot goes back to the start) and the end of the session (the greedy walk).
 COMMAND_EVENTS = ("step", "episode_end", "finished", "show_me")  # show_me: "Show me!" drives the walk again
 WAITED_EVENTS = ("step", "episode_end")  # the ones a participant's next question waits for
+
+
+class RobotSetup(NamedTuple):
+    """What deciding whether a session waits for its robot needs, read in one query: the
+    session's answer count, its study's robot options and its robot key's link (``has_link``
+    False: no robot key)."""
+
+    session_id: int
+    answers_count: int
+    robot_wait: bool
+    shows_position: bool
+    timeout_s: int
+    has_link: bool
+    connected: bool
+    seen_at: datetime | None
+
+
+def robot_setup(db: Session, *, token_hash: str | None = None, session_id: int | None = None) -> RobotSetup | None:
+    """The session's ``RobotSetup`` (by its token's hash or its id); None if there is no such session."""
+    query = (
+        select(
+            ParticipantSession.id,
+            ParticipantSession.answers_count,
+            Study.robot_wait,
+            Study.robot_shows_position,
+            Study.robot_timeout_s,
+            RobotLink.id.is_not(None),
+            RobotLink.connected,
+            RobotLink.seen_at,
+        )
+        .join(Study, Study.id == ParticipantSession.study_id)
+        .outerjoin(RobotLink, RobotLink.session_id == ParticipantSession.id)
+    )
+    if token_hash is not None:
+        query = query.where(ParticipantSession.token_hash == token_hash)
+    else:
+        query = query.where(ParticipantSession.id == session_id)
+    row = db.execute(query).first()
+    if row is None:
+        return None
+    session, answers, wait, shows, timeout, has_link, connected, seen_at = row
+    return RobotSetup(session, answers, bool(wait), bool(shows), int(timeout), bool(has_link), bool(connected), seen_at)
 
 
 def link_by_key_hash(db: Session, key_hash: str) -> RobotLink | None:

@@ -23,9 +23,10 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.core.gridworld import Action, GridMap
 from app.db import robot as db_robot
 from app.db import sessions as stored_sessions
-from app.db.models import ParticipantSession, RobotAck, SessionEvent, Study, utc_now
+from app.db.models import ParticipantSession, RobotAck, SessionEvent, utc_now
 from app.errors import AppError, Conflict, Forbidden, NotFound
 from app.services.participant.events import LogEvent
+from app.services.participant.transactions import transaction
 
 Factory = sessionmaker[Session]
 HEARTBEAT_S = 2.0  # a connected channel refreshes seen_at this often
@@ -280,26 +281,31 @@ def sessions_with_robot(db: Session, session_ids: list[int]) -> set[int]:
 
 
 def robot_state(db: Session, participant_session: ParticipantSession, now: datetime | None = None) -> RobotState:
-    study = stored_sessions.study_by_id(db, participant_session.study_id)
-    link = db_robot.link_of_session(db, participant_session.id)
-    if study is None or link is None or not study.robot_wait:
+    setup = db_robot.robot_setup(db, session_id=participant_session.id)
+    return NO_ROBOT if setup is None else _state_of(db, setup, now)
+
+
+def _state_of(db: Session, setup: db_robot.RobotSetup, now: datetime | None = None) -> RobotState:
+    """The robot's state from the session's setup; a session that does not wait (no robot key,
+    or a study without ``robot_wait``: most sessions) costs no further query."""
+    if not setup.has_link or not setup.robot_wait:
         return NO_ROBOT
-    shows = bool(study.robot_shows_position)
-    acked = db_robot.last_acked(db, participant_session.id)
-    if acked >= db_robot.waited_command_count(db, participant_session.id):
+    shows, session_id = setup.shows_position, setup.session_id
+    acked = db_robot.last_acked(db, session_id)
+    if acked >= db_robot.waited_command_count(db, session_id):
         return RobotState("idle", False, None, shows)
     now = now or utc_now()
-    if not _online(link.connected, link.seen_at, now):
+    if not _online(setup.connected, setup.seen_at, now):
         return RobotState("offline", True, OFFLINE_MESSAGE, shows)
-    issued = db_robot.waited_command_time(db, participant_session.id, acked)
-    if issued is not None and now - _aware(issued) > timedelta(seconds=study.robot_timeout_s):
-        return RobotState("late", True, _late_message(study), shows)
+    issued = db_robot.waited_command_time(db, session_id, acked)
+    if issued is not None and now - _aware(issued) > timedelta(seconds=setup.timeout_s):
+        return RobotState("late", True, _late_message(setup.timeout_s), shows)
     return RobotState("moving", True, MOVING_MESSAGE, shows)
 
 
-def _late_message(study: Study) -> str:
+def _late_message(timeout_s: int) -> str:
     return (
-        f"The robot has not finished its move within {study.robot_timeout_s} s. Please tell the "
+        f"The robot has not finished its move within {timeout_s} s. Please tell the "
         "experimenter; the session goes on when the robot is done."
     )
 
@@ -313,15 +319,20 @@ def _aware(moment: datetime) -> datetime:
 
 
 def state_for_token(factory: Factory, token_hash: str) -> RobotState:
-    with factory() as db:
-        participant_session = stored_sessions.session_by_token_hash(db, token_hash)
-        return NO_ROBOT if participant_session is None else robot_state(db, participant_session)
+    # read-only: on SQLite a plain transaction would begin with the write lock (app.db.engine)
+    with transaction(factory, read_only=True) as db:
+        setup = db_robot.robot_setup(db, token_hash=token_hash)
+        return NO_ROBOT if setup is None else _state_of(db, setup)
 
 
-def with_robot(factory: Factory, token_hash: str, state: dict[str, Any]) -> dict[str, Any]:
+def with_robot(
+    factory: Factory, token_hash: str, state: dict[str, Any], known: RobotState | None = None
+) -> dict[str, Any]:
     """The participant state with the robot's fields; while the robot moves the question is
-    withheld (``query`` null, ``robot_pending`` true)."""
-    robot = state_for_token(factory, token_hash)
+    withheld (``query`` null, ``robot_pending`` true). ``known``: the state ``refuse_if_moving``
+    read just before this request's answer; only ``NO_ROBOT`` is reused (an answer cannot make
+    a session wait), any other is read again (the answer's moves may have made it pending)."""
+    robot = NO_ROBOT if known is NO_ROBOT else state_for_token(factory, token_hash)
     state.update(robot.json())
     if robot.pending:
         state["query"] = None
@@ -334,16 +345,18 @@ def _asks_about_current_state(query: dict[str, Any] | None) -> bool:
     return query is not None and query.get("kind") != "episode_gate" and not query.get("after_the_fact")
 
 
-def refuse_if_moving(factory: Factory, token_hash: str, seq: int) -> None:
+def refuse_if_moving(factory: Factory, token_hash: str, seq: int) -> RobotState | None:
     """An answer to the pending question while the robot still moves could not have been given
-    after seeing it: refused with 409 (repeats of earlier answers pass)."""
-    with factory() as db:
-        participant_session = stored_sessions.session_by_token_hash(db, token_hash)
-        if participant_session is None or seq != participant_session.answers_count:
-            return
-        robot = robot_state(db, participant_session)
+    after seeing it: refused with 409 (repeats of earlier answers pass). Returns the robot's
+    state as read (None for a repeat or an unknown session), for ``with_robot``."""
+    with transaction(factory, read_only=True) as db:
+        setup = db_robot.robot_setup(db, token_hash=token_hash)
+        if setup is None or seq != setup.answers_count:
+            return None
+        robot = _state_of(db, setup)
     if robot.pending:
         raise RobotMoving(f"question {seq} is not shown yet: the robot has not finished its moves ({robot.status})")
+    return robot
 
 
 # ---- the robot's time (analysis) ---------------------------------------------------------------

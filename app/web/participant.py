@@ -57,9 +57,9 @@ def session_state(token: Token, manager: Manager) -> dict[str, Any]:
     responses=error_responses(404, 409, 413, 422, 429, 503),
 )
 def submit_answer(token: Token, body: AnswerBody, manager: Manager) -> dict[str, Any]:
-    robot.refuse_if_moving(manager.session_factory, hash_token(token), body.seq)  # 409: not shown yet
+    robot_before = robot.refuse_if_moving(manager.session_factory, hash_token(token), body.seq)  # 409: not shown yet
     reply = manager.submit(token, AnswerSubmission(**body.model_dump()))
-    _with_robot(manager, token, _with_completion_url(manager, token, reply["state"]))
+    _with_robot(manager, token, _with_completion_url(manager, token, reply["state"]), robot_before)
     return reply
 
 
@@ -74,9 +74,12 @@ def show_me(token: Token, manager: Manager) -> dict[str, Any]:
     return {"moves": robot.show_me_for_token(manager.session_factory, hash_token(token))}
 
 
-def _with_robot(manager: SessionManager, token: str, state: dict[str, Any]) -> dict[str, Any]:
-    """Add the robot's fields (docs/robot.md); the question is withheld while the robot moves."""
-    return robot.with_robot(manager.session_factory, hash_token(token), state)
+def _with_robot(
+    manager: SessionManager, token: str, state: dict[str, Any], known: robot.RobotState | None = None
+) -> dict[str, Any]:
+    """Add the robot's fields (docs/robot.md); the question is withheld while the robot moves.
+    ``known``: the robot's state read before the answer (a session without one is not read again)."""
+    return robot.with_robot(manager.session_factory, hash_token(token), state, known)
 
 
 def _with_completion_url(manager: SessionManager, token: str, state: dict[str, Any]) -> dict[str, Any]:

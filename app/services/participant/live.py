@@ -34,6 +34,7 @@ from app.services.participant.transactions import transaction
 from app.services.wire import WireError, answer_from_wire
 
 MAX_CACHED_AGENTS = 256  # ~1 MB each (network, Adam state, memories)
+MAX_CACHED_SESSION_IDS = 4096  # token hash -> session id: a session's id never changes
 
 
 def grid_of(participant_session: ParticipantSession) -> GridMap:
@@ -96,6 +97,7 @@ class LiveAgents(Mapping[int, Agent]):
         self._agents: OrderedDict[int, Agent] = OrderedDict()  # least recently used first
         self._locks: dict[int, threading.Lock] = {}
         self._guard = threading.Lock()
+        self._session_ids: OrderedDict[str, int] = OrderedDict()  # by token hash, least recent first
         # One participant's agent computes at a time in this process (the dashboard's replays and
         # simulation runs are not counted here). Training is Python-bound (one torch
         # thread, the GIL): threads training side by side gain nothing, and every torch call
@@ -119,11 +121,25 @@ class LiveAgents(Mapping[int, Agent]):
             return self._locks.setdefault(session_id, threading.Lock())
 
     def session_id(self, token: str) -> int:
+        """The session's id, remembered per token: it orders the requests (``lock_for``) before
+        anything is read, and every request reads the row itself afterwards (``load``), so a
+        session deleted meanwhile is still found missing there."""
+        token_hash = hash_token(token)
+        with self._guard:
+            known = self._session_ids.get(token_hash)
+            if known is not None:
+                self._session_ids.move_to_end(token_hash)
+                return known
         with transaction(self._factory, read_only=True) as db:
-            participant_session = stored_sessions.session_by_token_hash(db, hash_token(token))
+            participant_session = stored_sessions.session_by_token_hash(db, token_hash)
             if participant_session is None:
                 raise SessionNotFound("no session has this link")
-            return participant_session.id
+            session_id = participant_session.id
+        with self._guard:
+            self._session_ids[token_hash] = session_id
+            while len(self._session_ids) > MAX_CACHED_SESSION_IDS:
+                self._session_ids.popitem(last=False)
+        return session_id
 
     def load(self, token: str) -> tuple[ParticipantSession, StoredAnswers]:
         """The session row and the stored answers the cached agent has not seen (all of them if
