@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/load.py [--participants 100] [--seconds 120] [--think 1,3]
         [--workers N] [--database-url URL] [--sessions-per-seat 3]
+        [--sweep 50,100,150,200] [--app-dir CHECKOUT]
 
 Starts one real `jpal serve [--workers N]` on 127.0.0.1 (a SQLite file in a temporary directory,
 or the empty database at --database-url, e.g. a throwaway PostgreSQL), creates
@@ -17,6 +18,12 @@ round trip and the server's own time from the Server-Timing header), the errors 
 exception) and the /health p95 under that load, next to the targets, plus how the answers were
 spread over the server's worker processes (the X-Jpal-Worker header) and the CPU the server's
 processes and this client used.
+
+``--sweep 50,100,150,200`` is the capacity sweep: one run per participant count (each on a
+fresh server and database, ``--seconds`` each), then one line per count and the largest count
+whose answer p95 stays within the target. ``--app-dir`` serves the app of another checkout (its
+``app`` package first on the server's PYTHONPATH; the sessions are still made by this one, so the
+two must share the sessions table), so that an older commit is measured in the same run.
 """
 
 from __future__ import annotations
@@ -67,11 +74,15 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def server_environment(data_dir: str, port: int, database_url: str | None) -> dict[str, str]:
+def server_environment(
+    data_dir: str, port: int, database_url: str | None, app_dir: str | None = None
+) -> dict[str, str]:
     env = {**os.environ, "JPAL_DATA_DIR": data_dir, "JPAL_BASE_URL": f"http://127.0.0.1:{port}"}
     env.pop("JPAL_DATABASE_URL", None)
     if database_url:
         env["JPAL_DATABASE_URL"] = database_url
+    if app_dir:
+        env["PYTHONPATH"] = os.pathsep.join(filter(None, [app_dir, env.get("PYTHONPATH")]))
     return env
 
 
@@ -242,6 +253,28 @@ def _ppid(pid: int) -> int:
         return -1
 
 
+@dataclass(frozen=True)
+class Point:
+    """One run's summary, a line of the capacity sweep."""
+
+    participants: int
+    answers_per_s: float
+    p50: float
+    p95: float
+    p99: float
+    server_cores: float
+    cpu_ms_per_answer: float
+    errors: int
+
+
+def summary(out: Samples, elapsed: float, participants: int, cpu: tuple[float, float]) -> Point:
+    answers = np.array(out.answers) if out.answers else np.full((1, 2), np.nan)
+    p50, p95, p99 = np.percentile(answers[:, 0], [50, 95, 99])
+    per_answer = cpu[0] / len(out.answers) * 1000 if out.answers else float("nan")
+    rate = len(out.answers) / elapsed
+    return Point(participants, rate, p50, p95, p99, cpu[0] / elapsed, per_answer, len(out.errors))
+
+
 def report(out: Samples, elapsed: float, participants: int, cpu: tuple[float, float]) -> None:
     """Print the measured numbers and the targets as a Markdown table; ``cpu`` = (server, client)
     CPU seconds during the run."""
@@ -252,6 +285,8 @@ def report(out: Samples, elapsed: float, participants: int, cpu: tuple[float, fl
     print(f"{participants} participants, {elapsed:.0f} s, {len(out.answers)} answers accepted,")
     print(f"{out.finished_sessions} sessions finished, {len(out.health)} /health polls,")
     print(f"CPU: server {cpu[0] / elapsed:.2f} cores, load client {cpu[1] / elapsed:.2f} cores (of {os.cpu_count()})")
+    if out.answers:
+        print(f"server CPU per answer: {cpu[0] / len(out.answers) * 1000:.1f} ms")
     spread = sorted(Counter(out.workers).values(), reverse=True)
     print(f"answers per server worker: {spread}\n")
     print("| measure | measured | target | met |")
@@ -278,6 +313,41 @@ def report(out: Samples, elapsed: float, participants: int, cpu: tuple[float, fl
         print("error:", error)
 
 
+def measure(args: argparse.Namespace, participants: int, think: tuple[float, float]) -> Point:
+    """One run on a fresh server and database: print its report, return its summary."""
+    with tempfile.TemporaryDirectory() as data_dir:
+        port = free_port()
+        env = server_environment(data_dir, port, args.database_url, args.app_dir)
+        server = start_server(env, port, args.workers)
+        try:
+            url = args.database_url or Settings(data_dir=Path(data_dir), database_url=None).sqlalchemy_url()
+            tokens = create_tokens(url, participants * args.sessions_per_seat)
+            server_cpu, client_cpu = cpu_seconds(server.pid), time.process_time()
+            base_url = f"http://127.0.0.1:{port}"
+            out, elapsed = run_load(base_url, participants, tokens, args.seconds, think)
+            cpu = (cpu_seconds(server.pid) - server_cpu, time.process_time() - client_cpu)
+            report(out, elapsed, participants, cpu)
+            return summary(out, elapsed, participants, cpu)
+        finally:
+            server.terminate()
+            server.wait(timeout=10)
+
+
+def report_sweep(points: list[Point]) -> None:
+    """The capacity sweep's table and the largest count within the p95 target (and no errors)."""
+    target = TARGETS["answer p95 ms"]
+    print(f"\ncapacity sweep ({points[0].participants}..{points[-1].participants} participants)\n")
+    print("| participants | answers/s | p50 (ms) | p95 (ms) | p99 (ms) | server cores | CPU/answer (ms) | errors |")
+    print("|---|---|---|---|---|---|---|---|")
+    for p in points:
+        print(
+            f"| {p.participants} | {p.answers_per_s:.1f} | {p.p50:.1f} | {p.p95:.1f} | {p.p99:.1f} "
+            f"| {p.server_cores:.2f} | {p.cpu_ms_per_answer:.1f} | {p.errors} |"
+        )
+    within = [p.participants for p in points if p.p95 <= target and p.errors == 0]
+    print(f"\nlargest count with answer p95 <= {target:.0f} ms: {max(within) if within else 'none'}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--participants", type=int, default=100, choices=range(1, 501), metavar="1..500")
@@ -293,25 +363,29 @@ def main() -> None:
         help="sessions prepared per participant seat (a seat starts the next when one finishes)",
     )
     parser.add_argument("--database-url", help="an empty database for the server (default: SQLite in a temp dir)")
+    parser.add_argument("--sweep", help="participant counts, e.g. 50,100,150,200: one run each (--participants unused)")
+    parser.add_argument("--app-dir", help="serve the app package of this checkout (e.g. an older commit's worktree)")
     args = parser.parse_args()
     think_min, think_max = (float(x) for x in args.think.split(","))
     if not 0 < args.seconds <= 900 or not 0 <= think_min <= think_max:
         parser.error("--seconds must be in (0, 900] and --think MIN,MAX with 0 <= MIN <= MAX")
-    with tempfile.TemporaryDirectory() as data_dir:
-        port = free_port()
-        env = server_environment(data_dir, port, args.database_url)
-        server = start_server(env, port, args.workers)
+    counts = [args.participants]
+    if args.sweep:
         try:
-            url = args.database_url or Settings(data_dir=Path(data_dir), database_url=None).sqlalchemy_url()
-            tokens = create_tokens(url, args.participants * args.sessions_per_seat)
-            server_cpu, client_cpu = cpu_seconds(server.pid), time.process_time()
-            base_url = f"http://127.0.0.1:{port}"
-            out, elapsed = run_load(base_url, args.participants, tokens, args.seconds, (think_min, think_max))
-            cpu = (cpu_seconds(server.pid) - server_cpu, time.process_time() - client_cpu)
-            report(out, elapsed, args.participants, cpu)
-        finally:
-            server.terminate()
-            server.wait(timeout=10)
+            counts = sorted(int(x) for x in args.sweep.split(","))
+        except ValueError:
+            parser.error("--sweep takes participant counts separated by commas, e.g. 50,100,150,200")
+        if args.database_url or not all(1 <= c <= 500 for c in counts):
+            parser.error("--sweep takes counts in 1..500 and needs a fresh SQLite per run (no --database-url)")
+    if args.app_dir and not (Path(args.app_dir) / "app" / "__init__.py").is_file():
+        parser.error(f"--app-dir {args.app_dir}: no app package there")
+    points = []
+    for count in counts:
+        if args.sweep:
+            print(f"\n## {count} participants\n", flush=True)
+        points.append(measure(args, count, (think_min, think_max)))
+    if args.sweep:
+        report_sweep(points)
 
 
 if __name__ == "__main__":
