@@ -152,6 +152,13 @@ class Agent:
         events, self.events = self.events, []
         return events
 
+    def resume_at_episode_gate(self) -> None:
+        """Restart the step machine at the top of the episode loop, where it asks the next
+        episode's gate: for an agent whose fields were restored from a snapshot taken at an
+        episode gate (``app.core.snapshot``); there the machine held no state of its own."""
+        self._machine = self._run()
+        self.pending = next(self._machine)
+
     # ---- trial and episode loop (§2, §4) --------------------------------------------------
 
     def _run(self) -> Machine:

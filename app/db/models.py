@@ -13,6 +13,7 @@ from sqlalchemy import (
     ForeignKey,
     Index,
     Integer,
+    LargeBinary,
     String,
     Text,
     UniqueConstraint,
@@ -187,6 +188,23 @@ class SessionEvent(Base):
     event_type: Mapped[str] = mapped_column(String(24))
     query_index: Mapped[int | None] = mapped_column(Integer, nullable=True)
     payload: Mapped[dict[str, object]] = mapped_column(JSON)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
+
+
+class AgentSnapshot(Base):
+    """The latest snapshot of a session's agent, taken at an episode gate after ``answers_count``
+    answers (app.core.snapshot): a rebuild restores it and replays only the answers after it. It
+    is a cache: the answers alone still rebuild the agent, and one from another ``app_version``
+    (whose algorithm may differ) is not used."""
+
+    __tablename__ = "agent_snapshots"
+
+    session_id: Mapped[int] = mapped_column(
+        ForeignKey("participant_sessions.id", ondelete="CASCADE"), primary_key=True, autoincrement=False
+    )
+    answers_count: Mapped[int] = mapped_column(Integer)
+    app_version: Mapped[str] = mapped_column(String(64))
+    data: Mapped[bytes] = mapped_column(LargeBinary)
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
 
 

@@ -217,3 +217,37 @@ def test_the_robot_migration_keeps_studies_and_sessions_and_takes_acks(data_dir_
                 {"s": session_id, "t": "2026-01-02"},
             )
     engine.dispose()
+
+
+def test_the_snapshot_migration_keeps_sessions_and_takes_one_snapshot_each(data_dir_database):
+    command.upgrade(alembic_config(data_dir_database), "0007")
+    engine = create_engine(data_dir_database)
+    with engine.begin() as db:
+        db.execute(
+            text(
+                "INSERT INTO studies (name, description, answer_check, algorithms, setting, created_at)"
+                " VALUES ('s', 'kept', 'retry', '[\"jpal\"]', 'conservative', '2026-01-01')"
+            )
+        )
+        db.execute(
+            text(
+                "INSERT INTO participant_sessions (study_id, token_hash, label, algorithm, setting, p_btfq, p_rec,"
+                " p_atfq, map_art, seed, answer_check, numerics, status, completion_code, answers_count,"
+                " events_count, misses, excluded, url_params, created_at) VALUES ((SELECT id FROM studies), 'h', '',"
+                " 'jpal', 'conservative', 0.95, 0.8, 0.8, 'A', 1, 'retry', 'fast', 'running', 'C', 3, 9, 0, false,"
+                " '{}', '2026-01-01')"
+            )
+        )
+    upgrade_to_head(data_dir_database)
+    with engine.begin() as db:
+        assert db.execute(text("SELECT answers_count, events_count FROM participant_sessions")).one() == (3, 9)
+        session_id = db.execute(text("SELECT id FROM participant_sessions")).scalar()
+        insert = text(
+            "INSERT INTO agent_snapshots (session_id, answers_count, app_version, data, created_at)"
+            " VALUES (:s, 2, 'v', :d, '2026-01-02')"
+        )
+        db.execute(insert, {"s": session_id, "d": b"\x00\xff"})
+        assert db.execute(text("SELECT data FROM agent_snapshots")).scalar() == b"\x00\xff"
+        with pytest.raises(sa.exc.IntegrityError), db.begin_nested():  # one snapshot per session
+            db.execute(insert, {"s": session_id, "d": b"x"})
+    engine.dispose()

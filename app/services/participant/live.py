@@ -13,6 +13,7 @@ decides (see ``app.services.participant.manager``).
 
 from __future__ import annotations
 
+import logging
 import threading
 from collections import OrderedDict
 from collections.abc import Iterator, Mapping
@@ -23,15 +24,18 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.core.agent import Agent
 from app.core.algorithms import AgentConfig, AtfqState
 from app.core.gridworld import GridMap
-from app.core.numerics import NUMERICS
+from app.core.numerics import NUMERICS, Speedups
 from app.core.randomness import TrialRandomness
 from app.db import sessions as stored_sessions
 from app.db.models import ParticipantSession, SessionAnswer
 from app.services import telemetry
 from app.services.participant.errors import SessionBroken, SessionNotFound
+from app.services.participant.snapshots import Snapshots
 from app.services.participant.tokens import hash_token
 from app.services.participant.transactions import transaction
 from app.services.wire import WireError, answer_from_wire
+
+logger = logging.getLogger(__name__)
 
 MAX_CACHED_AGENTS = 256  # ~1 MB each (network, Adam state, memories)
 MAX_CACHED_SESSION_IDS = 4096  # token hash -> session id: a session's id never changes
@@ -52,14 +56,20 @@ def config_of(participant_session: ParticipantSession) -> AgentConfig:
     )
 
 
-def new_agent(participant_session: ParticipantSession) -> Agent:
-    """The session's agent before any answer."""
-    randomness = TrialRandomness.for_trial(participant_session.seed, 0)
+def numerics_of(participant_session: ParticipantSession) -> Speedups:
+    """The session's numerics; ``SessionBroken`` if this version cannot replay the session."""
     numerics = NUMERICS.get(participant_session.numerics)
     if numerics is None:  # stored by a version that knows numerics this one does not
         raise SessionBroken(f"this session's numerics {participant_session.numerics!r} are unknown to this version")
     if participant_session.atfq_state not in {state.value for state in AtfqState}:
         raise SessionBroken(f"this session's atfq_state {participant_session.atfq_state!r} is unknown to this version")
+    return numerics
+
+
+def new_agent(participant_session: ParticipantSession) -> Agent:
+    """The session's agent before any answer."""
+    randomness = TrialRandomness.for_trial(participant_session.seed, 0)
+    numerics = numerics_of(participant_session)
     grid = grid_of(participant_session)
     return Agent(config_of(participant_session), randomness, grid, record_events=True, speedups=numerics)
 
@@ -89,11 +99,13 @@ class StoredAnswers:
 
 
 class LiveAgents(Mapping[int, Agent]):
-    """This process's live agents by session id (read as a mapping), their locks, and the lock
-    that lets one agent compute at a time."""
+    """This process's live agents by session id (read as a mapping), their locks, the lock
+    that lets one agent compute at a time, and their snapshots (a rebuild starts from the
+    latest one, ``app.services.participant.snapshots``)."""
 
     def __init__(self, session_factory: sessionmaker[Session]) -> None:
         self._factory = session_factory
+        self.snapshots = Snapshots(session_factory)
         self._agents: OrderedDict[int, Agent] = OrderedDict()  # least recently used first
         self._locks: dict[int, threading.Lock] = {}
         self._guard = threading.Lock()
@@ -167,16 +179,19 @@ class LiveAgents(Mapping[int, Agent]):
         catch_up = cached is not None and answers.start == cached.answers_received < count
         if catch_up and len(answers.rows) != count - answers.start:
             catch_up = False  # a gap in the stored answers: rebuild, which will report it
-        if not catch_up and (answers.start != 0 or len(answers.rows) != count):
-            with transaction(self._factory, read_only=True) as db:
-                answers = _answers_upto(db, participant_session)
+        snapshot = None
+        if not catch_up:
+            if answers.start != 0 or len(answers.rows) != count:
+                with transaction(self._factory, read_only=True) as db:
+                    answers = _answers_upto(db, participant_session)
+            snapshot = self.snapshots.stored(participant_session) if count else None
         try:
             with self.compute:
                 if catch_up:
                     assert cached is not None
                     agent = replay_onto(cached, answers.rows, session_id)
                 else:
-                    agent = rebuild(participant_session, answers.rows)
+                    agent = self._rebuilt(participant_session, answers.rows, snapshot)
         except (WireError, RuntimeError) as error:
             self.forget(session_id)  # a cached agent may be half moved forward
             self._mark_failed(participant_session.id)
@@ -188,6 +203,29 @@ class LiveAgents(Mapping[int, Agent]):
             raise
         self._remember(participant_session.id, agent)
         return agent
+
+    def _rebuilt(
+        self, participant_session: ParticipantSession, rows: list[SessionAnswer], snapshot: bytes | None
+    ) -> Agent:
+        """The agent after ``rows``: the snapshot's agent moved on by the answers after it, or,
+        without a usable snapshot (or if its answers do not replay onto it), all of them replayed."""
+        if snapshot is not None:
+            config, grid = config_of(participant_session), grid_of(participant_session)
+            restored = self.snapshots.restore(
+                participant_session, snapshot, config, grid, numerics_of(participant_session)
+            )
+            if restored is not None:
+                try:
+                    return replay_onto(restored, rows[restored.answers_received :], participant_session.id)
+                except (WireError, RuntimeError) as error:
+                    logger.warning(
+                        "session %d: answers do not replay onto its snapshot (%s)", participant_session.id, error
+                    )
+        return rebuild(participant_session, rows)
+
+    def answered(self, session_id: int, agent: Agent) -> None:
+        """An answer of the session was committed (called under its lock): maybe snapshot the agent."""
+        self.snapshots.after_answer(session_id, agent, self.lock_for(session_id))
 
     def _remember(self, session_id: int, agent: Agent) -> None:
         """Cache a live agent; the least recently used ones go first (a rebuild is exact)."""

@@ -226,6 +226,7 @@ class SessionManager:
         except BaseException:
             self._live.forget(session_id)
             raise
+        self._live.answered(session_id, agent)  # after the commit: maybe snapshot it, in the background
         telemetry.answer_stored(session_id, index)
         if participant_session.status == "finished":
             telemetry.session_finished(session_id, index + 1)
