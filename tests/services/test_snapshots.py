@@ -68,8 +68,8 @@ def test_a_rebuild_restores_the_latest_snapshot_and_replays_only_the_answers_aft
 
 def test_the_session_goes_on_after_a_rebuild_from_a_snapshot_as_without_one(manager):
     tokens = [manager.create_session(algorithm="jpal-ha", seed=SEED)[0] for _ in range(2)]
-    play(manager, tokens[0], answers=30)
-    play(manager, tokens[1], answers=30)
+    play(manager, tokens[0], answers=50)
+    play(manager, tokens[1], answers=50)
     manager.forget_all()  # the first is rebuilt from its snapshot, the second (snapshot emptied) from all answers
     with manager.session_factory() as db, db.begin():
         db.execute(update(AgentSnapshot).where(AgentSnapshot.session_id != _id(manager, tokens[0])).values(data=b""))
@@ -88,7 +88,7 @@ def _id(manager, token) -> int:
 
 def test_a_damaged_snapshot_falls_back_to_a_full_replay(manager):
     token, session_id = manager.create_session(algorithm="jpal-ha", seed=SEED)
-    play(manager, token, answers=30)
+    play(manager, token, answers=50)
     live_state, live_tensors = manager.state(token), agent_tensors(manager._live[session_id])
     data = bytearray(stored_snapshot(manager, session_id).data)
     data[len(data) // 2] ^= 0xFF
@@ -102,7 +102,7 @@ def test_a_damaged_snapshot_falls_back_to_a_full_replay(manager):
 
 def test_a_snapshot_of_another_app_version_is_not_used(manager):
     token, session_id = manager.create_session(algorithm="jpal-ha", seed=SEED)
-    play(manager, token, answers=30)
+    play(manager, token, answers=50)
     with manager.session_factory() as db, db.begin():
         db.execute(update(AgentSnapshot).where(AgentSnapshot.session_id == session_id).values(app_version="0.0.1"))
     damage_answer(manager, session_id, 1)

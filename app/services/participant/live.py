@@ -225,7 +225,7 @@ class LiveAgents(Mapping[int, Agent]):
 
     def answered(self, session_id: int, agent: Agent) -> None:
         """An answer of the session was committed (called under its lock): maybe snapshot the agent."""
-        self.snapshots.after_answer(session_id, agent, self.lock_for(session_id))
+        self.snapshots.after_answer(session_id, agent)
 
     def _remember(self, session_id: int, agent: Agent) -> None:
         """Cache a live agent; the least recently used ones go first (a rebuild is exact)."""

@@ -2,11 +2,12 @@
 another server process, replays only the answers after the latest one instead of all of them.
 
 A snapshot is a cache of what the stored answers already determine, never the record: the
-answer is committed (and acknowledged) first; then, at most every ``SNAPSHOT_EVERY`` answers and
-only at an episode gate (the only place an agent can be saved), a background thread takes the
-session's lock, snapshots the live agent if it has not moved on meanwhile, and stores it in its
-own transaction. A snapshot that is missing, of another app version, damaged, or that does not
-fit the session is passed over and the agent is rebuilt from all its answers, as without one.
+answer is committed first; then, at an episode gate (the only place an agent can be saved) at
+least ``SNAPSHOT_EVERY_EPOCHS`` epochs of training after the last snapshot, the agent is read
+into bytes (a few ms, still under the session's lock) and a background thread stores them in its
+own transaction, replacing the session's older snapshot. A snapshot that is missing, of another
+app version, damaged, or that does not fit the session is passed over and the agent is rebuilt
+from all its answers, as without one.
 """
 
 from __future__ import annotations
@@ -30,45 +31,49 @@ from app.services.participant.transactions import transaction
 
 logger = logging.getLogger(__name__)
 
-SNAPSHOT_EVERY = 20  # answers at least between two snapshots of a session (~1 MB each, ~5 ms)
+# Training epochs at least between two snapshots of a session (~1 MB and ~5 ms each): about 0.3 s
+# of replay on an idle machine. Counted in epochs, not answers: what a replay costs is the training
+# after every step, and an answer may be followed by one step or by a hundred.
+SNAPSHOT_EVERY_EPOCHS = 300
 
 
 class _Job(NamedTuple):
-    """Snapshot ``agent`` (None: drop the session's snapshot) if it still has ``answers``."""
+    """Store ``data``, the session's snapshot after ``answers`` answers (None: drop the session's)."""
 
     session_id: int
-    agent: Agent | None
+    data: bytes | None
     answers: int
-    lock: threading.Lock | None
 
 
 class Snapshots:
     """This process's snapshot taker (a background thread) and the restore of a stored snapshot."""
 
-    def __init__(self, factory: sessionmaker[Session], every: int = SNAPSHOT_EVERY) -> None:
+    def __init__(self, factory: sessionmaker[Session], every_epochs: int = SNAPSHOT_EVERY_EPOCHS) -> None:
         self._factory = factory
-        self.every = every
+        self.every_epochs = every_epochs
         self.app_version = version()
-        self._latest: dict[int, int] = {}  # session id -> answers of its latest snapshot known here
+        self._latest: dict[int, int] = {}  # session id -> epochs run by its latest snapshot known here
         self._jobs: Queue[_Job] = Queue()
         self._thread: threading.Thread | None = None
         self._start_guard = threading.Lock()
 
     # ---- taking ------------------------------------------------------------------------------
 
-    def after_answer(self, session_id: int, agent: Agent, lock: threading.Lock) -> None:
-        """Called once an answer is committed, under the session's ``lock``: schedule a snapshot
-        if the agent waits at an episode gate ``every`` answers or more after the last one; a
-        finished session's snapshot is dropped (it takes no more answers)."""
+    def after_answer(self, session_id: int, agent: Agent) -> None:
+        """Called once an answer is committed, under the session's lock: take a snapshot
+        if the agent waits at an episode gate ``every_epochs`` epochs or more of training after
+        the last one; a finished session's snapshot is dropped (it takes no more answers)."""
         if agent.pending is None:
             if self._latest.pop(session_id, None) is not None:
-                self._schedule(_Job(session_id, None, 0, None))
+                self._schedule(_Job(session_id, None, 0))
             return
-        answers = agent.answers_received
-        if not at_episode_gate(agent) or answers - self._latest.get(session_id, 0) < self.every:
+        answers, epochs = agent.answers_received, agent.policy.epochs_run
+        if not at_episode_gate(agent) or epochs - self._latest.get(session_id, 0) < self.every_epochs:
             return
-        self._latest[session_id] = answers
-        self._schedule(_Job(session_id, agent, answers, lock))
+        self._latest[session_id] = epochs
+        # Read now, under the session's lock (a few ms, once per ``every_epochs`` of training,
+        # which take far longer); stored by the background thread.
+        self._schedule(_Job(session_id, snapshot_bytes(agent), answers))
 
     def _schedule(self, job: _Job) -> None:
         with self._start_guard:
@@ -91,16 +96,11 @@ class Snapshots:
             finally:
                 self._jobs.task_done()
 
-    def _take(self, session_id: int, agent: Agent | None, answers: int, lock: threading.Lock | None) -> None:
-        if agent is None or lock is None:
-            with transaction(self._factory) as db:
-                stored_snapshots.delete_snapshot(db, session_id)
-            return
-        with lock:  # the agent is not moved on while it is read
-            if agent.answers_received != answers or not at_episode_gate(agent):
-                return  # the next answer came first: the next gate will do
-            data = snapshot_bytes(agent)
+    def _take(self, session_id: int, data: bytes | None, answers: int) -> None:
         with transaction(self._factory) as db:
+            if data is None:
+                stored_snapshots.delete_snapshot(db, session_id)
+                return
             stored = stored_snapshots.snapshot_answers(db, session_id)
             if stored is None or stored < answers:
                 stored_snapshots.replace_snapshot(db, session_id, answers, self.app_version, data)
@@ -135,5 +135,6 @@ class Snapshots:
         if agent.answers_received > participant_session.answers_count:
             logger.warning("session %d: agent snapshot ahead of the answers; replaying all", participant_session.id)
             return None
-        self._latest[participant_session.id] = max(self._latest.get(participant_session.id, 0), agent.answers_received)
+        epochs = agent.policy.epochs_run
+        self._latest[participant_session.id] = max(self._latest.get(participant_session.id, 0), epochs)
         return agent
