@@ -36,7 +36,12 @@ def run_migrations_online() -> None:
 
 
 def _run(connection: Connection) -> None:
-    context.configure(connection=connection, target_metadata=Base.metadata, render_as_batch=True)
+    # transactional_ddl on SQLite too (Alembic's default there is off): the whole upgrade is one
+    # BEGIN IMMEDIATE transaction, so a second migrator waits for it and then sees its revision,
+    # instead of slipping in between a migration's DDL and its version update.
+    context.configure(
+        connection=connection, target_metadata=Base.metadata, render_as_batch=True, transactional_ddl=True
+    )
     with context.begin_transaction():
         _one_migrator_at_a_time(connection)
         context.run_migrations()
@@ -45,7 +50,7 @@ def _run(connection: Connection) -> None:
 def _one_migrator_at_a_time(connection: Connection) -> None:
     """On PostgreSQL, concurrent migrators (several `jpal` processes starting on a new database)
     queue on a transaction-scoped advisory lock; each then reads the revision the previous one
-    committed. SQLite's BEGIN IMMEDIATE already does this."""
+    committed. On SQLite the upgrade's one BEGIN IMMEDIATE transaction does this."""
     if connection.dialect.name == "postgresql":
         connection.exec_driver_sql(f"SELECT pg_advisory_xact_lock({MIGRATION_LOCK_KEY})")
 
