@@ -69,6 +69,16 @@ BatchSizeOption = Annotated[
     typer.Option(min=1, help="Trials per Ray task (--backend ray; default ceil(trials / (4 x cluster CPUs)))."),
 ]
 WorkersOption = Annotated[int | None, typer.Option(min=1, help="Worker processes (--backend local; default 1).")]
+LockstepOption = Annotated[
+    int | None,
+    typer.Option(
+        "--lockstep",
+        min=1,
+        metavar="K",
+        help="Train K trials per worker together (the batched numerics: a trial's result does not depend "
+        "on K or on its batch, but differs from the default's by floating-point noise); see docs/simulating.md.",
+    ),
+]
 AtfqStateOption = Annotated[
     AtfqState,
     typer.Option(
@@ -108,12 +118,14 @@ def simulate(
         ),
     ] = False,
     atfq_state: AtfqStateOption = AtfqState.RECORDED,
+    lockstep: LockstepOption = None,
 ) -> None:
     """Run simulated-human trials and print Table 1's statistics."""
     learner = algorithm.value
     probabilities = setting_probabilities(setting, p_btfq, p_rec, p_atfq)
     if exact and learner == Q_LEARNING:
         raise typer.BadParameter("is for the learning agents; Q-learning has no network", param_hint="'--exact'")
+    _check_lockstep(lockstep, learner, backend, exact)
     if atfq_state is not AtfqState.RECORDED and learner == Q_LEARNING:
         raise typer.BadParameter("is for the learning agents; Q-learning asks nothing", param_hint="'--atfq-state'")
     agent = None
@@ -129,7 +141,8 @@ def simulate(
     with _trial_backend(backend, address, batch_size, workers) as runner:
         from app.services.simulation import SimulationPlan
 
-        plan = SimulationPlan(agent=agent, trials=trials, seed=seed, numerics="exact" if exact else "fast")
+        numerics_name, slots = _numerics(exact, lockstep)
+        plan = SimulationPlan(agent=agent, trials=trials, seed=seed, numerics=numerics_name, lockstep=slots)
         started = time.perf_counter()
         run_id = None
         if save:
@@ -150,6 +163,29 @@ def simulate(
         typer.echo(reports.format_table(report))
         if run_id is not None:
             typer.echo(f"stored as simulation run {run_id}")
+
+
+def _check_lockstep(lockstep: int | None, learner: str, backend: BackendChoice, exact: bool = False) -> None:
+    if lockstep is None:
+        return
+    if learner == Q_LEARNING:
+        raise typer.BadParameter("is for the learning agents; Q-learning has no network", param_hint="'--lockstep'")
+    if exact:
+        raise typer.BadParameter(
+            "cannot be combined with --exact (it is a numerics of its own)", param_hint="'--lockstep'"
+        )
+    if backend is not BackendChoice.local:
+        raise typer.BadParameter("is for --backend local", param_hint="'--lockstep'")
+
+
+def _numerics(exact: bool, lockstep: int | None) -> tuple[str, int]:
+    """The plan's numerics and lockstep for --exact / --lockstep K."""
+    from app.core.lockstep import DEFAULT_LOCKSTEP
+    from app.core.numerics import BATCHED
+
+    if lockstep is not None:
+        return BATCHED, lockstep
+    return ("exact" if exact else "fast"), DEFAULT_LOCKSTEP
 
 
 @contextmanager
@@ -222,6 +258,7 @@ def sweep(
     batch_size: BatchSizeOption = None,
     progress: Annotated[bool, typer.Option(help="Progress bar on stderr.")] = True,
     atfq_state: AtfqStateOption = AtfqState.RECORDED,
+    lockstep: LockstepOption = None,
 ) -> None:
     """Run every combination of the listed algorithms and probabilities, each with the same seed
     (common random numbers); write one per-trial CSV per configuration and summary.csv to --out,
@@ -232,11 +269,14 @@ def sweep(
     from app.services.sweep import run_sweep
 
     configs = _sweep_grid(algorithm, p_btfq, p_rec, p_atfq, atfq_state)
+    _check_lockstep(lockstep, "", backend)
     rows: list[dict[str, object]] = []
     with _trial_backend(backend, address, batch_size, workers) as runner:
         out.mkdir(parents=True, exist_ok=True)
         with tqdm(total=len(configs) * trials, unit="trial", file=sys.stderr, disable=not progress) as bar:
-            for config, results, seconds in run_sweep(configs, trials, seed, runner, lambda _: bar.update()):
+            numerics, slots = _numerics(False, lockstep)
+            runs = run_sweep(configs, trials, seed, runner, lambda _: bar.update(), numerics, slots)
+            for config, results, seconds in runs:
                 reports.write_trials_csv(out / config.file_name(), results)
                 report = reports.simulation_report(
                     config.algorithm, "grid", config.probabilities, seed, results, seconds

@@ -8,6 +8,11 @@ loop while the caller stays in charge: a simulated human answers at once, a brow
 whenever they like. Because every random draw comes from the agent's own generators, the same
 seed, configuration and sequence of answers always rebuild the same agent (replay).
 
+Training after a step is the agent's own call, except for an agent made with
+``external_training``: it then stops at a ``TrainingRequest`` (``Agent.training_request``), and
+whoever drives it runs the epochs (``app.core.lockstep`` trains many trials at once) and calls
+``resume()``. The algorithm is the same either way; only who computes the epochs differs.
+
 Section numbers (§N) in comments refer to docs/algorithm.md.
 """
 
@@ -34,7 +39,7 @@ from app.core.gridworld import (
 from app.core.memory import Clip, DeadlyPatterns, EmbracedMemory, MemoryEntry, RecordedClips
 from app.core.metrics import Counters
 from app.core.numerics import FAST, Speedups
-from app.core.policy import PolicyLearner
+from app.core.policy import PolicyLearner, PreferenceBatch
 from app.core.queries import (
     Answer,
     EpisodeGate,
@@ -57,7 +62,17 @@ from app.core.randomness import TrialRandomness
 SOFT_TARGETS = {Preference.FIRST: 0.75, Preference.SECOND: 0.25, Preference.EQUAL: 0.5}
 HARD_TARGETS = {Preference.FIRST: 1.0, Preference.SECOND: 0.0, Preference.EQUAL: 0.5, Preference.NEITHER: 0.5}
 
-Machine = Generator[Query, Answer, Any]
+
+@dataclass(frozen=True)
+class TrainingRequest:
+    """The training call after a step, for an external trainer: X as tensors (None while X is
+    empty) and |X| now (the epoch rule's input, ``PolicyLearner.schedule``)."""
+
+    batch: PreferenceBatch | None
+    size: int
+
+
+Machine = Generator[Query | TrainingRequest, Answer | None, Any]
 
 
 class AgentFinished(RuntimeError):
@@ -105,6 +120,7 @@ class Agent:
         grid: GridMap = DEFAULT_MAP,
         record_events: bool = False,
         speedups: Speedups = FAST,
+        external_training: bool = False,
     ) -> None:
         self.config = config
         self.grid = grid
@@ -125,12 +141,33 @@ class Agent:
         self.events: list[AgentEvent] = []
         self._free_positions = grid.free_positions()
         self.optimal_return = optimal_return(grid)  # the greedy check's target: 42 on the default map
+        self.external_training = external_training
+        self.pending: Query | None = None
+        self.training_request: TrainingRequest | None = None
         self._machine = self._run()
-        self.pending: Query | None = next(self._machine)
+        self._advance(None)
 
     @property
     def finished(self) -> bool:
-        return self.pending is None
+        return self.pending is None and self.training_request is None
+
+    def _advance(self, value: Answer | None) -> None:
+        """Run the machine to what it waits for next: a query, a training request or the end."""
+        try:
+            waiting = self._machine.send(value)
+        except StopIteration:
+            waiting = None
+        if isinstance(waiting, TrainingRequest):
+            self.pending, self.training_request = None, waiting
+        else:
+            self.pending, self.training_request = waiting, None
+
+    def resume(self) -> Query | None:
+        """Continue after the external trainer ran the pending ``training_request``'s epochs."""
+        if self.training_request is None:
+            raise RuntimeError("the agent is not waiting for training")
+        self._advance(None)
+        return self.pending
 
     def answer(self, answer: Answer) -> Query | None:
         """Advance the agent with ``answer`` to its pending query; return the next query or None.
@@ -138,14 +175,13 @@ class Agent:
         Raises ``AnswerMismatch`` (nothing changes) if the answer does not fit the pending query,
         and ``AgentFinished`` once the trial is over.
         """
+        if self.training_request is not None:
+            raise RuntimeError("the agent waits for its training, not for an answer")
         if self.pending is None:
             raise AgentFinished("the agent has finished; it takes no more answers")
         check_answer(self.pending, answer)
         self.answers_received += 1
-        try:
-            self.pending = self._machine.send(answer)
-        except StopIteration:
-            self.pending = None
+        self._advance(answer)
         return self.pending
 
     def drain_events(self) -> list[AgentEvent]:
@@ -180,14 +216,19 @@ class Agent:
                     yield from self._after_the_fact(position)
                 counters.simple_actions += 1
                 action = self._exploit(position)
-            if self._execute(position, action):
+            if (yield from self._execute(position, action)):
                 return
 
-    def _execute(self, position: Position, action: int) -> bool:
-        """Take ``action``, train (after every step), and do the episode-end bookkeeping."""
+    def _execute(self, position: Position, action: int) -> Machine:
+        """Take ``action``, train (after every step), and do the episode-end bookkeeping;
+        returns whether the episode ended."""
         self.previous_position = position
         _, _, terminated, truncated, info = self.env.step(action)
-        self.policy.train(self.memory.batch(self.policy.encoder), len(self.memory))
+        batch = self.memory.batch(self.policy.encoder)
+        if self.external_training:
+            yield TrainingRequest(batch, len(self.memory))
+        else:
+            self.policy.train(batch, len(self.memory))
         drowned = bool(info["drowned"])  # the environment's word, not re-derived from a reward
         if self.record_events:
             self.events.append(

@@ -10,7 +10,10 @@ floating-point summation order at most.
 Stored sessions and runs name their numerics (``NUMERICS``): ``"exact"`` reproduces the first
 release bit for bit, ``"fast"`` this release's Table 1 run. A name must keep computing what it
 computed; a change to how one computes (even another summation order) gets a new name, with the
-old one kept. tests/core/test_convolution.py pins both against results/table1. The
+old one kept. tests/core/test_convolution.py pins both against results/table1.
+``"batched"`` (``BATCHED``) is for simulated trials only: many trials train together in lockstep
+(``app.core.lockstep``, ``app.core.batched_training``), so it is not a per-learner recipe and
+is not in ``NUMERICS``; ``SIMULATION_NUMERICS`` lists what a simulation run can name. The
 step-by-step recipes between the straightforward version and ``FAST`` are the benchmark's
 (benchmarks/simulate.py), not the core's.
 """
@@ -190,3 +193,6 @@ FAST = Speedups()
 EXACT = Speedups(matmul_convolutions=False, hand_gradients=False)
 # The numerics a session or run can be stored with, by name (see the module's docstring).
 NUMERICS: dict[str, Speedups] = {"fast": FAST, "exact": EXACT}
+# Simulation only: trials trained in lockstep, each row of a batched epoch its own network.
+BATCHED = "batched"
+SIMULATION_NUMERICS: tuple[str, ...] = (*NUMERICS, BATCHED)

@@ -254,11 +254,33 @@ class PolicyLearner:
             self._prepared = (batch, trained, self.computation.network_input(trained.boards))
         return self._prepared[1], self._prepared[2]
 
-    def train(self, batch: PreferenceBatch | None, size: int) -> int:
-        """One training call after a step: ``size`` is |X| now; returns the epochs run."""
+    def schedule(self, size: int) -> tuple[int, bool]:
+        """The epoch rule's bookkeeping of one training call (``size`` is |X| now): (epochs,
+        whether this call boosts the learning rate for good). ``train`` runs them; an external
+        trainer (``app.core.lockstep``) runs them itself."""
         epochs, self.stale_calls, boost = epochs_for(self.config, size - self.trained_size, self.stale_calls)
         self.trained_size = size
         self.training_calls += 1
+        return epochs, boost
+
+    def use_parameter_storage(self, flat: torch.Tensor) -> None:
+        """Move the parameters into ``flat`` (their values copied, in ``parameters()`` order) and
+        make them views of it, so an external trainer updates them in place; the forward pass is
+        rebuilt on the views."""
+        offset = 0
+        for parameter in self.network.parameters():
+            size = parameter.numel()
+            view = flat[offset : offset + size].view_as(parameter)
+            view.copy_(parameter.detach())
+            parameter.data = view
+            offset += size
+        self.computation = self.speedups.computation(self.network, self.config.learning_rate)
+        self._inputs.clear()
+        self._prepared = None
+
+    def train(self, batch: PreferenceBatch | None, size: int) -> int:
+        """One training call after a step: ``size`` is |X| now; returns the epochs run."""
+        epochs, boost = self.schedule(size)
         if boost:
             self.computation.set_learning_rate(self.config.learning_rate * self.config.lr_boost)
         if batch is None:

@@ -2,7 +2,9 @@
 
 Each trial's randomness derives only from (seed, trial index), so the per-trial results are the
 same whatever the number of workers (or the backend: ``app.services.ray_backend`` runs them as
-Ray tasks); results come back ordered by trial index.
+Ray tasks); results come back ordered by trial index. With the ``batched`` numerics each worker
+trains ``lockstep`` trials together (``app.core.lockstep``); a trial's result is the same whatever
+that number, the worker count or the trials it shared a batch with.
 """
 
 from __future__ import annotations
@@ -17,7 +19,8 @@ import torch
 
 from app.core.algorithms import AgentConfig
 from app.core.gridworld import DEFAULT_MAP, GridMap
-from app.core.numerics import NUMERICS
+from app.core.lockstep import DEFAULT_LOCKSTEP, run_lockstep_trials
+from app.core.numerics import BATCHED, NUMERICS, SIMULATION_NUMERICS
 from app.core.qlearning import QLearningConfig, run_q_learning_trial
 from app.core.trial import TrialResult, run_trial
 
@@ -33,21 +36,44 @@ class SimulationPlan:
     seed: int
     grid: GridMap = DEFAULT_MAP
     q_learning: QLearningConfig = field(default_factory=QLearningConfig)
-    numerics: str = "fast"  # app.core.numerics.NUMERICS: "exact" reproduces the first release bit for bit
+    numerics: str = "fast"  # app.core.numerics.SIMULATION_NUMERICS: "exact" reproduces the first release bit for bit
+    lockstep: int = DEFAULT_LOCKSTEP  # trials trained together per worker ("batched" numerics only)
 
     def __post_init__(self) -> None:
         if self.trials < 1:
             raise ValueError("trials must be at least 1")
         if self.seed < 0:
             raise ValueError("seed must be non-negative")
-        if self.numerics not in NUMERICS:
-            raise ValueError(f"numerics must be one of {', '.join(NUMERICS)}")
+        if self.numerics not in SIMULATION_NUMERICS:
+            raise ValueError(f"numerics must be one of {', '.join(SIMULATION_NUMERICS)}")
+        if self.lockstep < 1:
+            raise ValueError("lockstep must be at least 1")
+
+    @property
+    def in_lockstep(self) -> bool:
+        """Whether the trials train together (the "batched" numerics of a learning agent)."""
+        return self.agent is not None and self.numerics == BATCHED
 
 
 def run_one(plan: SimulationPlan, index: int) -> TrialResult:
     if plan.agent is None:
         return run_q_learning_trial(plan.seed, index, plan.grid, plan.q_learning)
+    if plan.numerics == BATCHED:
+        return next(run_lockstep_trials(plan.agent, plan.seed, [index], 1, plan.grid))
     return run_trial(plan.agent, plan.seed, index, plan.grid, NUMERICS[plan.numerics])
+
+
+def run_chunk(plan: SimulationPlan, indices: list[int]) -> list[TrialResult]:
+    """Trials ``indices`` in lockstep (``plan.lockstep`` at a time), in the order they finish."""
+    assert plan.agent is not None
+    return list(run_lockstep_trials(plan.agent, plan.seed, indices, plan.lockstep, plan.grid))
+
+
+def lockstep_chunks(plan: SimulationPlan, workers: int) -> list[list[int]]:
+    """The trial indices each lockstep task runs: about four tasks per worker (so that a worker
+    done early takes another), each at least ``lockstep`` trials (so that its slots stay full)."""
+    size = max(plan.lockstep, -(-plan.trials // (4 * workers)))
+    return [list(range(start, min(start + size, plan.trials))) for start in range(0, plan.trials, size)]
 
 
 def _init_worker() -> None:
@@ -64,6 +90,8 @@ def run_simulation(
     """All trials of ``plan``, ordered by index; ``on_trial_done`` is called as each finishes."""
     if workers < 1:
         raise ValueError("workers must be at least 1")
+    if plan.in_lockstep:
+        return _run_in_lockstep(plan, workers, on_trial_done)
     results: list[TrialResult] = []
     if workers == 1:
         _init_worker()
@@ -80,6 +108,27 @@ def run_simulation(
             results.append(result)
             if on_trial_done:
                 on_trial_done(result)
+    return sorted(results, key=lambda r: r.index)
+
+
+def _run_in_lockstep(plan: SimulationPlan, workers: int, on_trial_done: OnTrialDone | None) -> list[TrialResult]:
+    assert plan.agent is not None
+    results: list[TrialResult] = []
+    if workers == 1:
+        _init_worker()
+        for result in run_lockstep_trials(plan.agent, plan.seed, range(plan.trials), plan.lockstep, plan.grid):
+            results.append(result)
+            if on_trial_done:
+                on_trial_done(result)
+        return sorted(results, key=lambda r: r.index)
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker) as pool:
+        futures = [pool.submit(run_chunk, plan, chunk) for chunk in lockstep_chunks(plan, workers)]
+        for future in as_completed(futures):
+            for result in future.result():
+                results.append(result)
+                if on_trial_done:
+                    on_trial_done(result)
     return sorted(results, key=lambda r: r.index)
 
 

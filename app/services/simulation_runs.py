@@ -42,7 +42,7 @@ from app.core.algorithms import (
     AtfqState,
     Setting,
 )
-from app.core.numerics import NUMERICS
+from app.core.numerics import SIMULATION_NUMERICS
 from app.core.trial import TrialResult
 from app.db import MAX_SEED
 from app.db import simulations as db_runs
@@ -99,8 +99,8 @@ class RunRequest:
     atfq_state: str = AtfqState.RECORDED.value
 
     def __post_init__(self) -> None:
-        if self.numerics not in NUMERICS:
-            raise RunError(f"numerics must be one of {', '.join(NUMERICS)}")
+        if self.numerics not in SIMULATION_NUMERICS:
+            raise RunError(f"numerics must be one of {', '.join(SIMULATION_NUMERICS)}")
         if self.atfq_state not in ATFQ_STATES:
             raise RunError(f"atfq_state must be one of {', '.join(ATFQ_STATES)}")
         if self.algorithm == Q_LEARNING and self.atfq_state != AtfqState.RECORDED.value:

@@ -9,6 +9,7 @@ independent.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import time
@@ -117,12 +118,18 @@ def run_sweep(
     seed: int,
     backend: TrialBackend,
     on_trial_done: OnTrialDone | None = None,
+    numerics: str = "fast",
+    lockstep: int | None = None,
 ) -> Iterator[tuple[SweepConfig, list[TrialResult], float]]:
     """Each configuration in turn (all of ``trials`` with the same ``seed``), spread over the
-    backend; yields it with its trials, ordered by index, and its wall seconds."""
+    backend; yields it with its trials, ordered by index, and its wall seconds. ``numerics``
+    "batched" trains ``lockstep`` trials per worker together (default: the measured default)."""
     from app.services.simulation import SimulationPlan
 
     for config in configs:
         started = time.perf_counter()
-        results = backend.run(SimulationPlan(agent=config.agent(), trials=trials, seed=seed), on_trial_done)
+        plan = SimulationPlan(agent=config.agent(), trials=trials, seed=seed, numerics=numerics)
+        if lockstep is not None:
+            plan = dataclasses.replace(plan, lockstep=lockstep)
+        results = backend.run(plan, on_trial_done)
         yield config, results, time.perf_counter() - started
