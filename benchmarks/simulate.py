@@ -12,7 +12,11 @@ floating-point noise, so their trials can take other paths; hence the per-epoch 
 
 Part 2 runs ``FAST`` trials through ``run_simulation`` with 1 and 2 worker processes and prints
 seconds per trial inside a worker and trials per second of wall time. Part 3 prints the peak
-resident memory of one process running trials, as a worker does.
+resident memory of one process running trials, as a worker does. Part 4 (``--lockstep-trials``)
+runs the same JPAL-HA trials in one process with the default numerics and with the ``batched``
+numerics at K = 1, 8, 16 and 32 trials in lockstep, and prints the wall seconds per trial, the
+epochs per trial and the speed-up against the default numerics measured in the same run
+(``--lockstep-trials`` trials per line, at least 2K so that the slots stay full).
 
 Numbers are measured, never asserted; run it on an otherwise idle machine.
 """
@@ -31,10 +35,11 @@ import torch
 from app.core.agent import Agent
 from app.core.algorithms import AgentConfig
 from app.core.gridworld import DEFAULT_MAP
+from app.core.lockstep import run_lockstep_trials
 from app.core.numerics import FAST, Speedups
 from app.core.policy import PreferenceBatch
 from app.core.randomness import TrialRandomness
-from app.core.trial import simulated_human_for
+from app.core.trial import run_trial, simulated_human_for
 from app.services.simulation import SimulationPlan, run_simulation
 
 ALGORITHMS = ("parenting", "jpal", "jpal-ha")
@@ -139,14 +144,36 @@ def print_worker_memory(trials: int, seed: int) -> None:
         print(f"{algorithm:10} {int(completed.stdout.strip()) / 1024:>6.0f} MiB", flush=True)
 
 
+LOCKSTEP_SIZES = (1, 8, 16, 32)
+
+
+def print_lockstep(trials: int, seed: int) -> None:
+    """Seconds per trial (wall, one process) of the default numerics and of lockstep at each K."""
+    config = AgentConfig.for_algorithm("jpal-ha")
+    print(f"\nPart 4: JPAL-HA conservative, 1 process, 1 torch thread, seed {seed}")
+    print(f"{'numerics':18} {'trials':>6} {'s/trial':>8} {'steps/trial':>12} {'x vs fast':>10}")
+    started = time.perf_counter()
+    steps = sum(run_trial(config, seed, index).counters.steps for index in range(trials))
+    fast = (time.perf_counter() - started) / trials
+    print(f"{'fast':18} {trials:>6} {fast:>8.3f} {steps / trials:>12.1f} {1.0:>10.2f}", flush=True)
+    for k in LOCKSTEP_SIZES:
+        count = max(trials, 2 * k)
+        started = time.perf_counter()
+        steps = sum(r.counters.steps for r in run_lockstep_trials(config, seed, range(count), k))
+        per_trial = (time.perf_counter() - started) / count
+        name = f"batched, K = {k}"
+        print(f"{name:18} {count:>6} {per_trial:>8.3f} {steps / count:>12.1f} {fast / per_trial:>10.2f}", flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ladder-trials", type=int, default=10, help="trials per rung in part 1 (0 skips it)")
     parser.add_argument("--trials", type=int, default=40, help="trials per line in part 2 (0 skips it)")
     parser.add_argument("--memory-trials", type=int, default=10, help="trials per process in part 3 (0 skips it)")
+    parser.add_argument("--lockstep-trials", type=int, default=32, help="trials per line in part 4 (0 skips it)")
     parser.add_argument("--seed", type=int, default=12345)
     args = parser.parse_args()
-    if min(args.ladder_trials, args.trials, args.memory_trials, args.seed) < 0:
+    if min(args.ladder_trials, args.trials, args.memory_trials, args.lockstep_trials, args.seed) < 0:
         parser.error("trial counts and the seed must be non-negative")
     torch.set_num_threads(1)
     if args.ladder_trials:
@@ -155,6 +182,8 @@ def main() -> None:
         print_throughput(args.trials, args.seed)
     if args.memory_trials:
         print_worker_memory(args.memory_trials, args.seed)
+    if args.lockstep_trials:
+        print_lockstep(args.lockstep_trials, args.seed)
 
 
 if __name__ == "__main__":

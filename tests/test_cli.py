@@ -46,6 +46,10 @@ def test_simulate_table_prints_table1_rows():
         (["--algorithm", "jpal", "--p-atfq", "-0.1"], "--p-atfq"),
         (["--algorithm", "jpal", "--trials", "0"], "--trials"),
         (["--algorithm", "jpal", "--setting", "wild"], "--setting"),
+        (["--algorithm", "jpal", "--lockstep", "0"], "--lockstep"),
+        (["--algorithm", "jpal", "--lockstep", "4", "--exact"], "--lockstep"),
+        (["--algorithm", "q-learning", "--lockstep", "4"], "--lockstep"),
+        (["--algorithm", "jpal", "--lockstep", "4", "--backend", "ray"], "--lockstep"),
         ([], "Missing option '--algorithm'"),
     ],
 )
@@ -72,3 +76,19 @@ def test_simulate_exact_reproduces_the_stored_first_release_trials(tmp_path):
         if flag:
             assert {c: row[c] for c in counters} == {c: stored[c] for c in counters}
     assert reports["--exact"]["numerics"] == "exact" and reports[None]["numerics"] == "fast"
+
+
+def test_simulate_lockstep_runs_the_batched_numerics(tmp_path):
+    """--lockstep K: the report and CSV name the batched numerics, and the trials are the ones
+    the core's lockstep computes (K does not change them)."""
+    from app.core.algorithms import AgentConfig
+    from app.core.lockstep import run_lockstep_trials
+
+    out = tmp_path / "trials.csv"
+    args = ["simulate", "--algorithm", "jpal-ha", "--trials", "2", "--seed", "4", "--format", "json"]
+    result = jpal(*args, "--lockstep", "2", "--out", str(out), "--no-progress")
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout)["numerics"] == "batched"
+    rows = list(csv.DictReader(out.open()))
+    expected = sorted(run_lockstep_trials(AgentConfig.for_algorithm("jpal-ha"), 4, range(2), 1), key=lambda r: r.index)
+    assert [row["steps"] for row in rows] == [str(r.counters.steps) for r in expected]

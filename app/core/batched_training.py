@@ -292,7 +292,7 @@ class RowAdam:
         self.exp_avgs = torch.zeros_like(self.parameters)
         self.exp_avg_sqs = torch.zeros_like(self.parameters)
         self.steps = [torch.zeros((), dtype=torch.float32) for _ in range(len(parameters))]
-        self._fallback: dict[int, torch.optim.Adam] = {}
+        self._fallback: dict[int, tuple[torch.Tensor, torch.optim.Adam]] = {}
 
     def reset(self, row: int, learning_rate: float) -> None:
         """A fresh optimiser state for a new network in ``row``."""
@@ -300,16 +300,17 @@ class RowAdam:
         self.exp_avg_sqs[row].zero_()
         self.steps[row].zero_()
         if not torch_kernels.has_fused_adam():
-            self._fallback[row] = torch.optim.Adam([self.parameters[row]], lr=learning_rate, fused=True)
+            view = self.parameters[row]  # the optimiser knows this view object: its .grad is read
+            self._fallback[row] = (view, torch.optim.Adam([view], lr=learning_rate, fused=True))
 
     @torch.no_grad()
     def step(self, rows: Sequence[int], grads: torch.Tensor, learning_rates: Sequence[float]) -> None:
         """One update of ``rows`` from their gradients ``grads`` (one row each, in that order)."""
         if not torch_kernels.has_fused_adam():
             for row, grad, learning_rate in zip(rows, grads, learning_rates, strict=True):
-                optimizer = self._fallback[row]
+                view, optimizer = self._fallback[row]
                 optimizer.param_groups[0]["lr"] = learning_rate
-                self.parameters[row].grad = grad[:PARAMETERS]
+                view.grad = grad[:PARAMETERS]
                 optimizer.step()
             return
         by_rate: defaultdict[float, list[int]] = defaultdict(list)
