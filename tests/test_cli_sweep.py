@@ -94,6 +94,8 @@ BAD_SWEEPS: dict[str, tuple[list[str], str]] = {
     "zero-trials": (["--algorithm", "jpal", "--trials", "0"], "--trials"),
     "address-without-ray": (["--algorithm", "jpal", "--address", "auto"], "'--address': needs --backend ray"),
     "workers-with-ray": (["--algorithm", "jpal", "--backend", "ray", "--workers", "2"], "'--workers'"),
+    "lockstep-with-ray": (["--algorithm", "jpal", "--backend", "ray", "--lockstep", "4"], "'--lockstep'"),
+    "lockstep-zero": (["--algorithm", "jpal", "--lockstep", "0"], "--lockstep"),
 }
 
 

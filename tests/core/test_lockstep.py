@@ -168,3 +168,12 @@ def test_the_batched_numerics_is_simulation_only():
     from app.core.numerics import NUMERICS
 
     assert "batched" not in NUMERICS  # sessions cannot be stored with it
+
+
+def test_a_sweep_in_lockstep_runs_the_batched_trials():
+    from app.services.simulation import LocalBackend
+    from app.services.sweep import SweepConfig, run_sweep
+
+    config = SweepConfig("jpal-ha", 0.95, 0.8, 0.8)
+    [(_, results, _)] = list(run_sweep([config], 1, 6, LocalBackend(), numerics="batched", lockstep=4))
+    assert rows_of(results) == rows_of(run_lockstep_trials(config.agent(), 6, [0], 1))
