@@ -38,7 +38,9 @@ def mean_and_se(data: list[float]) -> tuple[float, float]:
 def compare(algorithm: str) -> bool:
     fast_rows = optimal_rows(TABLE1 / f"{algorithm}-conservative.csv")
     batched_rows = optimal_rows(HERE / f"{algorithm}-conservative.csv")
-    print(f"## {algorithm} conservative, seed 2024: fast {len(fast_rows)} vs batched {len(batched_rows)} optimal trials")
+    print(
+        f"## {algorithm} conservative, seed 2024: fast {len(fast_rows)} vs batched {len(batched_rows)} optimal trials"
+    )
     print(f"{'counter':22} {'fast':>9} {'batched':>9} {'diff/SE':>8} {'paper':>7} {'batched in 3 SE + 5 %':>22}")
     counters = [name for name in fast_rows[0] if name not in NOT_COUNTERS]
     agree = True
