@@ -159,11 +159,11 @@ window.JpalPages.practice = (function () {
           return;
         }
         if (res.data.correct) {
-          showFeedback(t("Right!") + " " + explanation(query, res.data), "success");
+          showFeedback(t("Right! %(why)s", { why: explanation(query, res.data) }), "success");
           el.next.hidden = false;
           el.next.focus({ preventScroll: true });
         } else {
-          showFeedback(t("Not quite.") + " " + explanation(query, res.data) + " " + t("Please try again."), "warning");
+          showFeedback(t("Not quite. %(why)s Please try again.", { why: explanation(query, res.data) }), "warning");
           chosen = {};
           for (const b of el.answers.querySelectorAll("button")) b.classList.remove("is-chosen");
           shownAt = performance.now();

@@ -21,6 +21,31 @@ window.JpalPages.questionnaire = (function () {
     return checked ? Number(checked.value) : null;
   }
 
+  // The reasons the server names per item (app/services/protocol/questionnaire.py, marked there
+  // for the catalogue): one is shown in the page's language by matching it against these.
+  const REASONS = [
+    "this questionnaire has no such item",
+    "this item needs an answer",
+    "a text is expected",
+    "at most %(n)s characters of text",
+    "a whole number from %(low)s to %(high)s is expected",
+  ];
+
+  function translatedReason(reason) {
+    for (const message of REASONS) {
+      const parts = message.split(/%\((\w+)\)s/); // text, name, text, ...
+      const texts = parts.filter((_part, i) => i % 2 === 0).map((text) => text.replace(/[.*+?^${}()|[\]\\]/g, "\\$&"));
+      const found = new RegExp("^" + texts.join("(.+?)") + "$").exec(reason.trim());
+      if (!found) continue;
+      const params = {};
+      parts.forEach((name, i) => {
+        if (i % 2 === 1) params[name] = found[(i + 1) / 2];
+      });
+      return t(message, params);
+    }
+    return reason;
+  }
+
   function setError(fieldset, text) {
     const error = $("q-error-" + fieldset.dataset.item);
     fieldset.classList.toggle("has-error", Boolean(text));
@@ -92,11 +117,20 @@ window.JpalPages.questionnaire = (function () {
           return;
         }
         const detail = (res.data && res.data.detail) || "";
+        let named = 0;
         for (const match of detail.matchAll(/item "([a-z0-9_]+)": ([^;]+)/g)) {
           const fieldset = $("q-" + match[1]);
-          if (fieldset) setError(fieldset, t("This answer is not valid: %(reason)s", { reason: match[2] }));
+          if (!fieldset) continue;
+          setError(fieldset, t("This answer is not valid: %(reason)s", { reason: translatedReason(match[2]) }));
+          named += 1;
         }
-        showMessage(t("The answers could not be saved: %(detail)s", { detail: detail || t("please try again") }));
+        showMessage(
+          named
+            ? t("Some answers are not valid. Please check the questions marked.")
+            : detail
+              ? t("The answers could not be saved: %(detail)s", { detail })
+              : t("The answers could not be saved. Please try again.")
+        );
       });
     });
 

@@ -9,7 +9,16 @@ from dataclasses import dataclass
 from typing import Any
 
 from app.errors import Invalid
+from app.languages import N_
 from app.services.protocol.spec import Item
+
+# The reasons named per item. static/questionnaire.js shows each next to its item in the page's
+# language: it matches the reason against these messages (a parameter matches any text).
+NO_SUCH_ITEM = N_("this questionnaire has no such item")
+NEEDS_ANSWER = N_("this item needs an answer")
+TEXT_EXPECTED = N_("a text is expected")
+TEXT_TOO_LONG = N_("at most %(n)s characters of text")
+NUMBER_EXPECTED = N_("a whole number from %(low)s to %(high)s is expected")
 
 
 class QuestionnaireInvalid(Invalid):
@@ -36,13 +45,13 @@ def checked_answers(items: Sequence[Item], values: Mapping[str, Any]) -> list[It
     problems: dict[str, str] = {}
     for unknown in values:
         if unknown not in by_id:
-            problems[str(unknown)[:40]] = "this questionnaire has no such item"
+            problems[str(unknown)[:40]] = NO_SUCH_ITEM
     answers = []
     for item in items:
         value = values.get(item.id)
         if value is None or (isinstance(value, str) and not value.strip()):
             if item.required:
-                problems[item.id] = "this item needs an answer"
+                problems[item.id] = NEEDS_ANSWER
             continue
         try:
             answers.append(_answer(item, value))
@@ -57,15 +66,15 @@ def _answer(item: Item, value: Any) -> ItemAnswer:
     span = item.range()
     if span is None:  # free text
         if not isinstance(value, str):
-            raise ValueError("a text is expected")
+            raise ValueError(TEXT_EXPECTED)
         text = value.strip()
         assert item.max_length is not None
         if len(text) > item.max_length or not all(c.isprintable() or c in "\n\t" for c in text):
-            raise ValueError(f"at most {item.max_length} characters of text")
+            raise ValueError(TEXT_TOO_LONG % {"n": item.max_length})
         return ItemAnswer(item.id, item.type, None, text)
     low, high = span
     if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
-        raise ValueError(f"a whole number from {low} to {high} is expected")
+        raise ValueError(NUMBER_EXPECTED % {"low": low, "high": high})
     label = item.options[value] if item.type == "choice" else None
     return ItemAnswer(item.id, item.type, float(value), label)
 

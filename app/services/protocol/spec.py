@@ -20,6 +20,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from app.errors import Invalid
+from app.languages import N_
 
 PAGES = ("consent", "instructions", "practice", "questionnaire", "debrief")
 ITEM_TYPES = ("likert", "nasa_tlx", "choice", "text")
@@ -37,31 +38,44 @@ ITEM_ID = re.compile(r"^[a-z][a-z0-9_]{0,39}$")
 
 # The six subscales of the NASA Task Load Index (Hart & Staveland 1988), raw (unweighted):
 # id, name, question, low end, high end. Performance runs from "Perfect" (0) to "Failure" (100),
-# as in the original, so that a higher score is a higher load on every subscale.
+# as in the original, so that a higher score is a higher load on every subscale. The texts are
+# marked for the message catalogue: the questionnaire page shows them in the study's language.
 TLX_SUBSCALES: tuple[tuple[str, str, str, str, str], ...] = (
-    ("tlx_mental", "Mental demand", "How mentally demanding was the task?", "Very low", "Very high"),
-    ("tlx_physical", "Physical demand", "How physically demanding was the task?", "Very low", "Very high"),
-    ("tlx_temporal", "Temporal demand", "How hurried or rushed was the pace of the task?", "Very low", "Very high"),
+    ("tlx_mental", N_("Mental demand"), N_("How mentally demanding was the task?"), N_("Very low"), N_("Very high")),
+    (
+        "tlx_physical",
+        N_("Physical demand"),
+        N_("How physically demanding was the task?"),
+        N_("Very low"),
+        N_("Very high"),
+    ),
+    (
+        "tlx_temporal",
+        N_("Temporal demand"),
+        N_("How hurried or rushed was the pace of the task?"),
+        N_("Very low"),
+        N_("Very high"),
+    ),
     (
         "tlx_performance",
-        "Performance",
-        "How successful were you in accomplishing what you were asked to do?",
-        "Perfect",
-        "Failure",
+        N_("Performance"),
+        N_("How successful were you in accomplishing what you were asked to do?"),
+        N_("Perfect"),
+        N_("Failure"),
     ),
     (
         "tlx_effort",
-        "Effort",
-        "How hard did you have to work to accomplish your level of performance?",
-        "Very low",
-        "Very high",
+        N_("Effort"),
+        N_("How hard did you have to work to accomplish your level of performance?"),
+        N_("Very low"),
+        N_("Very high"),
     ),
     (
         "tlx_frustration",
-        "Frustration",
-        "How insecure, discouraged, irritated, stressed and annoyed were you?",
-        "Very low",
-        "Very high",
+        N_("Frustration"),
+        N_("How insecure, discouraged, irritated, stressed and annoyed were you?"),
+        N_("Very low"),
+        N_("Very high"),
     ),
 )
 TLX_IDS = tuple(subscale[0] for subscale in TLX_SUBSCALES)
