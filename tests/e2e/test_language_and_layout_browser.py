@@ -18,7 +18,7 @@ from app.languages import catalogue
 from app.services.participant import SessionManager, hash_token
 from app.services.wire import query_from_json
 from tests.e2e.layout import assert_fits_width, assert_tappable
-from tests.e2e.test_participant_browser import token_of, wait_ready
+from tests.e2e.test_participant_browser import token_of
 
 HUMAN = SimulatedHuman()
 PHONE = {"viewport": {"width": 390, "height": 844}, "is_mobile": True, "has_touch": True, "device_scale_factor": 3}
@@ -72,12 +72,12 @@ def untranslated(page, patterns: dict[str, re.Pattern[str]]) -> set[str]:
     return {text for text, pattern in patterns.items() if any(pattern.fullmatch(shown) for shown in texts)}
 
 
-def answers_for(query: dict) -> list[str]:
+def answers_for(query: dict, human: SimulatedHuman = HUMAN) -> list[str]:
     """The answer buttons (data-answer) that give the simulated human's answer, in order."""
     kind = query["kind"]
     if kind == "episode_gate":
         return ["start-episode"]
-    answer = HUMAN.answer(query_from_json(query))
+    answer = human.answer(query_from_json(query))
     warning = ["warning" if getattr(answer, "warning", False) else "no-warning"]
     if kind == "hypothetical":
         return warning
@@ -112,15 +112,40 @@ def play(page, server, token: str, *, touch: bool, each_question=None) -> set[st
     assert_fits_width(page, "instructions")
     assert_tappable(page, "#start-button", "instructions")
     page.tap("#start-button") if touch else page.keyboard.press("Enter")
+    kinds = train(page, server, token, touch=touch, each_question=each_question)
+    assert_fits_width(page, "completion")
+    assert_tappable(page, "#copy-code, #show-me", "completion")
+    return kinds
+
+
+def next_question(page, previous_seq: int | None) -> dict | None:
+    """Wait until the training page accepts input for a new question; None once it has left the
+    training (for the completion view, or a study's questionnaire)."""
+    page.wait_for_function("() => ['training', 'completion', 'questionnaire'].includes(document.body.dataset.view)")
+    if page.evaluate("document.body.dataset.view") == "training":
+        page.wait_for_function(
+            "prev => document.body.dataset.view !== 'training' ||"
+            " (document.body.dataset.ready === '1' && document.body.dataset.seq !== String(prev))",
+            arg=-1 if previous_seq is None else previous_seq,
+            timeout=30_000,
+        )
+    if page.evaluate("document.body.dataset.view") != "training":
+        return None
+    return {"seq": int(page.evaluate("document.body.dataset.seq"))}
+
+
+def train(page, server, token: str, *, touch: bool, each_question=None, human=HUMAN) -> set[str]:
+    """Answer the training's questions as ``human`` until the page leaves the training; returns
+    the kinds seen."""
     kinds, seq, answered = set(), None, 0
-    while (shown := wait_ready(page, seq)) is not None:
+    while (shown := next_question(page, seq)) is not None:
         query = httpx.get(f"{server.base_url}/api/sessions/{token}", timeout=60).json()["query"]
         where = f"question {query['seq']} ({query['kind']})"
         assert_fits_width(page, where)
         check_the_answers_can_be_tapped(page, query["kind"], where)
         if each_question is not None:
             each_question(where)
-        for answer in answers_for(query):
+        for answer in answers_for(query, human):
             if touch:
                 page.tap(f'#answers [data-answer="{answer}"]')
             else:
@@ -129,8 +154,6 @@ def play(page, server, token: str, *, touch: bool, each_question=None) -> set[st
         seq = shown["seq"]
         answered += 1
         assert answered < 200, "the session should have finished long ago"
-    assert_fits_width(page, "completion")
-    assert_tappable(page, "#copy-code, #show-me", "completion")
     return kinds
 
 
