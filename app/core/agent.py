@@ -193,7 +193,7 @@ class Agent:
         episode's gate: for an agent whose fields were restored from a snapshot taken at an
         episode gate (``app.core.snapshot``); there the machine held no state of its own."""
         self._machine = self._run()
-        self.pending = next(self._machine)
+        self._advance(None)
 
     # ---- trial and episode loop (§2, §4) --------------------------------------------------
 

@@ -50,6 +50,8 @@ COVERED_FIELDS = {
         "familiarity", "forbidden_pair", "grid", "last_greedy_return", "memory", "optimal_found",
         "optimal_return", "patterns", "pending", "policy", "previous_position", "record_events",
         "recorded", "rng",
+        # always False and None in a snapshot (at_episode_gate); a restored agent has them so
+        "external_training", "training_request",
     },
     "PolicyLearner": {
         "_inputs", "_prepared", "computation", "config", "encoder", "epochs_run", "network", "speedups",
@@ -76,8 +78,10 @@ class NotAtEpisodeGate(ValueError):
 
 
 def at_episode_gate(agent: Agent) -> bool:
-    """Whether ``agent`` can be snapshot now (it waits at an episode gate with no events pending)."""
-    return isinstance(agent.pending, EpisodeGate) and not agent.events
+    """Whether ``agent`` can be snapshot now (it waits at an episode gate with no events pending).
+    Only an agent that trains itself (a participant's) is: a lockstep trial's training lives in
+    its scheduler's batch, outside the agent."""
+    return isinstance(agent.pending, EpisodeGate) and not agent.events and not agent.external_training
 
 
 def fingerprint(config: AgentConfig, grid: GridMap) -> str:
