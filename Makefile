@@ -38,14 +38,14 @@ typecheck:
 
 # The whole suite, each test on its own SQLite file.
 unit:
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q --durations=25
 
 # The tests that touch a database (pytest -m database: unit, API, CLI, crash and browser tests)
 # again, each on its own database in a throwaway PostgreSQL cluster (scripts/with-postgres.sh;
 # needs PostgreSQL's server binaries: apt-get install postgresql). The crash test kills the
 # server 25 times here instead of 50, so that both passes fit CI's time budget.
 unit-postgres:
-	JPAL_CRASH_KILLS=25 scripts/with-postgres.sh $(BIN)/pytest -q -m database
+	JPAL_CRASH_KILLS=25 scripts/with-postgres.sh $(BIN)/pytest -q --durations=25 -m database
 
 # Browser tests need Debian's chromium at /usr/bin/chromium, the second pass PostgreSQL's server
 # binaries: system-deps installs them when run as root, else says what to install and stops.
