@@ -33,14 +33,14 @@ from app.db.models import ParticipantSession, Study, utc_now
 from app.errors import Invalid, NotFound
 from app.services import completion, idle
 from app.services.participant import new_session
-from app.services.participant.creation import SessionPlan
+from app.services.participant.creation import SessionPlan, transient_session
 from app.services.participant.events import LogEvent, opening_event
 from app.services.participant.live import new_agent
 from app.services.participant.tokens import hash_token, new_token
 from app.services.participant.transactions import transaction
 from app.services.recruitment import Recruitment, recruitment_of
 from app.services.studies import balanced_assignment
-from app.services.study_sessions import plan_without_seed, session_plan, transient_session
+from app.services.study_sessions import plan_without_seed, session_plan
 
 ENTRY_STATES = ("open", "paused", "closed")
 MAX_ACCESS_TOKENS = 5  # further tokens kept per session: a sixth re-arrival retires the oldest

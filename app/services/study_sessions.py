@@ -9,7 +9,7 @@ from sqlalchemy.orm import Session
 from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, Setting
 from app.core.gridworld import DEFAULT_MAP
 from app.db import entry as db_entry
-from app.db.models import ParticipantSession, Study
+from app.db.models import Study
 from app.services.participant import SessionPlan
 from app.services.participant.tokens import new_completion_code
 from app.services.seeds import SeedPolicy
@@ -39,22 +39,6 @@ def plan_without_seed(study: Study, algorithm: str) -> SessionPlan:
         algorithm, study.setting, p_btfq=p_btfq, p_rec=p_rec, p_atfq=p_atfq, atfq_state=study.atfq_state
     )
     return SessionPlan(config, study.setting, study.map_art or "\n".join(DEFAULT_MAP.art), study.answer_check)
-
-
-def transient_session(plan: SessionPlan) -> ParticipantSession:
-    """An unsaved session row of ``plan`` (seed 0), to build its fresh agent from."""
-    config = plan.config
-    return ParticipantSession(
-        algorithm=config.algorithm.value,
-        setting=plan.setting,
-        p_btfq=config.p_btfq,
-        p_rec=config.p_rec,
-        p_atfq=config.p_atfq,
-        atfq_state=config.atfq_state.value,
-        map_art=plan.map_art,
-        seed=0,
-        numerics="fast",
-    )
 
 
 def session_plan(db: Session, study: Study, algorithm: str, made_before: int | None = None) -> SessionPlan:

@@ -87,3 +87,20 @@ def _session_row(study_id: int, token: str, plan: SessionPlan) -> ParticipantSes
         completion_code=plan.completion_code or new_completion_code(),
         idle_limit_s=plan.idle_limit_s,
     )
+
+
+def transient_session(plan: SessionPlan) -> ParticipantSession:
+    """An unsaved session row of ``plan`` (seed 0), to build its fresh agent from (a fresh
+    agent's opening question comes before any random draw, so the seed does not matter)."""
+    config = plan.config
+    return ParticipantSession(
+        algorithm=config.algorithm.value,
+        setting=plan.setting,
+        p_btfq=config.p_btfq,
+        p_rec=config.p_rec,
+        p_atfq=config.p_atfq,
+        atfq_state=config.atfq_state.value,
+        map_art=plan.map_art,
+        seed=0,
+        numerics="fast",
+    )
