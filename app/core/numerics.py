@@ -24,10 +24,12 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Protocol, cast
 
+import numpy as np
 import torch
 
 from app.core import torch_kernels
 from app.core.convolution import HandDifferentiatedNetwork, MatmulNetwork
+from app.core.lean_network import FlatParameters, LeanNetwork
 from app.core.network_plan import PlannedNetwork
 
 
@@ -37,6 +39,10 @@ class Objective(Protocol):
     def loss(self, logits: torch.Tensor) -> torch.Tensor: ...
 
     def logit_gradient(self, logits: torch.Tensor) -> torch.Tensor: ...
+
+    def logit_gradient_array(self, logits: np.ndarray) -> np.ndarray:
+        """``logit_gradient`` on a numpy array (the ``lean`` numerics' small steps run in numpy)."""
+        ...
 
 
 class DirectAdam:
@@ -142,6 +148,31 @@ class HandGradientComputation(MatmulComputation):
         self.hand.gradients(inputs, local, objective.logit_gradient)  # writes .grad: nothing to zero
 
 
+class LeanComputation(Computation):
+    """The ``lean`` epoch (``LeanNetwork``): gathered windows, no allocation, numpy for the
+    small steps, and one Adam update over one flat tensor holding every parameter."""
+
+    def __init__(self, network: PlannedNetwork, learning_rate: float, direct_adam: bool) -> None:
+        self.flat = FlatParameters(network)
+        self.lean = LeanNetwork(network, self.flat)
+        optimizer: Optimiser
+        if direct_adam and torch_kernels.has_fused_adam():
+            optimizer = DirectAdam([self.flat.values], learning_rate)
+        else:
+            optimizer = torch.optim.Adam([self.flat.values], lr=learning_rate, fused=True)
+        super().__init__(network, optimizer)
+
+    def network_input(self, boards: torch.Tensor) -> torch.Tensor:
+        return self.lean.first_layer_input(boards)
+
+    def forward(self, inputs: torch.Tensor, local: torch.Tensor) -> torch.Tensor:
+        return torch.from_numpy(self.lean.logits(inputs, local))
+
+    def set_gradients(self, inputs: torch.Tensor, local: torch.Tensor, objective: Objective) -> None:
+        # written into the flat gradient buffer in place: nothing to zero
+        self.lean.gradients(inputs, local, objective.logit_gradient_array)
+
+
 @dataclass(frozen=True)
 class Speedups:
     """A numerics, as the switches it is made of.
@@ -155,6 +186,9 @@ class Speedups:
         Python overhead (hooks, grouping, profiling); bit-identical to ``fused_adam``.
     hand_gradients: with matmul_convolutions, the gradients written out by hand instead of
         recorded and replayed by autograd (``HandDifferentiatedNetwork``).
+    lean_epoch: with hand_gradients, the epoch of ``app.core.lean_network``: windows gathered
+        instead of selected by products, no allocation, numpy for the small steps, one flat
+        Adam update. Other kernels, so other bits: the ``lean`` numerics.
     """
 
     distinct_states: bool = True
@@ -162,12 +196,15 @@ class Speedups:
     fused_adam: bool = True
     direct_adam: bool = True
     hand_gradients: bool = True
+    lean_epoch: bool = False
 
     def __post_init__(self) -> None:
         if self.direct_adam and not self.fused_adam:
             raise ValueError("direct_adam calls the fused kernel, so it needs fused_adam")
         if self.hand_gradients and not self.matmul_convolutions:
             raise ValueError("hand_gradients differentiates the matmul network, so it needs matmul_convolutions")
+        if self.lean_epoch and not (self.hand_gradients and self.fused_adam):
+            raise ValueError("lean_epoch writes the gradients by hand into a fused Adam's buffer")
 
     def computation(self, network: PlannedNetwork, learning_rate: float) -> Computation:
         """This numerics' ``Computation`` for ``network``, with a fresh Adam at ``learning_rate``.
@@ -175,6 +212,8 @@ class Speedups:
         Only the 7x9 network (fixed paddings) has a matmul layout; others keep the module's own
         forward pass and autograd.
         """
+        if self.lean_epoch and network.fixed_padding:
+            return LeanComputation(network, learning_rate, self.direct_adam)
         optimizer = self._adam(network.parameters(), learning_rate)
         if not (self.matmul_convolutions and network.fixed_padding):
             return Computation(network, optimizer)
@@ -191,8 +230,9 @@ class Speedups:
 
 FAST = Speedups()
 EXACT = Speedups(matmul_convolutions=False, hand_gradients=False)
+LEAN = Speedups(lean_epoch=True)
 # The numerics a session or run can be stored with, by name (see the module's docstring).
-NUMERICS: dict[str, Speedups] = {"fast": FAST, "exact": EXACT}
+NUMERICS: dict[str, Speedups] = {"fast": FAST, "exact": EXACT, "lean": LEAN}
 # Simulation only: trials trained in lockstep, each row of a batched epoch its own network.
 BATCHED = "batched"
 SIMULATION_NUMERICS: tuple[str, ...] = (*NUMERICS, BATCHED)

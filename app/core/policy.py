@@ -12,7 +12,9 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -38,6 +40,7 @@ from app.core.numerics import FAST, Optimiser, Speedups
 
 PROBABILITY_EPSILON = 1e-7  # added to both probabilities before their ratio, as published
 PAIR_SIGNS = torch.tensor([[1.0, -1.0]])  # d rho / d p1 is positive, d rho / d p2 negative
+_PAIR_SIGNS_ARRAY = PAIR_SIGNS.numpy()
 
 
 def _init_like_pytorch(module: nn.Module, generator: torch.Generator) -> None:
@@ -164,6 +167,26 @@ def preference_logit_gradient(logits: torch.Tensor, batch: PreferenceBatch) -> t
     return probabilities * (grad - (grad * probabilities).sum(1, keepdim=True))
 
 
+def preference_logit_gradient_array(logits: np.ndarray, flat_pairs: np.ndarray, mu: np.ndarray) -> np.ndarray:
+    """``preference_logit_gradient`` in numpy, for the ``lean`` numerics: the same formula, with
+    numpy's own exp and summation order (so other bits). ``flat_pairs`` is
+    ``PreferenceBatch.flat_pairs`` flattened, ``mu`` the targets in the logits' dtype. The
+    per-entry terms are added up in float64 (``bincount``), then rounded to the logits' dtype."""
+    shifted = logits - logits.max(axis=1, keepdims=True)
+    probabilities = np.exp(shifted)
+    probabilities /= probabilities.sum(axis=1, keepdims=True)
+    picked = probabilities.ravel()[flat_pairs].reshape(-1, 2)
+    picked += logits.dtype.type(PROBABILITY_EPSILON)
+    rho = picked[:, 0] / picked.sum(axis=1)
+    scale = (rho - mu) / logits.dtype.type(len(rho))
+    grad_picked = scale[:, None] * _PAIR_SIGNS_ARRAY.astype(logits.dtype, copy=False) / picked
+    grad = np.bincount(flat_pairs, weights=grad_picked.ravel(), minlength=probabilities.size)
+    grad = grad.astype(logits.dtype).reshape(probabilities.shape)
+    grad -= (grad * probabilities).sum(axis=1, keepdims=True)
+    grad *= probabilities
+    return grad
+
+
 @dataclass(frozen=True)
 class PreferenceObjective:
     """Eq. 1 on one batch, as the numerics' ``Objective``: the loss and its logit gradient."""
@@ -175,6 +198,17 @@ class PreferenceObjective:
 
     def logit_gradient(self, logits: torch.Tensor) -> torch.Tensor:
         return preference_logit_gradient(logits, self.batch)
+
+    def logit_gradient_array(self, logits: np.ndarray) -> np.ndarray:
+        return preference_logit_gradient_array(logits, self._flat_pairs, self._mu.astype(logits.dtype, copy=False))
+
+    @cached_property
+    def _flat_pairs(self) -> np.ndarray:
+        return self.batch.flat_pairs.numpy().ravel()
+
+    @cached_property
+    def _mu(self) -> np.ndarray:
+        return self.batch.mu.numpy()
 
 
 def epochs_for(config: AgentConfig, new_entries: int, stale_calls: int) -> tuple[int, int, bool]:

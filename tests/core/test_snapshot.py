@@ -8,7 +8,7 @@ from app.core import snapshot
 from app.core.agent import Agent
 from app.core.algorithms import AgentConfig
 from app.core.gridworld import DEFAULT_MAP
-from app.core.numerics import EXACT, FAST, Speedups
+from app.core.numerics import EXACT, FAST, LEAN, Speedups
 from app.core.queries import Answer, Query
 from app.core.randomness import TrialRandomness
 from app.core.trial import simulated_human_for
@@ -52,7 +52,9 @@ def assert_same_agent(restored: Agent, live: Agent) -> None:
     assert torch.equal(restored.rng.torch.get_state(), live.rng.torch.get_state())
 
 
-@pytest.mark.parametrize(("algorithm", "seed", "speedups"), [("jpal-ha", 29, FAST), ("parenting", 4, EXACT)])
+@pytest.mark.parametrize(
+    ("algorithm", "seed", "speedups"), [("jpal-ha", 29, FAST), ("parenting", 4, EXACT), ("jpal-ha", 29, LEAN)]
+)
 def test_an_agent_restored_at_any_gate_then_given_the_rest_is_the_live_agent(algorithm, seed, speedups):
     live, answers, queries, snapshots = played(algorithm, seed, speedups)
     assert len(snapshots) >= 2  # more than one episode: the test restores mid-trial

@@ -11,7 +11,7 @@ from app.core import torch_kernels
 from app.core.algorithms import AgentConfig
 from app.core.gridworld import DEFAULT_MAP
 from app.core.memory import EmbracedMemory
-from app.core.numerics import EXACT, FAST, DirectAdam, HandGradientComputation
+from app.core.numerics import EXACT, FAST, LEAN, DirectAdam, HandGradientComputation, LeanComputation
 from app.core.policy import PolicyLearner
 from app.core.torch_kernels import KERNELS, PrivateKernels
 
@@ -60,7 +60,7 @@ def test_relu_backward_without_the_private_operator_gives_the_same_bits(monkeypa
 
 
 @needs_private_kernels
-@pytest.mark.parametrize("speedups", [FAST, EXACT], ids=["fast", "exact"])
+@pytest.mark.parametrize("speedups", [FAST, EXACT, LEAN], ids=["fast", "exact", "lean"])
 def test_a_learner_without_the_private_kernels_trains_to_the_same_bits(monkeypatch, speedups):
     private = trained_learner(speedups)
     assert isinstance(private.optimizer, DirectAdam)
@@ -69,6 +69,7 @@ def test_a_learner_without_the_private_kernels_trains_to_the_same_bits(monkeypat
     assert isinstance(public.optimizer, torch.optim.Adam) and public.optimizer.defaults["fused"]
     assert public.optimizer.param_groups[0]["lr"] == pytest.approx(0.01)  # the boost reached it
     assert isinstance(public.computation, HandGradientComputation) == (speedups is FAST)
+    assert isinstance(public.computation, LeanComputation) == (speedups is LEAN)
     for a, b in zip(private.network.parameters(), public.network.parameters(), strict=True):
         assert torch.equal(a, b)
 
