@@ -1,19 +1,22 @@
 """Simulation speed: each optimisation against the straightforward version, then throughput.
 
-    .venv/bin/python benchmarks/simulate.py [--ladder-trials N] [--trials N] [--memory-trials N] [--seed S]
+    .venv/bin/python benchmarks/simulate.py [--epochs N] [--ladder-trials N] [--trials N]
+        [--memory-trials N] [--lockstep-trials N] [--seed S]
 
-Part 1 (one process, one torch thread) runs the same trials (seed S, indices 0..N-1) with the
-numerics switched on one at a time, from ``STRAIGHTFORWARD`` to ``FAST``, and prints seconds per
-trial, milliseconds per training epoch (training time / epochs, so different trial lengths do not
+Part 0 times one training epoch of each named numerics (exact, fast, lean) at 5, 10 and 17
+distinct states, and counts the torch operators it calls. Part 1 (one process, one torch
+thread) runs the same trials (seed S, indices 0..N-1) with the numerics switched on one at a
+time, from ``STRAIGHTFORWARD`` to ``FAST``, then ``LEAN``, and prints seconds per trial,
+milliseconds per training epoch (training time / epochs, so different trial lengths do not
 blur the comparison) and the speed-ups per epoch against the first rung (straightforward) and
-the previous one. ``EXACT`` is the ladder's fourth rung: the numerics of
-the first release, bit for bit. Rungs from ``matmul_convolutions`` on change results by
-floating-point noise, so their trials can take other paths; hence the per-epoch column.
+the previous one. ``EXACT`` is the ladder's fourth rung: the numerics of the first release,
+bit for bit. Rungs from ``matmul_convolutions`` on change results by floating-point noise, so
+their trials can take other paths; hence the per-epoch column.
 
 Part 2 runs ``FAST`` trials through ``run_simulation`` with 1 and 2 worker processes and prints
 seconds per trial inside a worker and trials per second of wall time. Part 3 prints the peak
 resident memory of one process running trials, as a worker does. Part 4 (``--lockstep-trials``)
-runs the same JPAL-HA trials in one process with the default numerics and with the ``batched``
+runs the same JPAL-HA trials in one process with the default numerics, the lean ones and the ``batched``
 numerics at K = 1, 8, 16 and 32 trials in lockstep, and prints the wall seconds per trial, the
 epochs per trial and the speed-up against the default numerics measured in the same run
 (``--lockstep-trials`` trials per line, at least 2K so that the slots stay full).
@@ -36,8 +39,8 @@ from app.core.agent import Agent
 from app.core.algorithms import AgentConfig
 from app.core.gridworld import DEFAULT_MAP
 from app.core.lockstep import run_lockstep_trials
-from app.core.numerics import FAST, Speedups
-from app.core.policy import PreferenceBatch
+from app.core.numerics import FAST, LEAN, NUMERICS, Speedups
+from app.core.policy import PolicyLearner, PreferenceBatch, PreferenceObjective
 from app.core.randomness import TrialRandomness
 from app.core.trial import run_trial, simulated_human_for
 from app.services.simulation import SimulationPlan, run_simulation
@@ -53,12 +56,79 @@ LADDER = ("fused_adam", "distinct_states", "direct_adam", "matmul_convolutions",
 
 
 def ladder() -> list[tuple[str, Speedups]]:
-    """(name, numerics) of each rung, from STRAIGHTFORWARD to FAST."""
+    """(name, numerics) of each rung, from STRAIGHTFORWARD to FAST, then LEAN (FAST's epoch
+    recomputed with fewer, allocation-free operations)."""
     rungs = [("straightforward", STRAIGHTFORWARD)]
     for switch in LADDER:
         rungs.append((f"+ {switch}", dataclasses.replace(rungs[-1][1], **{switch: True})))
     assert rungs[-1][1] == FAST, "the ladder must end at FAST"
+    rungs.append(("+ lean_epoch (lean)", LEAN))
     return rungs
+
+
+EPOCH_STATES = (5, 10, 17)
+EPOCH_NUMERICS = ("exact", "fast", "lean")
+
+
+def epoch_runner(numerics: str, states: int, seed: int = 1) -> Callable[[], None]:
+    """One training epoch of a fresh JPAL-HA learner on ``states`` distinct states of the
+    default map (two entries per state), as the learner runs it."""
+    generator = torch.Generator().manual_seed(seed)
+    learner = PolicyLearner(DEFAULT_MAP, AgentConfig.for_algorithm("jpal-ha"), generator, NUMERICS[numerics])
+    boards, local = learner.encoder.batch(DEFAULT_MAP.free_positions()[:states])
+    entries = 2 * states
+    first = torch.randint(4, (entries,), generator=generator)
+    batch = PreferenceBatch(
+        boards, local, torch.arange(entries) % states, first, (first + 1) % 4, torch.rand(entries, generator=generator)
+    )
+    trained, inputs = learner._training_batch(batch)
+    objective = PreferenceObjective(trained)
+    computation = learner.computation
+
+    def epoch() -> None:
+        computation.set_gradients(inputs, trained.local, objective)
+        computation.step()
+
+    return epoch
+
+
+def torch_operator_calls(epoch: Callable[[], None]) -> int:
+    """The torch operators one epoch calls from Python (the profiler's top-level events)."""
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU]) as profiled:
+        epoch()
+    return sum(1 for event in profiled.events() if event.cpu_parent is None)
+
+
+def best_epoch_seconds(epoch: Callable[[], None], repeats: int) -> tuple[float, int]:
+    """(seconds per epoch of the best of five runs, torch operator calls per epoch)."""
+    for _ in range(20):  # warm up: workspaces, caches
+        epoch()
+    runs = []
+    for _ in range(5):
+        started = time.perf_counter()
+        for _ in range(repeats):
+            epoch()
+        runs.append((time.perf_counter() - started) / repeats)
+    return min(runs), torch_operator_calls(epoch)
+
+
+def print_epochs(repeats: int) -> None:
+    """Milliseconds per epoch (the best of five runs of ``repeats`` epochs each, so a stray
+    interruption does not count) and torch operator calls per epoch, per numerics and state count.
+    Epochs run back to back, with warmer caches than inside a trial, where other work runs
+    between training calls: parts 1 and 4 measure whole trials."""
+    print(f"Part 0: one epoch, {repeats} epochs x 5 runs (best run), 1 torch thread")
+    print(f"{'numerics':9} {'states':>6} {'ms/epoch':>9} {'torch calls':>12} {'x vs fast':>10}")
+    for states in EPOCH_STATES:
+        measured = {
+            numerics: best_epoch_seconds(epoch_runner(numerics, states), repeats) for numerics in EPOCH_NUMERICS
+        }
+        for numerics, (seconds, calls) in measured.items():
+            ratio = measured["fast"][0] / seconds
+            print(f"{numerics:9} {states:>6} {1000 * seconds:>9.3f} {calls:>12} {ratio:>10.2f}", flush=True)
+    print()
 
 
 class TrainingClock:
@@ -156,6 +226,10 @@ def print_lockstep(trials: int, seed: int) -> None:
     steps = sum(run_trial(config, seed, index).counters.steps for index in range(trials))
     fast = (time.perf_counter() - started) / trials
     print(f"{'fast':18} {trials:>6} {fast:>8.3f} {steps / trials:>12.1f} {1.0:>10.2f}", flush=True)
+    started = time.perf_counter()
+    steps = sum(run_trial(config, seed, index, speedups=LEAN).counters.steps for index in range(trials))
+    lean = (time.perf_counter() - started) / trials
+    print(f"{'lean':18} {trials:>6} {lean:>8.3f} {steps / trials:>12.1f} {fast / lean:>10.2f}", flush=True)
     for k in LOCKSTEP_SIZES:
         count = max(trials, 2 * k)
         started = time.perf_counter()
@@ -167,15 +241,18 @@ def print_lockstep(trials: int, seed: int) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--epochs", type=int, default=200, help="epochs per timed run in part 0 (0 skips it)")
     parser.add_argument("--ladder-trials", type=int, default=10, help="trials per rung in part 1 (0 skips it)")
     parser.add_argument("--trials", type=int, default=40, help="trials per line in part 2 (0 skips it)")
     parser.add_argument("--memory-trials", type=int, default=10, help="trials per process in part 3 (0 skips it)")
     parser.add_argument("--lockstep-trials", type=int, default=32, help="trials per line in part 4 (0 skips it)")
     parser.add_argument("--seed", type=int, default=12345)
     args = parser.parse_args()
-    if min(args.ladder_trials, args.trials, args.memory_trials, args.lockstep_trials, args.seed) < 0:
-        parser.error("trial counts and the seed must be non-negative")
+    if min(args.epochs, args.ladder_trials, args.trials, args.memory_trials, args.lockstep_trials, args.seed) < 0:
+        parser.error("epoch and trial counts and the seed must be non-negative")
     torch.set_num_threads(1)
+    if args.epochs:
+        print_epochs(args.epochs)
     if args.ladder_trials:
         print_ladder(args.ladder_trials, args.seed)
     if args.trials:

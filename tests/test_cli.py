@@ -48,6 +48,10 @@ def test_simulate_table_prints_table1_rows():
         (["--algorithm", "jpal", "--setting", "wild"], "--setting"),
         (["--algorithm", "jpal", "--lockstep", "0"], "--lockstep"),
         (["--algorithm", "jpal", "--lockstep", "4", "--exact"], "--lockstep"),
+        (["--algorithm", "jpal", "--lockstep", "4", "--numerics", "lean"], "--lockstep"),
+        (["--algorithm", "jpal", "--numerics", "fastest"], "--numerics"),
+        (["--algorithm", "jpal", "--numerics", "lean", "--exact"], "--numerics"),
+        (["--algorithm", "q-learning", "--numerics", "lean"], "--numerics"),
         (["--algorithm", "q-learning", "--lockstep", "4"], "--lockstep"),
         (["--algorithm", "jpal", "--lockstep", "4", "--backend", "ray"], "--lockstep"),
         ([], "Missing option '--algorithm'"),
@@ -76,6 +80,26 @@ def test_simulate_exact_reproduces_the_stored_first_release_trials(tmp_path):
         if flag:
             assert {c: row[c] for c in counters} == {c: stored[c] for c in counters}
     assert reports["--exact"]["numerics"] == "exact" and reports[None]["numerics"] == "fast"
+
+
+def test_simulate_names_the_lean_numerics_and_runs_its_trials(tmp_path):
+    """--numerics lean: the report names it, and the CSV holds the trials the core computes with it."""
+    from app.cli.simulations import NumericsChoice
+    from app.core.algorithms import AgentConfig
+    from app.core.numerics import LEAN, NUMERICS
+    from app.core.trial import run_trial
+
+    assert [choice.value for choice in NumericsChoice] == list(NUMERICS)  # the flag's list is the core's
+    out = tmp_path / "trials.csv"
+    args = ["simulate", "--algorithm", "jpal", "--trials", "1", "--seed", "6", "--format", "json", "--no-progress"]
+    result = jpal(*args, "--numerics", "lean", "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout)["numerics"] == "lean"
+    expected = run_trial(AgentConfig.for_algorithm("jpal"), 6, 0, speedups=LEAN).as_row()
+    row = next(csv.DictReader(out.open()))
+    assert {c: row[c] for c in ("steps", "btfqs", "answers")} == {
+        c: str(expected[c]) for c in ("steps", "btfqs", "answers")
+    }
 
 
 def test_simulate_lockstep_runs_the_batched_numerics(tmp_path):

@@ -47,6 +47,15 @@ class OutputFormat(StrEnum):
     json = "json"
 
 
+class NumericsChoice(StrEnum):
+    """The per-learner numerics a run can name (``app.core.numerics.NUMERICS``; spelled out here so
+    that parsing the flags imports no torch; tests/cli checks the two lists agree)."""
+
+    fast = "fast"
+    exact = "exact"
+    lean = "lean"
+
+
 class BackendChoice(StrEnum):
     local = "local"
     ray = "ray"
@@ -119,13 +128,23 @@ def simulate(
     ] = False,
     atfq_state: AtfqStateOption = AtfqState.RECORDED,
     lockstep: LockstepOption = None,
+    numerics: Annotated[
+        NumericsChoice | None,
+        typer.Option(
+            "--numerics",
+            case_sensitive=False,
+            help="How the network computes: fast (the default, results/table1), exact (as --exact) or lean "
+            "(fewer, allocation-free operations per epoch; other floating-point noise); see docs/simulating.md.",
+        ),
+    ] = None,
 ) -> None:
     """Run simulated-human trials and print Table 1's statistics."""
     learner = algorithm.value
     probabilities = setting_probabilities(setting, p_btfq, p_rec, p_atfq)
     if exact and learner == Q_LEARNING:
         raise typer.BadParameter("is for the learning agents; Q-learning has no network", param_hint="'--exact'")
-    _check_lockstep(lockstep, learner, backend, exact)
+    numerics_name = _named_numerics(exact, numerics, learner)
+    _check_lockstep(lockstep, learner, backend, numerics_name != NumericsChoice.fast)
     if atfq_state is not AtfqState.RECORDED and learner == Q_LEARNING:
         raise typer.BadParameter("is for the learning agents; Q-learning asks nothing", param_hint="'--atfq-state'")
     agent = None
@@ -141,7 +160,7 @@ def simulate(
     with _trial_backend(backend, address, batch_size, workers) as runner:
         from app.services.simulation import SimulationPlan
 
-        numerics_name, slots = _numerics(exact, lockstep)
+        numerics_name, slots = _numerics(numerics_name, lockstep)
         plan = SimulationPlan(agent=agent, trials=trials, seed=seed, numerics=numerics_name, lockstep=slots)
         started = time.perf_counter()
         run_id = None
@@ -154,8 +173,8 @@ def simulate(
 
     if out is not None:
         reports.write_trials_csv(out, results)
-    numerics = None if agent is None else plan.numerics
-    report = reports.run_report(learner, setting.value, probabilities, seed, results, seconds, numerics, run_id)
+    stored_numerics = None if agent is None else plan.numerics
+    report = reports.run_report(learner, setting.value, probabilities, seed, results, seconds, stored_numerics, run_id)
     report["atfq_state"] = None if agent is None else agent.atfq_state.value
     if output_format is OutputFormat.json:
         if run_id is not None:  # the numbers `jpal analyse --runs ID` and the dashboard give for the stored run
@@ -174,27 +193,38 @@ def _stored_analysis(run_id: int) -> dict[str, object]:
     return runs_tables(migrated_manager(get_settings()).session_factory, [run_id])
 
 
-def _check_lockstep(lockstep: int | None, learner: str, backend: BackendChoice, exact: bool = False) -> None:
+def _named_numerics(exact: bool, numerics: NumericsChoice | None, learner: str) -> str:
+    """The numerics --exact / --numerics name (fast when neither is given)."""
+    if numerics is None:
+        return NumericsChoice.exact if exact else NumericsChoice.fast
+    if learner == Q_LEARNING:
+        raise typer.BadParameter("is for the learning agents; Q-learning has no network", param_hint="'--numerics'")
+    if exact and numerics is not NumericsChoice.exact:
+        raise typer.BadParameter(f"--exact names the exact numerics, not {numerics.value}", param_hint="'--numerics'")
+    return numerics.value
+
+
+def _check_lockstep(lockstep: int | None, learner: str, backend: BackendChoice, other_numerics: bool = False) -> None:
     if lockstep is None:
         return
     if learner == Q_LEARNING:
         raise typer.BadParameter("is for the learning agents; Q-learning has no network", param_hint="'--lockstep'")
-    if exact:
+    if other_numerics:
         raise typer.BadParameter(
-            "cannot be combined with --exact (it is a numerics of its own)", param_hint="'--lockstep'"
+            "cannot be combined with --exact or --numerics (it is a numerics of its own)", param_hint="'--lockstep'"
         )
     if backend is not BackendChoice.local:
         raise typer.BadParameter("is for --backend local", param_hint="'--lockstep'")
 
 
-def _numerics(exact: bool, lockstep: int | None) -> tuple[str, int]:
-    """The plan's numerics and lockstep for --exact / --lockstep K."""
+def _numerics(named: str, lockstep: int | None) -> tuple[str, int]:
+    """The plan's numerics and lockstep for the named numerics / --lockstep K."""
     from app.core.lockstep import DEFAULT_LOCKSTEP
     from app.core.numerics import BATCHED
 
     if lockstep is not None:
         return BATCHED, lockstep
-    return ("exact" if exact else "fast"), DEFAULT_LOCKSTEP
+    return named, DEFAULT_LOCKSTEP
 
 
 @contextmanager
@@ -283,7 +313,7 @@ def sweep(
     with _trial_backend(backend, address, batch_size, workers) as runner:
         out.mkdir(parents=True, exist_ok=True)
         with tqdm(total=len(configs) * trials, unit="trial", file=sys.stderr, disable=not progress) as bar:
-            numerics, slots = _numerics(False, lockstep)
+            numerics, slots = _numerics(NumericsChoice.fast, lockstep)
             runs = run_sweep(configs, trials, seed, runner, lambda _: bar.update(), numerics, slots)
             for config, results, seconds in runs:
                 reports.write_trials_csv(out / config.file_name(), results)

@@ -183,12 +183,14 @@ def test_participant_page_loads_the_shared_grid_drawing_before_its_own_script(cl
 
 
 def test_a_session_stored_with_exact_numerics_is_replayed_with_them(client, manager, database_url):
-    """Sessions played before the fast numerics (migration 0004 marks them 'exact') must rebuild
-    exactly as they were played: with the fast numerics their networks would drift apart."""
+    """Sessions played before the fast numerics (migration 0004 marks them 'exact'), and those
+    played before the lean ones ('fast'), must rebuild exactly as they were played: with other
+    numerics their networks would drift apart."""
     networks = {}
-    for numerics in ("exact", "fast"):
+    for numerics in ("exact", "fast", "lean"):
         token, session_id = manager.create_session(algorithm="jpal-ha", seed=11)
         with manager._factory() as db, db.begin():
+            assert db.get(ParticipantSession, session_id).numerics == "lean"  # what a new session trains with
             db.get(ParticipantSession, session_id).numerics = numerics
         manager.forget_all()
         play(f"http://testserver/s/{token}", client=client, max_answers=25)
@@ -203,5 +205,6 @@ def test_a_session_stored_with_exact_numerics_is_replayed_with_them(client, mana
         for a, b in zip(live.policy.network.parameters(), rebuilt.policy.network.parameters(), strict=True):
             assert torch.equal(a, b)
         networks[numerics] = [p.detach().clone() for p in live.policy.network.parameters()]
-    # the two numerics really differ (same seed and answers up to the first divergence)
+    # the numerics really differ (same seed and answers up to the first divergence)
     assert not all(torch.equal(a, b) for a, b in zip(networks["exact"], networks["fast"], strict=True))
+    assert not all(torch.equal(a, b) for a, b in zip(networks["fast"], networks["lean"], strict=True))

@@ -21,6 +21,10 @@ from app.services.participant.events import LogEvent, opening_event
 from app.services.participant.live import new_agent
 from app.services.participant.tokens import hash_token, new_completion_code, new_token
 
+# The numerics a new session trains with (stored on its row: a session always replays with the
+# numerics it was played with, so changing this never changes a stored session).
+SESSION_NUMERICS = "lean"
+
 
 @dataclass(frozen=True)
 class SessionPlan:
@@ -86,6 +90,7 @@ def _session_row(study_id: int, token: str, plan: SessionPlan) -> ParticipantSes
         answer_check=plan.answer_check,
         completion_code=plan.completion_code or new_completion_code(),
         idle_limit_s=plan.idle_limit_s,
+        numerics=SESSION_NUMERICS,
     )
 
 
@@ -102,5 +107,5 @@ def transient_session(plan: SessionPlan) -> ParticipantSession:
         atfq_state=config.atfq_state.value,
         map_art=plan.map_art,
         seed=0,
-        numerics="fast",
+        numerics=SESSION_NUMERICS,
     )
