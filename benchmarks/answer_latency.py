@@ -1,6 +1,7 @@
 """Server time from answer received to next query ready, for JPAL-HA sessions on `jpal serve`.
 
     .venv/bin/python benchmarks/answer_latency.py [--sessions 4] [--concurrency 1,4] [--seed 1]
+        [--numerics fast,lean]
 
 Starts a real `jpal serve` (SQLite file in a temporary directory) and plays whole JPAL-HA
 sessions with the participant bot, `--concurrency` of them at a time. For every accepted answer
@@ -9,7 +10,9 @@ validated, the agent trained, everything committed, and the next query built) an
 trip seen by the client. Prints p50 / p95 / p99 / max per concurrency level, and the server
 process's CPU per accepted answer (user + system time from /proc during the level's answers,
 divided by their number; Linux only, NaN elsewhere): what an answer costs the machine, whatever
-it waits for.
+it waits for. ``--numerics`` plays each level once per named numerics (the sessions' rows are
+switched to it before their first answer, as if created under that default), one after
+another against the same server, so that they compare in one run.
 """
 
 from __future__ import annotations
@@ -27,6 +30,8 @@ from pathlib import Path
 import httpx
 import numpy as np
 
+from app.db.engine import make_engine, make_session_factory
+from app.db.models import ParticipantSession
 from app.services.bot import play
 
 LINK_COMMAND = [sys.executable, "-m", "app.cli", "link", "--algorithm", "jpal-ha", "--study", "latency"]
@@ -63,8 +68,17 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def switch_numerics(database_url: str, numerics: str) -> None:
+    """Give every session not yet answered the named numerics (what a session trains with is on its row)."""
+    engine = make_engine(database_url)
+    with make_session_factory(engine)() as db, db.begin():
+        for row in db.query(ParticipantSession).filter(ParticipantSession.answers_count == 0):
+            row.numerics = numerics
+    engine.dispose()
+
+
 def run_level(
-    base_url: str, env: dict[str, str], sessions: int, concurrency: int, server_pid: int, seed: int
+    base_url: str, env: dict[str, str], sessions: int, concurrency: int, server_pid: int, seed: int, numerics: str
 ) -> tuple[list[tuple[float, float]], float]:
     """The (server ms, round-trip ms) of every answer, and the server's CPU seconds meanwhile."""
     links = [
@@ -77,6 +91,8 @@ def run_level(
         ).stdout.strip()
         for i in range(sessions)
     ]
+    if numerics:
+        switch_numerics(f"sqlite:///{Path(env['JPAL_DATA_DIR']) / 'jpal.sqlite3'}", numerics)
     samples: list[tuple[float, float]] = []
     lock = threading.Lock()
 
@@ -103,8 +119,12 @@ def main() -> None:
     parser.add_argument("--sessions", type=int, default=4, help="sessions per concurrency level")
     parser.add_argument("--concurrency", default="1,4", help="comma-separated numbers of simultaneous bots")
     parser.add_argument("--seed", type=int, default=1, help="the sessions' seeds are SEED, SEED + 1, ...")
+    parser.add_argument(
+        "--numerics", default="", help="comma-separated numerics to compare (default: the sessions' own)"
+    )
     args = parser.parse_args()
     levels = [int(x) for x in args.concurrency.split(",")]
+    numerics_names = args.numerics.split(",") if args.numerics else [""]
     with tempfile.TemporaryDirectory() as data_dir:
         port = free_port()
         env = {**os.environ, "JPAL_DATA_DIR": data_dir, "JPAL_BASE_URL": f"http://127.0.0.1:{port}"}
@@ -123,11 +143,22 @@ def main() -> None:
                         break
                 except httpx.HTTPError:
                     time.sleep(0.1)
-            header = ["bots", "answers", "server p50", "p95", "p99", "max", "round-trip p50", "p95", "CPU/answer"]
-            widths = [4, 8, 11, 8, 8, 8, 15, 8, 11]
+            header = [
+                "numerics",
+                "bots",
+                "answers",
+                "server p50",
+                "p95",
+                "p99",
+                "max",
+                "round-trip p50",
+                "p95",
+                "CPU/answer",
+            ]
+            widths = [8, 4, 8, 11, 8, 8, 8, 15, 8, 11]
             print(" ".join(f"{h:>{w}}" for h, w in zip(header, widths, strict=True)), " (ms)")
-            for concurrency in levels:
-                measured, cpu = run_level(base_url, env, args.sessions, concurrency, server.pid, args.seed)
+            for numerics, concurrency in [(n, c) for n in numerics_names for c in levels]:
+                measured, cpu = run_level(base_url, env, args.sessions, concurrency, server.pid, args.seed, numerics)
                 samples = np.array(measured)
                 server_ms, round_trip = samples[:, 0], samples[:, 1]
                 values = [
@@ -136,8 +167,8 @@ def main() -> None:
                     *np.percentile(round_trip, [50, 95]),
                     cpu / len(samples) * 1000,
                 ]
-                cells = [f"{concurrency:>4}", f"{len(samples):>8}"]
-                cells += [f"{v:>{w}.1f}" for v, w in zip(values, widths[2:], strict=True)]
+                cells = [f"{numerics or 'default':>8}", f"{concurrency:>4}", f"{len(samples):>8}"]
+                cells += [f"{v:>{w}.1f}" for v, w in zip(values, widths[3:], strict=True)]
                 print(" ".join(cells), flush=True)
         finally:
             server.terminate()

@@ -1,6 +1,8 @@
-"""The batched numerics against the default (fast) over the same 1000 trials (seed 2024), per counter.
+"""Another numerics' run against the default (fast) over the same 1000 trials (seed 2024), per counter.
 
-Run from the repository root: .venv/bin/python results/lockstep/compare.py [ALGORITHM ...]
+Run from the repository root: .venv/bin/python results/lockstep/compare.py [RUN_DIR] [ALGORITHM ...]
+RUN_DIR holds the other run's per-trial CSVs (default results/lockstep, the batched numerics;
+results/lean for the lean ones).
 For each counter: the mean of each numerics over the trials that found the optimal policy, the
 standard error of the difference (independent samples: the numerics send trials down other paths,
 so the pairing by index is lost) and the difference in those standard errors; the paper's mean
@@ -35,13 +37,12 @@ def mean_and_se(data: list[float]) -> tuple[float, float]:
     return mean, math.sqrt(sum((x - mean) ** 2 for x in data) / (n - 1) / n)
 
 
-def compare(algorithm: str) -> bool:
+def compare(algorithm: str, run: Path = HERE) -> bool:
+    name = "batched" if run.resolve() == HERE else run.name
     fast_rows = optimal_rows(TABLE1 / f"{algorithm}-conservative.csv")
-    batched_rows = optimal_rows(HERE / f"{algorithm}-conservative.csv")
-    print(
-        f"## {algorithm} conservative, seed 2024: fast {len(fast_rows)} vs batched {len(batched_rows)} optimal trials"
-    )
-    print(f"{'counter':22} {'fast':>9} {'batched':>9} {'diff/SE':>8} {'paper':>7} {'batched in 3 SE + 5 %':>22}")
+    batched_rows = optimal_rows(run / f"{algorithm}-conservative.csv")
+    print(f"## {algorithm} conservative, seed 2024: fast {len(fast_rows)} vs {name} {len(batched_rows)} optimal trials")
+    print(f"{'counter':22} {'fast':>9} {name:>9} {'diff/SE':>8} {'paper':>7} {name + ' in 3 SE + 5 %':>22}")
     counters = [name for name in fast_rows[0] if name not in NOT_COUNTERS]
     agree = True
     for counter in counters:
@@ -61,5 +62,9 @@ def compare(algorithm: str) -> bool:
 
 
 if __name__ == "__main__":
-    for name in sys.argv[1:] or ["jpal-ha"]:
-        compare(name)
+    arguments = sys.argv[1:]
+    run_dir = HERE
+    if arguments and Path(arguments[0]).is_dir():
+        run_dir = Path(arguments.pop(0))
+    for algorithm_name in arguments or ["jpal-ha"]:
+        compare(algorithm_name, run_dir)

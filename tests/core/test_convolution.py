@@ -25,7 +25,8 @@ from app.core.policy import (
 )
 from app.core.trial import run_trial
 
-TABLE1 = Path(__file__).resolve().parents[2] / "results" / "table1"
+RESULTS = Path(__file__).resolve().parents[2] / "results"
+TABLE1 = RESULTS / "table1"
 # The textbook version every speed-up is measured against (the benchmark's first rung): one
 # forward pass per entry, autograd, torch's own Adam loop.
 STRAIGHTFORWARD = Speedups(
@@ -110,11 +111,14 @@ def test_inconsistent_speedups_are_refused():
 
 
 @pytest.mark.parametrize("algorithm", ["parenting", "jpal-ha"])
-@pytest.mark.parametrize(("numerics", "results"), [("exact", TABLE1 / "exact"), ("fast", TABLE1)])
+@pytest.mark.parametrize(
+    ("numerics", "results"), [("exact", TABLE1 / "exact"), ("fast", TABLE1), ("lean", RESULTS / "lean")]
+)
 def test_each_numerics_reproduces_its_table1_trials(algorithm, numerics, results):
     """A name in NUMERICS must keep computing what it computed: stored sessions replay with it.
-    EXACT rebuilds the first release's trials (results/table1/exact) and FAST this release's
-    Table 1 run (results/table1), bit for bit."""
+    EXACT rebuilds the first release's trials (results/table1/exact), FAST this release's
+    Table 1 run (results/table1) and LEAN its own run of Table 1's trials (results/lean), bit
+    for bit."""
     with (results / f"{algorithm}-conservative.csv").open() as stored:
         rows = [row for _, row in zip(range(2), csv.DictReader(stored), strict=False)]
     config = AgentConfig.for_algorithm(algorithm)
