@@ -21,7 +21,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.db.models import Study
-from app.services import export
+from app.services import export, export_columns
 from app.services.columns import Column
 
 if TYPE_CHECKING:
@@ -101,7 +101,7 @@ def _package_name(name: str) -> str:
 
 def bundle_files() -> dict[str, tuple[Column, ...]]:
     """Every table of a bundle with its columns (the codebook included)."""
-    return {**export.FILES, "codebook.csv": export.CODEBOOK_COLUMNS}
+    return {**export_columns.FILES, "codebook.csv": export_columns.CODEBOOK_COLUMNS}
 
 
 # ---- writing ----------------------------------------------------------------------------------

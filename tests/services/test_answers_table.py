@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from app.db import sessions as stored_sessions
-from app.services import export
+from app.services import export, export_columns
 from app.services.answers_table import ANSWER_COLUMNS, answer_records
 from tests.services.played_study import PlayedStudy, played_study
 
@@ -60,7 +60,7 @@ def test_counts_match_sessions_csv(exported):
         assert len(answered) == int(session["answers_count"])
         assert sum(int(r["refused_attempts"]) for r in mine) == int(session["misses"])
         kinds = Counter(r["kind"] for r in answered)
-        for kind in export.ANSWER_KINDS:
+        for kind in export_columns.ANSWER_KINDS:
             assert kinds[kind] == int(session[f"{kind}_answers"])
             assert sum(int(r["response_ms"]) for r in answered if r["kind"] == kind) == int(session[f"{kind}_total_ms"])
         assert all(r["algorithm"] == session["algorithm"] for r in mine)

@@ -8,7 +8,7 @@ from collections.abc import Iterator
 
 import pytest
 
-from app.services import bundle, export
+from app.services import bundle, export, export_columns
 from tests.services.played_study import PlayedStudy, played_study
 
 
@@ -73,7 +73,9 @@ def test_schema_and_codebook_come_from_the_same_columns(bundle_path):
         codebook = list(csv.DictReader(io.TextIOWrapper(archive.open("codebook.csv"), encoding="utf-8")))
     described = {(r["file"], r["column"]): r["description"] for r in codebook}
     for resource in package["resources"][:-1]:
-        assert [f["name"] for f in resource["schema"]["fields"]] == [c.name for c in export.FILES[resource["path"]]]
+        assert [f["name"] for f in resource["schema"]["fields"]] == [
+            c.name for c in export_columns.FILES[resource["path"]]
+        ]
         for field in resource["schema"]["fields"]:
             assert field["description"] == described[(resource["path"], field["name"])]
     answers = next(r for r in package["resources"] if r["name"] == "answers")["schema"]["fields"]

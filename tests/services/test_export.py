@@ -10,7 +10,7 @@ from sqlalchemy import select
 from app.db import exports
 from app.db import sessions as stored_sessions
 from app.db.models import ParticipantSession, SessionAnswer, SessionEvent
-from app.services import export
+from app.services import export, export_columns
 from app.services.bot import play
 from tests.databases import DataDir, fresh_data_dir
 
@@ -58,7 +58,7 @@ def test_session_rows_match_the_database(manager, played, tmp_path):
     for name in ("deaths", "btfqs", "steps", "human_questions", "memory_size"):
         assert row[f"final_{name}"] == str(finished[name])
     assert row["final_optimal_found"] == "true"
-    for kind in export.ANSWER_KINDS:
+    for kind in export_columns.ANSWER_KINDS:
         times = [a.response_ms for a in answers if a.kind == kind]
         assert row[f"{kind}_answers"] == str(len(times)) and row[f"{kind}_total_ms"] == str(sum(times))
         if times:
@@ -94,12 +94,12 @@ def test_event_rows_match_the_log(manager, played, tmp_path):
 
 def test_headers_and_codebook_follow_the_column_lists(manager, played, tmp_path):
     export.export_to_directory(manager.session_factory, tmp_path)
-    for name, columns in export.FILES.items():
+    for name, columns in export_columns.FILES.items():
         with (tmp_path / name).open(encoding="utf-8") as handle:
             assert next(csv.reader(handle)) == [c.name for c in columns]
     codebook = read_csv(tmp_path / "codebook.csv")
     assert [(r["file"], r["column"]) for r in codebook] == [
-        (file, c.name) for file, columns in export.FILES.items() for c in columns
+        (file, c.name) for file, columns in export_columns.FILES.items() for c in columns
     ]
     assert all(r["type"] in {"integer", "number", "boolean", "string", "datetime", "json"} for r in codebook)
     assert all(r["description"] for r in codebook)
@@ -171,7 +171,7 @@ def test_records_are_read_lazily_in_batches(manager, played, monkeypatch):
 
 
 def test_csv_chunks_stream_the_rows(manager, played):
-    columns = export.EVENT_COLUMNS
+    columns = export_columns.EVENT_COLUMNS
     chunks = list(export.csv_chunks(columns, export.event_records(manager.session_factory), rows_per_chunk=10))
     with manager.session_factory() as db:
         total = len(stored_sessions.events_of(db, played))
