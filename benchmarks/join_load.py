@@ -33,7 +33,8 @@ from sqlalchemy import func, select
 from app.config import Settings
 from app.db.engine import make_engine, make_session_factory
 from app.db.models import ParticipantSession, Study
-from app.services.studies import StudyForm, create_study, validate_study
+from app.services.studies import create_study
+from app.services.study_form import StudyForm, validate_study
 
 ALGORITHMS = ["parenting", "jpal", "jpal-ha"]
 

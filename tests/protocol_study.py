@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from app.services import studies
+from app.services import studies, study_form
 from app.services.participant import SessionManager
 from app.services.protocol.spec import EXAMPLE_PROTOCOL
 
@@ -18,12 +18,12 @@ def protocol_links(
     name: str = "protocol study",
 ) -> list[str]:
     """Tokens of ``links`` new sessions of a study with ``protocol`` (default: every page on)."""
-    form = studies.StudyForm(
+    form = study_form.StudyForm(
         name=name,
         algorithms=list(algorithms),
         protocol=json.dumps(EXAMPLE_PROTOCOL if protocol is None else protocol),
         links=str(links),
     )
-    design, count = studies.validate_study(form)
+    design, count = study_form.validate_study(form)
     _, new_links = studies.create_study(manager.session_factory, design, count, "http://testserver")
     return [link.url.rsplit("/", 1)[1] for link in new_links]

@@ -93,7 +93,7 @@ def link(
 
 def _protocol_file(path: Path) -> dict[str, object] | None:
     """The protocol of a JSON file, checked (a ValueError, the CLI's one error line, if not)."""
-    from app.services.studies import parse_protocol_field
+    from app.services.study_form import parse_protocol_field
 
     try:
         text = path.read_text(encoding="utf-8")

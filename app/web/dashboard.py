@@ -24,9 +24,10 @@ from starlette.responses import Response
 from app.db import MAX_ROW_ID
 from app.db.models import Study
 from app.languages import SOURCE_LANGUAGE, language_name, shipped_languages
-from app.services import access, monitor, seeds, studies, study_entry, study_sessions
+from app.services import access, monitor, seeds, studies, study_entry, study_form, study_sessions
 from app.services.protocol.spec import EXAMPLE_PROTOCOL
-from app.services.studies import NewLink, StudyForm, StudyValidationError
+from app.services.studies import NewLink
+from app.services.study_form import StudyForm, StudyValidationError
 from app.web.access import check_session, check_study, check_writer
 from app.web.api_errors import error_responses
 from app.web.auth import csrf_token
@@ -116,12 +117,12 @@ def _study_form(
         form=form,
         errors=errors,
         field_labels=FIELD_LABELS,
-        algorithms=studies.ALGORITHMS,
-        settings=studies.SETTINGS,
-        answer_checks=studies.ANSWER_CHECK_MODES,
-        atfq_states=studies.ATFQ_STATES,
+        algorithms=study_form.ALGORITHMS,
+        settings=study_form.SETTINGS,
+        answer_checks=study_form.ANSWER_CHECK_MODES,
+        atfq_states=study_form.ATFQ_STATES,
         languages=[(language, language_name(language)) for language in shipped_languages()],
-        max_links=studies.MAX_LINKS,
+        max_links=study_form.MAX_LINKS,
         seed_max_candidates=seeds.DASHBOARD_MAX_CANDIDATES,
         example_protocol=json.dumps(EXAMPLE_PROTOCOL, indent=2),
     )
@@ -190,7 +191,7 @@ def create_study(
         protocol=protocol,
     )
     try:
-        design, count = studies.validate_study(form)
+        design, count = study_form.validate_study(form)
         study_id, new_links = studies.create_study(
             session_factory(request), design, count, _base_url(request), owner_id=experimenter.id
         )
@@ -227,7 +228,7 @@ def _study_page(
         idle_after=monitor.IDLE_AFTER_SECONDS,
         link_error=link_error,
         link_count=link_count,
-        max_links=studies.MAX_LINKS,
+        max_links=study_form.MAX_LINKS,
         shared_with=access.shared_with(session_factory(request), study.id),
         may_share=access.may_share(experimenter, study),
         share_error=share_error,
@@ -263,7 +264,7 @@ def create_links(request: Request, experimenter: CurrentExperimenter, study_id: 
     factory = session_factory(request)
     study = studies.get_study(factory, study_id)
     try:
-        number = studies.parse_link_count(count)
+        number = study_form.parse_link_count(count)
     except ValueError as error:
         return _study_page(request, experimenter, study, str(error), count, status_code=422)
     new_links = studies.create_links(factory, study_id, number, _base_url(request))

@@ -14,7 +14,7 @@ from app.core.algorithms import AgentConfig, Algorithm, Setting
 from app.db import MAX_ROW_ID
 from app.errors import Invalid
 from app.services import seeds, study_entry
-from app.services.studies import parse_probability
+from app.services.study_form import parse_probability
 from app.web.access import check_study, check_writer
 from app.web.api_errors import error_responses
 from app.web.deps import CsrfChecked, CurrentExperimenter, session_factory

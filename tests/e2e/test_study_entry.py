@@ -68,7 +68,8 @@ def entry_study(server, name: str, **fields: str) -> str:
     """A study made through the services on the server's database; returns its entry link."""
     from app.db.engine import make_engine, make_session_factory
     from app.db.models import Study
-    from app.services.studies import StudyForm, create_study, validate_study
+    from app.services.studies import create_study
+    from app.services.study_form import StudyForm, validate_study
 
     engine = make_engine(server.database_url)
     try:

@@ -10,7 +10,8 @@ from app.core.oracle import SimulatedHuman
 from app.db.models import RobotAck, Study
 from app.services import robot
 from app.services.participant import AnswerSubmission, hash_token
-from app.services.studies import StudyForm, StudyValidationError, create_study, validate_study
+from app.services.studies import create_study
+from app.services.study_form import StudyForm, StudyValidationError, validate_study
 from app.services.wire import answer_to_wire, query_from_json
 
 

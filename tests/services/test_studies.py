@@ -10,9 +10,7 @@ from app.core.gridworld import ISLAND_NAVIGATION
 from app.db.models import ParticipantSession, SessionEvent, Study
 from app.services.participant import hash_token, new_agent
 from app.services.studies import (
-    StudyForm,
     StudyNotFound,
-    StudyValidationError,
     balanced_assignment,
     completion_url,
     create_links,
@@ -20,8 +18,8 @@ from app.services.studies import (
     links_csv,
     links_csv_data_uri,
     record_url_params,
-    validate_study,
 )
+from app.services.study_form import StudyForm, StudyValidationError, validate_study
 from app.services.wire import query_json
 
 BASE = "http://lab.example"

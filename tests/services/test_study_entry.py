@@ -17,8 +17,9 @@ from app.services.completion import parse_redirect_template, render_redirect
 from app.services.export import session_records
 from app.services.participant import AnswerSubmission, SessionClosed
 from app.services.recruitment import clean_value, recruitment_of
-from app.services.studies import StudyForm, StudyValidationError, create_study, validate_study
+from app.services.studies import create_study
 from app.services.study_entry import EntryNotFound, join
+from app.services.study_form import StudyForm, StudyValidationError, validate_study
 
 BASE = "http://lab.example"
 ALGORITHMS = ["parenting", "jpal", "jpal-ha"]

@@ -14,9 +14,9 @@ from sqlalchemy import func, select
 
 from app.core.oracle import SimulatedHuman
 from app.db.models import SessionAnswer
-from app.services import studies
+from app.services import studies, study_form
 from app.services.bot import play
-from app.services.studies import StudyForm
+from app.services.study_form import StudyForm
 from app.services.wire import answer_to_wire, query_from_json
 from tests.web.login_helpers import log_in_as
 
@@ -244,7 +244,7 @@ def test_an_invalid_map_or_probability_is_422_with_the_reason(client, fields, re
 
 
 def test_the_csv_export_of_a_study_without_sessions_is_its_header_only(client, manager):
-    design, _ = studies.validate_study(StudyForm(**{k: v for k, v in STUDY_FORM.items() if k != "links"}, links="1"))
+    design, _ = study_form.validate_study(StudyForm(**{k: v for k, v in STUDY_FORM.items() if k != "links"}, links="1"))
     study_id, links = studies.create_study(manager.session_factory, design, 0, "http://testserver")
     assert links == []
     log_in_as(client)

@@ -15,7 +15,8 @@ from app.services.participant import InvalidAnswer, QueryOutOfOrder, SessionBrok
 from app.services.ray_backend import RayUnavailable
 from app.services.replay import AnswerCountOutOfRange
 from app.services.simulation_runs import RunError, RunnerBusy, RunNotFound
-from app.services.studies import StudyNotFound, StudyValidationError
+from app.services.studies import StudyNotFound
+from app.services.study_form import StudyValidationError
 from app.web.api_errors import status_of
 
 SERVICES = Path(__file__).resolve().parents[2] / "app" / "services"

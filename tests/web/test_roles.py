@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import pytest
 
-from app.services import access, studies
-from app.services.studies import StudyForm
+from app.services import access, studies, study_form
+from app.services.study_form import StudyForm
 from tests.web.login_helpers import create_experimenter, mount_test_login
 from tests.web.test_security import api_routes
 
@@ -112,7 +112,7 @@ def lab(client, manager):
     app = client.app
     mount_test_login(app)
     ids = {name: create_experimenter(app, name, role).id for name, (role, _shared) in ACCOUNTS.items()}
-    design, count = studies.validate_study(StudyForm(name="owned", algorithms=["jpal-ha"], links="1"))
+    design, count = study_form.validate_study(StudyForm(name="owned", algorithms=["jpal-ha"], links="1"))
     study_id, links = studies.create_study(
         manager.session_factory, design, count, "http://testserver", owner_id=ids["owner"]
     )
