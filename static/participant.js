@@ -1,8 +1,7 @@
-/* JPAL-HA Lab: participant page.
+/* JPAL-HA Lab: participant page: the views (grid, questions, keys, moves, completion).
  *
- * Talks to the participant JSON API (docs/participant-api.md):
- *   GET  /api/sessions/{token}          -> state
- *   POST /api/sessions/{token}/answers  -> {accepted, message, moves, state}
+ * Talks to the participant JSON API (docs/participant-api.md) through static/participant-api.js
+ * (loaded before it: the requests and their retries); this file decides what each answer shows.
  *
  * Synchronisation attributes for automated tests, on <body>:
  *   data-view  = loading | consent | declined | instructions | practice | training | questionnaire
@@ -19,7 +18,6 @@
   const body = document.body;
   const token = body.dataset.token || "";
   const algorithm = body.dataset.algorithm || ""; // parenting | jpal | jpal-ha (template context)
-  const API = "/api/sessions/" + encodeURIComponent(token);
   // The protocol's pages around the training (static/protocol.js): consent, practice, questionnaire, debrief.
   const Protocol = window.JpalProtocol || null;
   // The grid's vocabulary and pictures (static/grid.js, loaded first).
@@ -608,45 +606,13 @@
     handleInput(b.dataset.answer);
   }
 
-  // ---- network --------------------------------------------------------------------------------
+  // ---- what the server's answers show ----------------------------------------------------------
 
-  /** fetch with retries on network errors and 5xx (and 429), with exponential backoff. */
-  async function request(method, url, payload) {
-    let delay = 800;
-    for (;;) {
-      let res = null;
-      try {
-        const init = { method, headers: { Accept: "application/json" }, cache: "no-store", credentials: "same-origin" };
-        if (payload !== undefined) {
-          init.headers["Content-Type"] = "application/json";
-          init.body = payload;
-        }
-        res = await fetch(url, init);
-      } catch (err) {
-        res = null;
-      }
-      if (res && res.status < 500 && res.status !== 429) {
-        let data = null;
-        try {
-          data = await res.json();
-        } catch (err) {
-          data = null;
-        }
-        if (res.ok && data === null) {
-          // A 2xx without a readable body: treat as a transient problem.
-        } else {
-          showConnectionProblem(false);
-          return { status: res.status, data };
-        }
-      }
-      showConnectionProblem(true);
-      await sleep(delay + Math.floor(Math.random() * 250));
-      delay = Math.min(delay * 2, 15000);
-    }
-  }
+  // The session's API (static/participant-api.js); it retries until the server answers.
+  const api = window.JpalParticipantApi.connect(token, showConnectionProblem);
 
   async function fetchState() {
-    const res = await request("GET", API);
+    const res = await api.getState();
     if (res.status === 404) {
       showError(t("This participant link is not valid. Please check the link you were given."));
       return null;
@@ -709,7 +675,7 @@
 
   /** "Show me!" on the completion page: the learned greedy walk, animated (and driven by the robot). */
   async function showMe() {
-    const res = await request("POST", API + "/show-me", "{}");
+    const res = await api.showMe();
     if (res.status !== 200 || !res.data || !Array.isArray(res.data.moves)) return;
     showView("training");
     buildGrid(S.state.grid);
@@ -735,7 +701,7 @@
       answer.preference_ms = Math.min(answer.preference_ms, answer.response_ms);
     }
     const payload = JSON.stringify(answer); // the same body for every retry
-    const res = await request("POST", API + "/answers", payload);
+    const res = await api.postAnswer(payload);
     const data = res.data || {};
     try {
       if (res.status === 200 && data.accepted === true) {

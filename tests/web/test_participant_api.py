@@ -182,6 +182,12 @@ def test_participant_page_loads_the_shared_grid_drawing_before_its_own_script(cl
     assert "window.JpalGrid" in client.get("/static/grid.js").text
 
 
+def test_participant_page_loads_its_api_client_before_its_own_script(client, token):
+    page = client.get(f"/s/{token}").text
+    assert -1 < page.find('src="/static/participant-api.js"') < page.find('src="/static/participant.js"')
+    assert "window.JpalParticipantApi" in client.get("/static/participant-api.js").text
+
+
 def test_a_session_stored_with_exact_numerics_is_replayed_with_them(client, manager, database_url):
     """Sessions played before the fast numerics (migration 0004 marks them 'exact') must rebuild
     exactly as they were played: with the fast numerics their networks would drift apart."""
