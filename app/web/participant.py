@@ -60,7 +60,6 @@ def session_state(token: Token, manager: Manager) -> dict[str, Any]:
 )
 def submit_answer(token: Token, body: AnswerBody, manager: Manager) -> dict[str, Any]:
     robot_before = robot.refuse_if_moving(manager.session_factory, hash_token(token), body.seq)  # 409: not shown yet
-    protocol_steps.require_consent(manager.session_factory, token)  # 409: the consent page comes first
     reply = manager.submit(token, AnswerSubmission(**body.model_dump()))
     _with_robot(manager, token, _with_completion_url(manager, token, reply["state"]), robot_before)
     return reply

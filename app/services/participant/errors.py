@@ -19,6 +19,11 @@ class SessionClosed(Conflict):
     """The session is finished, abandoned or failed: it takes no more answers."""
 
 
+class ConsentRequired(Conflict):
+    """The study asks for consent (docs/study-protocol.md) and the participant has not agreed:
+    the session takes no answers yet."""
+
+
 class InvalidAnswer(Invalid):
     """The answer does not fit the pending question."""
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 import logging
 import threading
 from collections import OrderedDict
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 
 from sqlalchemy.orm import Session, sessionmaker
@@ -36,6 +36,9 @@ from app.services.participant.transactions import transaction
 from app.services.wire import WireError, answer_from_wire
 
 logger = logging.getLogger(__name__)
+
+# Run on the session row inside load's transaction; it raises to refuse the request.
+SessionCheck = Callable[[Session, ParticipantSession], None]
 
 MAX_CACHED_AGENTS = 256  # ~1 MB each (network, Adam state, memories)
 MAX_CACHED_SESSION_IDS = 4096  # token hash -> session id: a session's id never changes
@@ -153,13 +156,16 @@ class LiveAgents(Mapping[int, Agent]):
                 self._session_ids.popitem(last=False)
         return session_id
 
-    def load(self, token: str) -> tuple[ParticipantSession, StoredAnswers]:
+    def load(self, token: str, check: SessionCheck | None = None) -> tuple[ParticipantSession, StoredAnswers]:
         """The session row and the stored answers the cached agent has not seen (all of them if
-        nothing is cached), read in one transaction."""
+        nothing is cached), read in one transaction; ``check`` (if given) runs on the row first,
+        in that transaction, and raises to refuse the request."""
         with transaction(self._factory, read_only=True) as db:
             participant_session = stored_sessions.session_by_token_hash(db, hash_token(token))
             if participant_session is None:
                 raise SessionNotFound("no session has this link")
+            if check is not None:
+                check(db, participant_session)
             cached = self._agents.get(participant_session.id)
             start = 0
             if cached is not None and cached.answers_received <= participant_session.answers_count:

@@ -35,6 +35,7 @@ from app.services.answer_limits import RateLimitedAnswers
 from app.services.participant import events, state
 from app.services.participant.creation import SessionPlan, new_session
 from app.services.participant.errors import (
+    ConsentRequired,
     InvalidAnswer,
     InvalidLanguage,
     QueryOutOfOrder,
@@ -45,6 +46,7 @@ from app.services.participant.live import LiveAgents
 from app.services.participant.submission import MAX_RESPONSE_MS, AnswerSubmission
 from app.services.participant.tokens import hash_token
 from app.services.participant.transactions import transaction
+from app.services.protocol.spec import protocol_of
 from app.services.wire import WireError, answer_from_wire, answer_to_wire, query_kind
 
 # Sent in English; the participant page translates them (they are in the message catalogue).
@@ -53,6 +55,15 @@ CAPPED_MESSAGE = N_(
     "This question has been answered wrongly many times. Please contact the experimenter of this study."
 )
 CLOSED_STATUSES = ("finished", "abandoned", "failed", "timed_out", "declined")
+
+
+def _require_consent(db: Session, participant_session: ParticipantSession) -> None:
+    """``ConsentRequired`` unless the study asks no consent or the participant agreed; checked in
+    the transaction that reads the session for the answer (not one of its own)."""
+    study = stored_sessions.study_by_id(db, participant_session.study_id)
+    assert study is not None
+    if protocol_of(study.protocol).on("consent") and participant_session.consent_choice != "agreed":
+        raise ConsentRequired("the consent page comes first: this session takes answers once consent is given")
 
 
 class _AnsweredMeanwhile(Exception):
@@ -141,14 +152,15 @@ class SessionManager:
     # ---- answering ---------------------------------------------------------------------------
 
     def submit(self, token: str, submission: AnswerSubmission) -> dict[str, Any]:
-        """Phase 1: read and validate; then refuse (a miss), or accept (phases 2 and 3)."""
+        """Phase 1: read (consent checked in the same transaction) and validate; then refuse (a
+        miss), or accept (phases 2 and 3)."""
         if not 0 <= submission.response_ms <= MAX_RESPONSE_MS:
             raise InvalidAnswer("response_ms must be between 0 and 86400000")
         session_id = self._live.session_id(token)
         if self.rate_limit is not None:
             self.rate_limit.take(session_id)
         with self._live.lock_for(session_id):
-            participant_session, answers = self._live.load(token)
+            participant_session, answers = self._live.load(token, check=_require_consent)
             idle.expire_if_idle(self._factory, participant_session)  # no query unless past its limit
             agent = self._live.agent_for(participant_session, answers)
             pending_index = participant_session.answers_count

@@ -45,10 +45,6 @@ class ProtocolConflict(Conflict):
     """The request does not fit where the participant is in the protocol."""
 
 
-class ConsentRequired(ProtocolConflict):
-    """The study asks for consent and the participant has not agreed."""
-
-
 class InvalidProtocolRequest(Invalid):
     """A page, choice or practice answer that is not one of the allowed ones."""
 
@@ -144,13 +140,6 @@ def page_texts(factory: Factory, token: str) -> dict[str, Any]:
             "debrief_html": render_markdown(spec.debrief_text) if spec.on("debrief") else "",
             "questionnaire_items": [item.as_json() for item in spec.items] if spec.on("questionnaire") else [],
         }
-
-
-def require_consent(factory: Factory, token: str) -> None:
-    """``ConsentRequired`` unless the study asks no consent or the participant agreed."""
-    with _walk(factory, token, write=False) as walk:
-        if walk.spec.on("consent") and walk.session.consent_choice != "agreed":
-            raise ConsentRequired("the consent page comes first: this session takes answers once consent is given")
 
 
 # ---- consent ----------------------------------------------------------------------------------
