@@ -9,9 +9,10 @@ floating-point summation order at most.
 
 Stored sessions and runs name their numerics (``NUMERICS``): ``"exact"`` reproduces the first
 release bit for bit, ``"fast"`` this release's Table 1 run, ``"lean"`` its own run of those
-trials (results/lean; the epoch of ``app.core.lean_network``, what new participant sessions use). A name must keep computing what it
-computed; a change to how one computes (even another summation order) gets a new name, with the
-old one kept. tests/core/test_convolution.py pins all three against their stored runs.
+trials (results/lean; the epoch of ``app.core.lean_network``, what new participant sessions
+use). A name must keep computing what it computed; a change to how one computes (even another
+summation order) gets a new name, with the old one kept. tests/core/test_convolution.py pins
+all three against their stored runs.
 ``"batched"`` (``BATCHED``) is for simulated trials only: many trials train together in lockstep
 (``app.core.lockstep``, ``app.core.batched_training``), so it is not a per-learner recipe and
 is not in ``NUMERICS``; ``SIMULATION_NUMERICS`` lists what a simulation run can name. The

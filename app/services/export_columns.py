@@ -82,7 +82,8 @@ SESSION_COLUMNS: tuple[Column, ...] = (
     Column(
         "numerics",
         "string",
-        "fast or exact: how the agent computed (exact: the first release's numerics, bit for bit); replay uses it.",
+        "fast, exact or lean: how the agent computed (exact: the first release's numerics, bit for bit; "
+        "lean: what new sessions use); replay uses it.",
     ),
     Column(
         "atfq_state",
