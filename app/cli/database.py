@@ -10,13 +10,15 @@ if TYPE_CHECKING:
     from app.services.participant import SessionManager
 
 
-def migrated_manager(settings: Settings) -> SessionManager:
-    """A session manager on the configured database, migrated to the newest schema first."""
+def migrated_manager(settings: Settings | None = None) -> SessionManager:
+    """A session manager on the database of ``settings`` (default: the configured one), migrated to
+    the newest schema first."""
+    from app.config import get_settings  # pydantic: not for `jpal --help` and usage errors
     from app.db.engine import make_engine, make_session_factory
     from app.db.migrate import upgrade_to_head
     from app.services.participant import SessionManager
 
-    url = settings.sqlalchemy_url()
+    url = (settings or get_settings()).sqlalchemy_url()
     upgrade_to_head(url)
     return SessionManager(make_session_factory(make_engine(url)))
 

@@ -12,10 +12,8 @@ from typing import Annotated
 import typer
 
 from app.cli.database import migrated_manager
-from app.config import get_settings
 from app.core.algorithms import Algorithm, Setting
 from app.db import ANSWER_CHECK_MODES, MAX_ROW_ID, MAX_SEED, MAX_STUDY_NAME
-from app.languages import shipped_languages
 
 # The choices of --answer-check, made from the one list of them (the type ignore: mypy cannot list
 # the members of an enum made from a variable).
@@ -55,10 +53,13 @@ def link(
     """Create a participant session and print its link (one line; with --robot a second line: its robot key)."""
     if not study.strip() or len(study) > MAX_STUDY_NAME:
         raise typer.BadParameter(f"a study name has 1 to {MAX_STUDY_NAME} characters", param_hint="--study")
+    from app.languages import shipped_languages  # Babel: only for a command that runs
+
     if language is not None and language not in shipped_languages():
         raise typer.BadParameter(f"the language is one of {', '.join(shipped_languages())}", param_hint="--language")
     if entry and (robot or seed is not None):
         raise typer.BadParameter("--entry makes no session: leave out --robot and --seed", param_hint="--entry")
+    from app.config import get_settings
     from app.services.participant.errors import InvalidLanguage
 
     spec = _protocol_file(protocol) if protocol is not None else None
@@ -172,7 +173,7 @@ def export_csv(
         raise typer.BadParameter("parquet is for the tables of --out DIR", param_hint="--format")
     given = {"fast_ms": fast_ms, "pause_ms": pause_ms, "min_agreement": min_agreement, "max_fast_share": max_fast_share}
     overrides = {name: value for name, value in given.items() if value is not None}
-    factory = migrated_manager(get_settings()).session_factory
+    factory = migrated_manager().session_factory
     for path, rows in run_export(factory, study, out, bundle, preferences, parquet, overrides):
         typer.echo(f"{path}: {rows} rows")
 
@@ -189,7 +190,7 @@ def replay_session(
     from app.services import replay
 
     torch.set_num_threads(1)  # as `jpal serve`: the replayed agent is the live one, and fast on a busy machine
-    factory = migrated_manager(get_settings()).session_factory
+    factory = migrated_manager().session_factory
     try:
         story = replay.timeline(factory, session_id)
         for line in replay.timeline_lines(story["frames"]):

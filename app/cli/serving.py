@@ -10,9 +10,9 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 
 from app.cli.database import migrated_manager, safe_url
-from app.config import Settings, get_settings
 
 if TYPE_CHECKING:
+    from app.config import Settings
     from app.services.participant import SessionManager
 
 MAX_SERVE_WORKERS = 16  # each worker holds its own torch and agent cache (a few hundred MB)
@@ -66,6 +66,7 @@ def serve(
     import uvicorn
 
     from app import logs
+    from app.config import get_settings
     from app.web.app import create_app
 
     logs.configure(log_level.value, log_format.value)

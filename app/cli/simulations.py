@@ -16,7 +16,6 @@ from typing import TYPE_CHECKING, Annotated, TypeVar
 
 import typer
 
-from app.config import get_settings
 from app.core.algorithms import (
     Q_LEARNING,
     SIMULATED_ALGORITHMS,
@@ -27,8 +26,8 @@ from app.core.algorithms import (
 )
 from app.db import MAX_SEED
 
-# torch and scipy take seconds to import: commands import what they need when they run, so that
-# `jpal --help` and a usage error answer at once.
+# torch and scipy take seconds to import, pydantic (app.config) a tenth: commands import what they
+# need when they run, so that `jpal --help` and a usage error answer at once.
 if TYPE_CHECKING:
     from app.core.trial import TrialResult
     from app.services.simulation import SimulationPlan, TrialBackend
@@ -171,7 +170,7 @@ def _stored_analysis(run_id: int) -> dict[str, object]:
     from app.cli.database import migrated_manager
     from app.services.analysis_tables import runs_tables
 
-    return runs_tables(migrated_manager(get_settings()).session_factory, [run_id])
+    return runs_tables(migrated_manager().session_factory, [run_id])
 
 
 def _check_lockstep(lockstep: int | None, learner: str, backend: BackendChoice, exact: bool = False) -> None:
@@ -241,6 +240,7 @@ def _run_and_save(
     """Run the plan as a stored simulation run in the configured database (migrated first)."""
     from tqdm import tqdm
 
+    from app.config import get_settings
     from app.services.simulation_runs import RunRequest, run_and_store
 
     p_btfq, p_rec, p_atfq = probabilities

@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from app.core.agent import Agent
 from app.core.gridworld import MAX_EPISODE_STEPS, Action, GridMap, Position
 from app.core.queries import (
     Answer,
@@ -22,6 +21,9 @@ from app.core.queries import (
     Query,
     Ready,
 )
+
+if TYPE_CHECKING:  # app.core.agent loads torch, which the participant bot (`jpal bot`) does not need
+    from app.core.agent import Agent
 
 QUERY_KINDS: dict[type, str] = {
     EpisodeGate: "episode_gate",
