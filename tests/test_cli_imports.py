@@ -5,7 +5,8 @@ import json
 import subprocess
 import sys
 
-SLOW_LIBRARIES = ("torch", "scipy", "sqlalchemy", "numpy")
+# pydantic_settings: app.config, which a command imports once it runs (typer itself may load pydantic)
+SLOW_LIBRARIES = ("torch", "scipy", "sqlalchemy", "numpy", "fastapi", "babel", "pydantic_settings")
 COMMANDS = ([], ["simulate"], ["sweep"], ["serve"], ["link"], ["bot"], ["export"], ["replay"], ["admin", "create-user"])
 
 PROBE = """
@@ -44,3 +45,39 @@ def test_the_reports_module_does_not_load_torch():
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "False"
+
+
+def imported_packages(*args: str) -> set[str]:
+    """The top-level packages a fresh ``python ARGS`` imports (from ``-X importtime``'s lines)."""
+    result = subprocess.run(
+        [sys.executable, "-X", "importtime", *args], capture_output=True, text=True, timeout=120, check=False
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    lines = [line for line in result.stderr.splitlines() if line.startswith("import time:")]
+    assert lines, result.stderr[-2000:]
+    return {line.rsplit("|", 1)[1].strip().partition(".")[0] for line in lines}
+
+
+def test_jpal_help_run_as_the_entry_point_loads_no_torch_numpy_or_settings():
+    packages = imported_packages("-m", "app.cli", "--help")
+    assert "typer" in packages  # the probe sees the command's imports
+    assert packages.isdisjoint({"torch", "scipy", "numpy", "pydantic_settings", "babel"})
+
+
+def test_simulate_help_loads_no_web_or_database_library():
+    packages = imported_packages("-m", "app.cli", "simulate", "--help")
+    assert "typer" in packages
+    assert packages.isdisjoint({"fastapi", "starlette", "sqlalchemy", "alembic", "torch", "scipy"})
+
+
+def test_the_participant_bot_does_not_load_torch():
+    packages = imported_packages("-c", "import app.services.bot")
+    assert "httpx" in packages
+    assert "torch" not in packages
+
+
+def test_building_the_web_app_loads_neither_scipy_nor_markdown_it():
+    # scipy only for the dashboard's analysis, markdown-it only once a consent text is rendered
+    packages = imported_packages("-c", "import app.web.app")
+    assert "fastapi" in packages
+    assert packages.isdisjoint({"scipy", "markdown_it"})

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import re
 import secrets
+from functools import cache
 
 from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError
@@ -32,7 +33,14 @@ MAX_PASSWORD_LENGTH = 1024
 USERNAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.@-]{0,99}$")
 
 _hasher = PasswordHasher()
-_DUMMY_HASH = _hasher.hash(secrets.token_urlsafe(16))
+
+
+@cache
+def _dummy_hash() -> str:
+    """What an unknown name's password is checked against. Made at a process's first login attempt
+    whether its name exists or not, so that its time does not tell; not at import (one argon2 hash,
+    ~0.2 s of every server start and CLI command that imports this module)."""
+    return _hasher.hash(secrets.token_urlsafe(16))
 
 
 class AccountError(Invalid):
@@ -145,9 +153,10 @@ def authenticate(factory: sessionmaker[Session], username: str, password: str) -
     recorded), else None."""
     if len(password) > MAX_PASSWORD_LENGTH or len(username) > 100:
         return None
+    dummy_hash = _dummy_hash()
     with factory() as db, db.begin():
         experimenter = db_accounts.experimenter_by_username(db, username)
-        if not _verify(experimenter.password_hash if experimenter else _DUMMY_HASH, password) or experimenter is None:
+        if not _verify(experimenter.password_hash if experimenter else dummy_hash, password) or experimenter is None:
             return None
         if experimenter.disabled_at is not None:
             return None

@@ -11,9 +11,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-# scipy.stats.t.ppf is this function (its _ppf); scipy.special alone imports in a third of the time
-from scipy.special import stdtrit
-
 from app.core.metrics import COUNTER_NAMES
 
 if TYPE_CHECKING:  # app.core.trial loads torch, which the reports of finished trials do not need
@@ -39,6 +36,10 @@ def summarize(values: Sequence[float]) -> Summary:
     mean = float(data.mean())
     if n == 1:
         return Summary(mean, 0.0, None, 1)
+    # scipy.stats.t.ppf is this function (its _ppf); scipy.special alone imports in a third of the
+    # time, and only here: `jpal serve` does not load it until the dashboard's analysis is asked for
+    from scipy.special import stdtrit
+
     half = float(stdtrit(n - 1, 0.975) * data.std(ddof=1) / math.sqrt(n))
     return Summary(mean, float(data.std(ddof=0)), (mean - half, mean + half), n)
 

@@ -6,14 +6,18 @@ to anything but http(s) and mailto addresses are not made (markdown-it-py's Comm
 from __future__ import annotations
 
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
-from markdown_it import MarkdownIt
+if TYPE_CHECKING:
+    from markdown_it import MarkdownIt
 
 SAFE_SCHEMES = ("http://", "https://", "mailto:")
 
 
 @lru_cache(maxsize=1)
 def _renderer() -> MarkdownIt:
+    from markdown_it import MarkdownIt  # only once a text is rendered: not when the server starts
+
     renderer = MarkdownIt("commonmark", {"html": False, "linkify": False, "typographer": False})
     default_validate = renderer.validateLink
 
