@@ -1,6 +1,6 @@
 """Start-up: how long the short `jpal` calls take, and which heavy packages each one imports.
 
-    .venv/bin/python benchmarks/startup.py [--runs 5] [--top 8]
+    .venv/bin/python benchmarks/startup.py [--runs 5] [--top 8] [--only serve]
 
 Each entry point runs ``--runs`` times in a fresh Python process; the table gives the median wall
 seconds of the whole process (interpreter start included) and the heavy packages found in
@@ -162,6 +162,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--runs", type=int, default=5, help="fresh processes per entry point")
     parser.add_argument("--top", type=int, default=8, help="packages and modules listed per entry point")
+    parser.add_argument("--only", default="", help="only the entry points whose name contains this")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory(prefix="jpal-startup-") as tmp:
         scratch, data_dir = Path(tmp), Path(tmp) / "data"
@@ -171,6 +172,7 @@ def main() -> None:
         # the trial's modules, for the replay; and the serve database migrated once, uncounted
         (scratch / "trial.json").write_text(json.dumps(run_once(by_name["jpal simulate, 1 trial"], scratch)[1]))
         run_once(by_name["jpal serve, app built"], scratch)
+        entries = [entry for entry in entries if args.only in entry.name]
         print(f"Python {sys.version.split()[0]}, {args.runs} runs each, median wall seconds of the whole process")
         print("| entry point | median s | heavy packages imported |")
         print("|---|---|---|")
