@@ -24,6 +24,8 @@ fresh server and database, ``--seconds`` each), then one line per count and the 
 whose answer p95 stays within the target. ``--app-dir`` serves the app of another checkout (its
 ``app`` package first on the server's PYTHONPATH; the sessions are still made by this one, so the
 two must share the sessions table), so that an older commit is measured in the same run.
+``--numerics NAME`` switches the sessions to that numerics before any answer (an older checkout
+knows only the names it had: ``fast`` before this release's ``lean``).
 """
 
 from __future__ import annotations
@@ -49,6 +51,7 @@ from app.config import Settings
 from app.core.gridworld import GridMap
 from app.core.oracle import SimulatedHuman
 from app.db.engine import make_engine, make_session_factory
+from app.db.models import ParticipantSession
 from app.services.participant import SessionManager
 from app.services.wire import answer_to_wire, query_from_json
 
@@ -108,12 +111,20 @@ def start_server(env: dict[str, str], port: int, workers: int) -> subprocess.Pop
     raise SystemExit("jpal serve did not answer /health within 60 s")
 
 
-def create_tokens(database_url: str, count: int) -> list[str]:
-    """``count`` JPAL-HA sessions in the server's database (as `jpal link --algorithm jpal-ha`)."""
+def create_tokens(database_url: str, count: int, numerics: str | None = None) -> list[str]:
+    """``count`` JPAL-HA sessions in the server's database (as `jpal link --algorithm jpal-ha`),
+    switched to ``numerics`` if given (an older checkout's server knows only the names it had)."""
     engine = make_engine(database_url)
     try:
-        manager = SessionManager(make_session_factory(engine))
-        return [manager.create_session(study_name="load", algorithm="jpal-ha")[0] for _ in range(count)]
+        factory = make_session_factory(engine)
+        tokens = [
+            SessionManager(factory).create_session(study_name="load", algorithm="jpal-ha")[0] for _ in range(count)
+        ]
+        if numerics:
+            with factory() as db, db.begin():
+                for row in db.query(ParticipantSession):
+                    row.numerics = numerics
+        return tokens
     finally:
         engine.dispose()
 
@@ -321,7 +332,7 @@ def measure(args: argparse.Namespace, participants: int, think: tuple[float, flo
         server = start_server(env, port, args.workers)
         try:
             url = args.database_url or Settings(data_dir=Path(data_dir), database_url=None).sqlalchemy_url()
-            tokens = create_tokens(url, participants * args.sessions_per_seat)
+            tokens = create_tokens(url, participants * args.sessions_per_seat, args.numerics)
             server_cpu, client_cpu = cpu_seconds(server.pid), time.process_time()
             base_url = f"http://127.0.0.1:{port}"
             out, elapsed = run_load(base_url, participants, tokens, args.seconds, think)
@@ -365,6 +376,9 @@ def main() -> None:
     parser.add_argument("--database-url", help="an empty database for the server (default: SQLite in a temp dir)")
     parser.add_argument("--sweep", help="participant counts, e.g. 50,100,150,200: one run each (--participants unused)")
     parser.add_argument("--app-dir", help="serve the app package of this checkout (e.g. an older commit's worktree)")
+    parser.add_argument(
+        "--numerics", help="the sessions' numerics (default: what new sessions get; fast for --app-dir)"
+    )
     args = parser.parse_args()
     think_min, think_max = (float(x) for x in args.think.split(","))
     if not 0 < args.seconds <= 900 or not 0 <= think_min <= think_max:
