@@ -1,8 +1,8 @@
 """The 7x9 policy network's epoch with no selection products and no allocation: the ``lean`` numerics.
 
 ``HandDifferentiatedNetwork`` (``app.core.convolution``) spends most of an epoch on overhead, not
-arithmetic: about 116 torch calls, each allocating its output, and 0/1 selection products that
-double the convolutions' arithmetic. This module computes the same function another way:
+arithmetic: 116 torch calls an epoch, most of them allocating their output, and 0/1 selection
+products that add about a fifth to the convolutions' arithmetic. This module computes the same function another way:
 
 - A convolution's 3x3 windows are *gathered* (``index_select``) from its input, which carries
   one extra all-zero cell that every tap on the padding points to; the backward pass scatters
@@ -73,8 +73,8 @@ class _Layer:
     bias_column: torch.Tensor  # bias as (out, 1)
     grad_matrix: torch.Tensor
     grad_bias: torch.Tensor
+    matrix_t: torch.Tensor  # the weight's transpose, a view made once
     # the same memory as numpy arrays (the optimiser updates in place, so the views stay true)
-    matrix_t: torch.Tensor
     matrix_array: np.ndarray
     bias_array: np.ndarray
     grad_matrix_array: np.ndarray
