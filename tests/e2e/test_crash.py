@@ -29,7 +29,7 @@ from app.core.oracle import SimulatedHuman
 from app.core.randomness import TrialRandomness
 from app.db.engine import make_engine, make_session_factory
 from app.db.models import ParticipantSession, SessionAnswer, SessionEvent
-from app.services.participant import SessionManager, config_of, grid_of, hash_token, rebuild
+from app.services.participant import SessionManager, config_of, grid_of, hash_token, numerics_of, rebuild
 from app.services.wire import answer_to_wire, query_from_json, query_kind
 from tests.e2e.conftest import Server, start_server
 
@@ -203,6 +203,7 @@ def _without_crashes(participant_session: ParticipantSession) -> tuple[Agent, li
         config_of(participant_session),
         TrialRandomness.for_trial(participant_session.seed, 0),
         grid_of(participant_session),
+        speedups=numerics_of(participant_session),  # the session's own numerics, as its replay uses
     )
     human, answers = SimulatedHuman(agent.grid), list[Content]()
     while agent.pending is not None:

@@ -23,7 +23,7 @@ from app.core.randomness import TrialRandomness
 from app.db import sessions as stored_sessions
 from app.db.models import ParticipantSession, SessionAnswer
 from app.services.bot import play
-from app.services.participant import SessionManager, config_of, grid_of
+from app.services.participant import SessionManager, config_of, grid_of, numerics_of
 from app.services.participant import state as state_json
 from app.services.wire import answer_to_wire, query_from_json
 from app.web.app import create_app
@@ -160,6 +160,7 @@ def crash_free_agent(manager: SessionManager, session_id: int) -> Agent:
         config_of(participant_session),
         TrialRandomness.for_trial(participant_session.seed, 0),
         grid_of(participant_session),
+        speedups=numerics_of(participant_session),  # the session's own numerics, as its replay uses
     )
     human = SimulatedHuman(agent.grid)
     while agent.pending is not None:

@@ -21,7 +21,7 @@ from app.services.participant.errors import (
     SessionClosed,
     SessionNotFound,
 )
-from app.services.participant.live import config_of, grid_of, new_agent, rebuild
+from app.services.participant.live import config_of, grid_of, new_agent, numerics_of, rebuild
 from app.services.participant.manager import RETRY_MESSAGE, SessionManager
 from app.services.participant.submission import MAX_RESPONSE_MS, AnswerSubmission
 from app.services.participant.tokens import hash_token, new_token
@@ -45,5 +45,6 @@ __all__ = [
     "new_agent",
     "new_session",
     "new_token",
+    "numerics_of",
     "rebuild",
 ]
