@@ -1,4 +1,6 @@
+import gc
 import os
+from collections.abc import Iterator
 
 import pytest
 import torch
@@ -26,6 +28,17 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
             item.add_marker(pytest.mark.database)
         if sqlite_only is not None and databases.ON_POSTGRES:
             item.add_marker(pytest.mark.skip(reason=f"SQLite only: {sqlite_only.args[0]}"))
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _survivors_frozen_after_each_module() -> Iterator[None]:
+    """After each test module, collect its garbage and freeze what survives (torch, the imported
+    libraries, caches): the cyclic collector then never walks them again. Without this, its full
+    collections walk an ever larger heap as the suite goes on, and allocation-heavy tests late in
+    the run (the analysis tables) took five times as long as alone."""
+    yield
+    gc.collect()
+    gc.freeze()
 
 
 @pytest.fixture(autouse=True, scope="session")
