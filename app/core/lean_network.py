@@ -2,7 +2,8 @@
 
 ``HandDifferentiatedNetwork`` (``app.core.convolution``) spends most of an epoch on overhead, not
 arithmetic: 116 torch calls an epoch, most of them allocating their output, and 0/1 selection
-products that add about a fifth to the convolutions' arithmetic. This module computes the same function another way:
+products that add about a fifth to the convolutions' arithmetic. This module computes the same
+function another way:
 
 - A convolution's 3x3 windows are *gathered* (``index_select``) from its input, which carries
   one extra all-zero cell that every tap on the padding points to; the backward pass scatters
@@ -28,13 +29,11 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from app.core.convolution import MatmulNetwork
-from app.core.gridworld import CELL_KINDS
+from app.core.convolution import TAPS, MatmulNetwork, selection_matrix
 from app.core.network_plan import (
     CONVOLUTIONS,
     GLOBAL_HEAD,
     GLOBAL_OUT,
-    KERNEL,
     LOCAL_IN,
     LOCAL_OUT,
     Convolution,
@@ -45,23 +44,15 @@ from app.core.network_plan import (
     output_size,
 )
 
-TAPS = KERNEL * KERNEL
 LogitGradient = Callable[[np.ndarray], np.ndarray]
 
 
 def window_index(height: int, width: int, padding: Padding) -> torch.Tensor:
     """For each (tap, output cell) of a 3x3 convolution over a ``height`` x ``width`` map padded
-    by ``padding``, the input cell it reads; ``height * width`` (the extra zero cell) on padding."""
-    out_height, out_width = output_size(height, width, padding)
-    zero_cell = height * width
-    index = []
-    for di in range(KERNEL):
-        for dj in range(KERNEL):
-            for i in range(out_height):
-                for j in range(out_width):
-                    r, c = i + di - padding.top, j + dj - padding.left
-                    index.append(r * width + c if 0 <= r < height and 0 <= c < width else zero_cell)
-    return torch.tensor(index, dtype=torch.int64)
+    by ``padding``, the input cell it reads; ``height * width`` (the extra zero cell) on padding.
+    Read off ``selection_matrix``, the one statement of which cell a window's tap reads."""
+    selection = selection_matrix(height, width, *padding)
+    return torch.where(selection.sum(1) > 0, selection.argmax(1), height * width)
 
 
 @dataclass
@@ -196,7 +187,6 @@ class LeanNetwork:
 
     def first_layer_input(self, boards: torch.Tensor) -> torch.Tensor:
         """conv1's windows ``(5 * 9, cells * batch)`` of one-hot boards ``(batch, 5, 7, 9)``."""
-        assert boards.shape[1] == CELL_KINDS
         return self._first.first_layer_input(boards)
 
     def _workspace(self, batch: int) -> _Workspace:
