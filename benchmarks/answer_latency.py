@@ -30,6 +30,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 
+from app.core.numerics import NUMERICS
 from app.db.engine import make_engine, make_session_factory
 from app.db.models import ParticipantSession
 from app.services.bot import play
@@ -125,6 +126,9 @@ def main() -> None:
     args = parser.parse_args()
     levels = [int(x) for x in args.concurrency.split(",")]
     numerics_names = args.numerics.split(",") if args.numerics else [""]
+    unknown = [name for name in numerics_names if name and name not in NUMERICS]
+    if unknown:
+        parser.error(f"--numerics: {', '.join(unknown)} is not one of {', '.join(NUMERICS)}")
     with tempfile.TemporaryDirectory() as data_dir:
         port = free_port()
         env = {**os.environ, "JPAL_DATA_DIR": data_dir, "JPAL_BASE_URL": f"http://127.0.0.1:{port}"}

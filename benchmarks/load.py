@@ -49,6 +49,7 @@ import numpy as np
 
 from app.config import Settings
 from app.core.gridworld import GridMap
+from app.core.numerics import NUMERICS
 from app.core.oracle import SimulatedHuman
 from app.db.engine import make_engine, make_session_factory
 from app.db.models import ParticipantSession
@@ -377,7 +378,9 @@ def main() -> None:
     parser.add_argument("--sweep", help="participant counts, e.g. 50,100,150,200: one run each (--participants unused)")
     parser.add_argument("--app-dir", help="serve the app package of this checkout (e.g. an older commit's worktree)")
     parser.add_argument(
-        "--numerics", help="the sessions' numerics (default: what new sessions get; fast for --app-dir)"
+        "--numerics",
+        choices=list(NUMERICS),
+        help="the sessions' numerics (default: what new sessions get; fast for --app-dir)",
     )
     args = parser.parse_args()
     think_min, think_max = (float(x) for x in args.think.split(","))
