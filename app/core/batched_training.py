@@ -244,40 +244,45 @@ def preference_logit_gradients(logits: torch.Tensor, inputs: GroupInputs) -> tor
     return probabilities * (grad - (grad * probabilities).sum(2, keepdim=True))
 
 
-def group_gradients(rows: torch.Tensor, inputs: GroupInputs) -> torch.Tensor:
-    """Each row's gradient of its network's loss, laid out as the rows ``(networks, PARAMETER_STRIDE)``."""
+def group_gradients(rows: torch.Tensor, inputs: GroupInputs, out: torch.Tensor | None = None) -> torch.Tensor:
+    """Each row's gradient of its network's loss, laid out as the rows ``(networks, PARAMETER_STRIDE)``:
+    written into ``out`` (a tensor of that shape, or a view of one) when given, so that no
+    gradient is stacked or copied after it is computed."""
     networks, states = len(rows), inputs.states
+    if out is None:
+        out = rows.new_zeros(networks, PARAMETER_STRIDE)
     logits, saved = group_logits(rows, inputs)
     layers = len(CONVOLUTIONS)
     columns, outputs = saved[:layers], saved[layers : 2 * layers]
     hidden_in, hidden, local_hidden = saved[2 * layers :]
-    grads: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
     half = preference_logit_gradients(logits, inputs) / 2  # (rows, states, 4); each branch counts 1/2
-    grads[LOCAL_OUT.name] = (torch.bmm(half.transpose(1, 2), local_hidden), half.sum(1))
+    torch.bmm(half.transpose(1, 2), local_hidden, out=_weight(out, LOCAL_OUT))
+    torch.sum(half, 1, out=_bias(out, LOCAL_OUT))
     grad_local_hidden = torch.bmm(half, _weight(rows, LOCAL_OUT))
-    grads[LOCAL_IN.name] = (torch.bmm(grad_local_hidden.transpose(1, 2), inputs.local), grad_local_hidden.sum(1))
+    torch.bmm(grad_local_hidden.transpose(1, 2), inputs.local, out=_weight(out, LOCAL_IN))
+    torch.sum(grad_local_hidden, 1, out=_bias(out, LOCAL_IN))
     grad_global = half.transpose(1, 2)  # (rows, 4, states)
-    grads[GLOBAL_OUT.name] = (torch.bmm(grad_global, hidden.transpose(1, 2)), grad_global.sum(2))
+    torch.bmm(grad_global, hidden.transpose(1, 2), out=_weight(out, GLOBAL_OUT))
+    torch.sum(grad_global, 2, out=_bias(out, GLOBAL_OUT))
     grad_hidden = relu_backward(torch.bmm(_weight(rows, GLOBAL_OUT).transpose(1, 2), grad_global), hidden)
-    grads[GLOBAL_HEAD.name] = (torch.bmm(grad_hidden, hidden_in.transpose(1, 2)), grad_hidden.sum(2))
+    torch.bmm(grad_hidden, hidden_in.transpose(1, 2), out=_weight(out, GLOBAL_HEAD))
+    torch.sum(grad_hidden, 2, out=_bias(out, GLOBAL_HEAD))
     grad = torch.bmm(_weight(rows, GLOBAL_HEAD).transpose(1, 2), grad_hidden).view_as(outputs[-1])
     for layer in range(layers - 1, -1, -1):
         planned = CONVOLUTIONS[layer]
         grad_pre = relu_backward(grad, outputs[layer])
-        grads[planned.name] = (torch.bmm(grad_pre, columns[layer].transpose(1, 2)), grad_pre.sum(2))
+        torch.bmm(grad_pre, columns[layer].transpose(1, 2), out=_weight(out, planned))
+        torch.sum(grad_pre, 2, out=_bias(out, planned))
         if layer == 0:
             break  # the boards need no gradient
         grad_windows = torch.bmm(_weight(rows, planned).transpose(1, 2), grad_pre)
         channels = planned.in_channels
         grad_windows = grad_windows.view(networks * channels, -1, states)
-        selection_t = _SELECTIONS_T[layer].expand(networks * channels, -1, -1)
-        grad = torch.bmm(selection_t, grad_windows).view_as(outputs[layer - 1])
-    pieces = []
-    for name in LAYOUT:
-        weight, bias = grads[name]
-        pieces += [weight.reshape(networks, -1), bias.reshape(networks, -1)]
-    pieces.append(rows.new_zeros(networks, PARAMETER_STRIDE - PARAMETERS))
-    return torch.cat(pieces, dim=1)
+        cells = _SELECTIONS[layer].shape[1]
+        scattered = grad_windows.new_zeros(networks * channels, cells + 1, states)
+        scattered.index_add_(1, _WINDOW_CELLS[layer], grad_windows)
+        grad = scattered[:, :cells].reshape(outputs[layer - 1].shape)
+    return out
 
 
 class RowAdam:
@@ -303,9 +308,29 @@ class RowAdam:
             view = self.parameters[row]  # the optimiser knows this view object: its .grad is read
             self._fallback[row] = (view, torch.optim.Adam([view], lr=learning_rate, fused=True))
 
+    @property
+    def can_reorder(self) -> bool:
+        """Whether ``reorder`` may move rows (not with the fallback's per-row torch optimisers)."""
+        return torch_kernels.has_fused_adam()
+
     @torch.no_grad()
-    def step(self, rows: Sequence[int], grads: torch.Tensor, learning_rates: Sequence[float]) -> None:
-        """One update of ``rows`` from their gradients ``grads`` (one row each, in that order)."""
+    def reorder(self, order: Sequence[int]) -> list[int]:
+        """Move row ``order[i]`` to row ``i`` (parameters, moments and step count; a row's values
+        are copied unchanged); returns the rows that changed."""
+        if not self.can_reorder:
+            raise RuntimeError("rows cannot move while the fallback's optimisers hold them")
+        moved = [row for row, source in enumerate(order) if row != source]
+        if moved:
+            targets, sources = torch.tensor(moved), torch.tensor([order[row] for row in moved])
+            for tensor in (self.parameters, self.exp_avgs, self.exp_avg_sqs):
+                tensor[targets] = tensor[sources]
+            self.steps = [self.steps[source] for source in order]
+        return moved
+
+    @torch.no_grad()
+    def step(self, rows: Sequence[int], grads: Sequence[torch.Tensor], learning_rates: Sequence[float]) -> None:
+        """One update of ``rows`` from their gradients ``grads`` (one row each, in that order: rows
+        of a ``(networks, PARAMETER_STRIDE)`` tensor, or of several)."""
         if not torch_kernels.has_fused_adam():
             for row, grad, learning_rate in zip(rows, grads, learning_rates, strict=True):
                 view, optimizer = self._fallback[row]
@@ -322,7 +347,7 @@ class RowAdam:
                 self.steps[row] += 1
             torch_kernels.fused_adam_step(
                 [self.parameters[row] for row in chosen],
-                [grads[p, :PARAMETERS] for p in positions],
+                [grads[p][:PARAMETERS] for p in positions],
                 [self.exp_avgs[row] for row in chosen],
                 [self.exp_avg_sqs[row] for row in chosen],
                 [self.steps[row] for row in chosen],

@@ -19,6 +19,7 @@ module's own forward. The layers, their paddings and their names come from
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import lru_cache
 from typing import NamedTuple
 
 import torch
@@ -59,7 +60,10 @@ def selection_matrix(height: int, width: int, top: int, bottom: int, left: int, 
     return selection.reshape(TAPS * out_height * out_width, height * width)
 
 
+@lru_cache(maxsize=16)
 def _padded_selection(size: tuple[int, int], padding: Padding) -> torch.Tensor:
+    """One shared matrix per layer geometry (every network of a run reads it; nothing writes it):
+    building it is a Python loop of ~3 ms, paid by every agent and every lockstep slot move."""
     return selection_matrix(*size, padding.top, padding.bottom, padding.left, padding.right)
 
 

@@ -19,6 +19,7 @@ per-trial results do not depend on K, on the other trials or on the worker that 
 
 from __future__ import annotations
 
+import operator
 import time
 from collections import defaultdict, deque
 from collections.abc import Iterable, Iterator
@@ -71,7 +72,9 @@ class LockstepTrainer:
         self.config, self.seed, self.grid = config, seed, grid
         self.human: SimulatedHuman = simulated_human_for(grid)
         self.parameters = torch.zeros(slots, PARAMETER_STRIDE)
+        self.gradients = torch.zeros(slots, PARAMETER_STRIDE)
         self.adam = RowAdam(self.parameters)
+        self._stacked: dict[int, tuple[list[NetworkInputs], GroupInputs]] = {}  # by first slot
         self.trials: list[_Trial | None] = [None] * slots
 
     def run(self, indices: Iterable[int]) -> Iterator[TrialResult]:
@@ -132,16 +135,52 @@ class LockstepTrainer:
 
     @torch.no_grad()
     def _epoch(self) -> None:
-        """One epoch of every live trial: a batched gradient per padded state count, then Adam."""
+        """One epoch of every live trial: a batched gradient per padded state count, then one
+        Adam update of them all."""
+        if self.adam.can_reorder:
+            self._arrange()
         groups: defaultdict[int, list[int]] = defaultdict(list)
         for slot, trial in enumerate(self.trials):
             if trial is not None:
-                assert trial.inputs is not None
-                groups[trial.inputs.states].append(slot)
+                groups[self._inputs(slot).states].append(slot)
+        rows: list[int] = []
+        grads: list[torch.Tensor] = []
         for slots in groups.values():
-            inputs = GroupInputs.stack([self._inputs(slot) for slot in slots])
-            grads = group_gradients(self.parameters.index_select(0, torch.tensor(slots)), inputs)
-            self.adam.step(slots, grads, [self._trial(slot).learning_rate for slot in slots])
+            inputs = self._group_inputs(slots)
+            start, stop = slots[0], slots[-1] + 1
+            if stop - start == len(slots):  # neighbouring slots: their rows are read in place
+                group_grads = group_gradients(self.parameters[start:stop], inputs, self.gradients[start:stop])
+            else:
+                group_grads = group_gradients(self.parameters.index_select(0, torch.tensor(slots)), inputs)
+            rows += slots
+            grads += list(group_grads)
+        self.adam.step(rows, grads, [self._trial(slot).learning_rate for slot in rows])
+
+    def _arrange(self) -> None:
+        """Keep the trials of each padded state count in neighbouring slots, so that a group's
+        rows are a slice of the stacked parameters, read in place. When a trial's count changes
+        or a new trial arrives out of place, the slots are sorted by count (empty ones last) and
+        the trials whose slot changed move there with their parameters and Adam state."""
+        counts = [None if trial is None else self._inputs(slot).states for slot, trial in enumerate(self.trials)]
+        if _neighbouring(counts):
+            return
+        order = sorted(range(len(counts)), key=lambda slot: (counts[slot] is None, counts[slot] or 0, slot))
+        moved = self.adam.reorder(order)
+        self.trials = [self.trials[source] for source in order]
+        self._stacked.clear()
+        for slot in moved:
+            trial = self.trials[slot]
+            if trial is not None:
+                trial.agent.policy.use_parameter_storage(self.parameters[slot, :PARAMETERS], holds_values=True)
+
+    def _group_inputs(self, slots: list[int]) -> GroupInputs:
+        """The stacked inputs of ``slots``, restacked only when a member or its X changed."""
+        members = [self._inputs(slot) for slot in slots]
+        cached = self._stacked.get(slots[0])
+        if cached is None or len(cached[0]) != len(members) or any(map(operator.is_not, cached[0], members)):
+            cached = (members, GroupInputs.stack(members))
+            self._stacked[slots[0]] = cached
+        return cached[1]
 
     def _trial(self, slot: int) -> _Trial:
         trial = self.trials[slot]
@@ -164,6 +203,18 @@ class LockstepTrainer:
             answers=agent.answers_received,
             seconds=time.perf_counter() - trial.started,  # wall time, shared with the other slots
         )
+
+
+def _neighbouring(keys: list[int | None]) -> bool:
+    """Whether equal keys stand next to each other (each key's positions are one run)."""
+    seen: set[int | None] = set()
+    for position, key in enumerate(keys):
+        if position and key == keys[position - 1]:
+            continue
+        if key in seen:
+            return False
+        seen.add(key)
+    return True
 
 
 def run_lockstep_trials(

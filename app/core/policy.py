@@ -297,15 +297,16 @@ class PolicyLearner:
         self.training_calls += 1
         return epochs, boost
 
-    def use_parameter_storage(self, flat: torch.Tensor) -> None:
-        """Move the parameters into ``flat`` (their values copied, in ``parameters()`` order) and
-        make them views of it, so an external trainer updates them in place; the forward pass is
-        rebuilt on the views."""
+    def use_parameter_storage(self, flat: torch.Tensor, *, holds_values: bool = False) -> None:
+        """Move the parameters into ``flat`` (their values copied, in ``parameters()`` order, unless
+        ``holds_values``: the trainer has moved them there itself) and make them views of it, so an
+        external trainer updates them in place; the forward pass is rebuilt on the views."""
         offset = 0
         for parameter in self.network.parameters():
             size = parameter.numel()
             view = flat[offset : offset + size].view_as(parameter)
-            view.copy_(parameter.detach())
+            if not holds_values:
+                view.copy_(parameter.detach())
             parameter.data = view
             offset += size
         self.computation = self.speedups.computation(self.network, self.config.learning_rate)

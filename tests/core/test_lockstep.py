@@ -1,7 +1,9 @@
 """The batched numerics: its epoch against the fast numerics', its Adam against torch's, and a
 trial's independence from the trials it shares a batch with."""
 
+import csv
 import random
+from pathlib import Path
 
 import pytest
 import torch
@@ -177,3 +179,45 @@ def test_a_sweep_in_lockstep_runs_the_batched_trials():
     config = SweepConfig("jpal-ha", 0.95, 0.8, 0.8)
     [(_, results, _)] = list(run_sweep([config], 1, 6, LocalBackend(), numerics="batched", lockstep=4))
     assert rows_of(results) == rows_of(run_lockstep_trials(config.agent(), 6, [0], 1))
+
+
+@pytest.mark.parametrize("algorithm", ["parenting", "jpal", "jpal-ha"])
+def test_the_batched_numerics_reproduces_its_table1_trials(algorithm):
+    """results/lockstep holds the batched numerics' run of Table 1's trials: its first four trials,
+    trained together, must come out of the same computation, every column but the seconds."""
+    path = Path(__file__).parents[2] / "results" / "lockstep" / f"{algorithm}-conservative.csv"
+    with path.open() as stored:
+        rows = [row for _, row in zip(range(4), csv.DictReader(stored), strict=False)]
+    seed = int(rows[0]["seed"])
+    results = rows_of(run_lockstep_trials(AgentConfig.for_algorithm(algorithm), seed, range(len(rows)), 4))
+    for row in rows:
+        computed = {column: str(value) for column, value in results[int(row["trial"])].items()}
+        assert computed == {column: value for column, value in row.items() if column != "seconds"} | {"seconds": "0"}, (
+            row["trial"]
+        )
+
+
+def test_reordering_rows_moves_each_network_with_its_adam_state():
+    rows = torch.randn(3, PARAMETER_STRIDE)
+    adam = RowAdam(rows)
+    for row in range(3):
+        adam.reset(row, 0.001)
+    grads = torch.randn(3, PARAMETER_STRIDE)
+    adam.step([0, 2], grads, [0.001, 0.001])  # row 1 has taken no step
+    before = [
+        (rows[r, :PARAMETERS].clone(), adam.exp_avgs[r].clone(), adam.exp_avg_sqs[r].clone(), adam.steps[r])
+        for r in range(3)
+    ]
+    assert adam.reorder([2, 0, 1]) == [0, 1, 2]
+    for row, source in enumerate([2, 0, 1]):
+        parameters, exp_avg, exp_avg_sq, step = before[source]
+        assert torch.equal(rows[row, :PARAMETERS], parameters) and torch.equal(adam.exp_avgs[row], exp_avg)
+        assert torch.equal(adam.exp_avg_sqs[row], exp_avg_sq) and adam.steps[row] is step
+    assert adam.reorder([0, 1, 2]) == []
+
+
+def test_lockstep_slots_are_arranged_so_each_state_count_is_one_run():
+    from app.core.lockstep import _neighbouring
+
+    assert _neighbouring([8, 8, 4, 4, None]) and _neighbouring([4, None, None])
+    assert not _neighbouring([8, 4, 8]) and not _neighbouring([4, None, 4])
