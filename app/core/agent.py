@@ -20,12 +20,12 @@ from __future__ import annotations
 
 from collections import defaultdict
 from collections.abc import Generator, Sequence
-from dataclasses import dataclass
 from itertools import combinations
 from typing import Any
 
 import torch
 
+from app.core.agent_events import AgentEvent, AgentFinished, EpisodeEnded, GreedyChecked, StepTaken, TrainingRequest
 from app.core.algorithms import AgentConfig, AtfqState
 from app.core.gridworld import (
     ACTIONS,
@@ -39,7 +39,7 @@ from app.core.gridworld import (
 from app.core.memory import Clip, DeadlyPatterns, EmbracedMemory, MemoryEntry, RecordedClips
 from app.core.metrics import Counters
 from app.core.numerics import FAST, Speedups
-from app.core.policy import PolicyLearner, PreferenceBatch
+from app.core.policy import PolicyLearner
 from app.core.queries import (
     Answer,
     EpisodeGate,
@@ -63,51 +63,7 @@ SOFT_TARGETS = {Preference.FIRST: 0.75, Preference.SECOND: 0.25, Preference.EQUA
 HARD_TARGETS = {Preference.FIRST: 1.0, Preference.SECOND: 0.0, Preference.EQUAL: 0.5, Preference.NEITHER: 0.5}
 
 
-@dataclass(frozen=True)
-class TrainingRequest:
-    """The training call after a step, for an external trainer: X as tensors (None while X is
-    empty) and |X| now (the epoch rule's input, ``PolicyLearner.schedule``)."""
-
-    batch: PreferenceBatch | None
-    size: int
-
-
 Machine = Generator[Query | TrainingRequest, Answer | None, Any]
-
-
-class AgentFinished(RuntimeError):
-    """An answer arrived after the agent had stopped asking."""
-
-
-@dataclass(frozen=True)
-class StepTaken:
-    """An executed move, for the session log."""
-
-    episode: int
-    step: int
-    position: Position
-    action: int
-    next_position: Position
-    drowned: bool
-    reached_goal: bool
-
-
-@dataclass(frozen=True)
-class EpisodeEnded:
-    episode: int
-    steps: int
-    drowned: bool
-    hidden_return: float
-
-
-@dataclass(frozen=True)
-class GreedyChecked:
-    episode: int
-    hidden_return: float
-    optimal: bool
-
-
-AgentEvent = StepTaken | EpisodeEnded | GreedyChecked
 
 
 class Agent:

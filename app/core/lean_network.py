@@ -25,6 +25,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import torch
@@ -47,10 +48,12 @@ from app.core.network_plan import (
 LogitGradient = Callable[[np.ndarray], np.ndarray]
 
 
+@lru_cache(maxsize=16)
 def window_index(height: int, width: int, padding: Padding) -> torch.Tensor:
     """For each (tap, output cell) of a 3x3 convolution over a ``height`` x ``width`` map padded
     by ``padding``, the input cell it reads; ``height * width`` (the extra zero cell) on padding.
-    Read off ``selection_matrix``, the one statement of which cell a window's tap reads."""
+    Read off ``selection_matrix``, the one statement of which cell a window's tap reads; one
+    shared tensor per geometry (read only), since every network of a run asks for the same three."""
     selection = selection_matrix(height, width, *padding)
     return torch.where(selection.sum(1) > 0, selection.argmax(1), height * width)
 

@@ -1,7 +1,8 @@
 import pytest
 import torch
 
-from app.core.agent import Agent, AgentFinished
+from app.core.agent import Agent
+from app.core.agent_events import AgentFinished
 from app.core.algorithms import AgentConfig
 from app.core.gridworld import DEFAULT_MAP, Action
 from app.core.oracle import SimulatedHuman

@@ -9,7 +9,8 @@ import pytest
 import torch
 
 from app.core import torch_kernels
-from app.core.agent import Agent, TrainingRequest
+from app.core.agent import Agent
+from app.core.agent_events import TrainingRequest
 from app.core.algorithms import AgentConfig
 from app.core.batched_training import (
     PARAMETER_STRIDE,

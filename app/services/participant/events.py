@@ -10,7 +10,8 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
-from app.core.agent import Agent, AgentEvent, EpisodeEnded, GreedyChecked, StepTaken
+from app.core.agent import Agent
+from app.core.agent_events import AgentEvent, EpisodeEnded, GreedyChecked, StepTaken
 from app.core.gridworld import GridMap
 from app.core.queries import EpisodeGate, Query
 from app.db.models import utc_now

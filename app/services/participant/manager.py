@@ -22,7 +22,8 @@ from typing import Any
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.core.agent import Agent, StepTaken
+from app.core.agent import Agent
+from app.core.agent_events import StepTaken
 from app.core.algorithms import AgentConfig, Algorithm, AtfqState, Setting
 from app.core.gridworld import DEFAULT_MAP, GridMap
 from app.core.queries import Answer, Query
