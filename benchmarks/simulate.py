@@ -4,9 +4,11 @@
         [--memory-trials N] [--lockstep-trials N] [--seed S]
 
 Part 0 times one training epoch of each named numerics (exact, fast, lean) at 5, 10 and 17
-distinct states, and counts the torch operators it calls. Part 1 (one process, one torch
-thread) runs the same trials (seed S, indices 0..N-1) with the numerics switched on one at a
-time, from ``STRAIGHTFORWARD`` to ``FAST``, then ``LEAN``, and prints seconds per trial,
+distinct states, and counts the torch operators it calls; then one lockstep tick of 1, 8 and 16
+networks of that state count (``batched×G``: the ``batched`` numerics' group epoch and Adam
+update, its time per network, its torch calls per tick; the states are padded to a multiple of 4).
+Part 1 (one process, one torch thread) runs the same trials (seed S, indices 0..N-1) with the
+numerics switched on one at a time, from ``STRAIGHTFORWARD`` to ``FAST``, then ``LEAN``, and prints seconds per trial,
 milliseconds per training epoch (training time / epochs, so different trial lengths do not
 blur the comparison) and the speed-ups per epoch against the first rung (straightforward) and
 the previous one. ``EXACT`` is the ladder's fourth rung: the numerics of the first release,
@@ -19,7 +21,8 @@ resident memory of one process running trials, as a worker does. Part 4 (``--loc
 runs the same JPAL-HA trials in one process with the default numerics, the lean ones and the ``batched``
 numerics at K = 1, 8, 16 and 32 trials in lockstep, and prints the wall seconds per trial, the
 epochs per trial and the speed-up against the default numerics measured in the same run
-(``--lockstep-trials`` trials per line, at least 2K so that the slots stay full).
+(``--lockstep-trials`` trials per line, at least 4K so that the slots stay full most of the
+time: a run's last K trials train in a thinning batch).
 
 Numbers are measured, never asserted; run it on an otherwise idle machine.
 """
@@ -37,6 +40,7 @@ import torch
 
 from app.core.agent import Agent
 from app.core.algorithms import AgentConfig
+from app.core.batched_training import PARAMETER_STRIDE, PARAMETERS, GroupInputs, NetworkInputs, RowAdam, group_gradients
 from app.core.gridworld import DEFAULT_MAP
 from app.core.lockstep import run_lockstep_trials
 from app.core.numerics import FAST, LEAN, NUMERICS, Speedups
@@ -92,6 +96,34 @@ def epoch_runner(numerics: str, states: int, seed: int = 1) -> Callable[[], None
     return epoch
 
 
+GROUP_SIZES = (1, 8, 16)
+
+
+def batched_epoch_runner(networks: int, states: int) -> Callable[[], None]:
+    """One lockstep tick of ``networks`` fresh JPAL-HA learners that share a padded state count:
+    their batched gradient and Adam update (``app.core.batched_training``), as the trainer runs it."""
+    rows = torch.zeros(networks, PARAMETER_STRIDE)
+    adam = RowAdam(rows)
+    members = []
+    for network in range(networks):
+        generator = torch.Generator().manual_seed(network + 1)
+        learner = PolicyLearner(DEFAULT_MAP, AgentConfig.for_algorithm("jpal-ha"), generator, NUMERICS["fast"])
+        rows[network, :PARAMETERS] = torch.cat([p.detach().reshape(-1) for p in learner.network.parameters()])
+        adam.reset(network, learner.config.learning_rate)
+        boards, local = learner.encoder.batch(DEFAULT_MAP.free_positions()[:states])
+        first = torch.randint(4, (2 * states,), generator=generator)
+        rates = torch.rand(2 * states, generator=generator)
+        batch = PreferenceBatch(boards, local, torch.arange(2 * states) % states, first, (first + 1) % 4, rates)
+        members.append(NetworkInputs.of(batch))
+    inputs, gradients = GroupInputs.stack(members), torch.zeros_like(rows)
+    slots, rates = list(range(networks)), [AgentConfig.for_algorithm("jpal-ha").learning_rate] * networks
+
+    def epoch() -> None:
+        adam.step(slots, list(group_gradients(rows, inputs, gradients)), rates)
+
+    return epoch
+
+
 def torch_operator_calls(epoch: Callable[[], None]) -> int:
     """The torch operators one epoch calls from Python (the profiler's top-level events)."""
     from torch.profiler import ProfilerActivity, profile
@@ -120,14 +152,19 @@ def print_epochs(repeats: int) -> None:
     Epochs run back to back, with warmer caches than inside a trial, where other work runs
     between training calls: parts 1 and 4 measure whole trials."""
     print(f"Part 0: one epoch, {repeats} epochs x 5 runs (best run), 1 torch thread")
-    print(f"{'numerics':9} {'states':>6} {'ms/epoch':>9} {'torch calls':>12} {'x vs fast':>10}")
+    print(f"{'numerics':10} {'states':>6} {'ms/epoch':>9} {'torch calls':>12} {'x vs fast':>10}")
     for states in EPOCH_STATES:
         measured = {
             numerics: best_epoch_seconds(epoch_runner(numerics, states), repeats) for numerics in EPOCH_NUMERICS
         }
         for numerics, (seconds, calls) in measured.items():
             ratio = measured["fast"][0] / seconds
-            print(f"{numerics:9} {states:>6} {1000 * seconds:>9.3f} {calls:>12} {ratio:>10.2f}", flush=True)
+            print(f"{numerics:10} {states:>6} {1000 * seconds:>9.3f} {calls:>12} {ratio:>10.2f}", flush=True)
+        for networks in GROUP_SIZES:  # per network: a tick's time over the group's size
+            seconds, calls = best_epoch_seconds(batched_epoch_runner(networks, states), max(1, repeats // networks))
+            ratio = measured["fast"][0] * networks / seconds
+            name = f"batched×{networks}"
+            print(f"{name:10} {states:>6} {1000 * seconds / networks:>9.3f} {calls:>12} {ratio:>10.2f}", flush=True)
     print()
 
 
@@ -231,7 +268,7 @@ def print_lockstep(trials: int, seed: int) -> None:
     lean = (time.perf_counter() - started) / trials
     print(f"{'lean':18} {trials:>6} {lean:>8.3f} {steps / trials:>12.1f} {fast / lean:>10.2f}", flush=True)
     for k in LOCKSTEP_SIZES:
-        count = max(trials, 2 * k)
+        count = max(trials, 4 * k)
         started = time.perf_counter()
         steps = sum(r.counters.steps for r in run_lockstep_trials(config, seed, range(count), k))
         per_trial = (time.perf_counter() - started) / count
