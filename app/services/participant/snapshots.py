@@ -4,7 +4,7 @@ another server process, replays only the answers after the latest one instead of
 A snapshot is a cache of what the stored answers already determine, never the record: the
 answer is committed first; then, at an episode gate (the only place an agent can be saved) at
 least ``SNAPSHOT_EVERY_EPOCHS`` epochs of training after the last snapshot, the agent is read
-into bytes (a few ms, still under the session's lock) and a background thread stores them in its
+into bytes (about 1 ms, still under the session's lock) and a background thread stores them in its
 own transaction, replacing the session's older snapshot. A snapshot that is missing, of another
 app version, damaged, or that does not fit the session is passed over and the agent is rebuilt
 from all its answers, as without one.
@@ -31,10 +31,13 @@ from app.services.participant.transactions import transaction
 
 logger = logging.getLogger(__name__)
 
-# Training epochs at least between two snapshots of a session (~1 MB and ~5 ms each): about 0.3 s
-# of replay on an idle machine. Counted in epochs, not answers: what a replay costs is the training
-# after every step, and an answer may be followed by one step or by a hundred.
-SNAPSHOT_EVERY_EPOCHS = 300
+# Training epochs at least between two snapshots of a session: about 0.1 s of replay on an idle
+# machine. Counted in epochs, not answers: what a replay costs is the training after every step,
+# and an answer may be followed by one step or by a hundred. A snapshot is ~1 MB and ~1 ms to read
+# out (against 100 epochs of ~1 ms or more), so a lower gate is cheap; it was 300, which let a
+# rebuild replay up to 300 epochs plus the episode in progress (benchmarks/rebuild.py compares
+# the two over whole sessions, docs/benchmarks.md).
+SNAPSHOT_EVERY_EPOCHS = 100
 
 
 class _Job(NamedTuple):
@@ -71,7 +74,7 @@ class Snapshots:
         if not at_episode_gate(agent) or epochs - self._latest.get(session_id, 0) < self.every_epochs:
             return
         self._latest[session_id] = epochs
-        # Read now, under the session's lock (a few ms, once per ``every_epochs`` of training,
+        # Read now, under the session's lock (about 1 ms, once per ``every_epochs`` of training,
         # which take far longer); stored by the background thread.
         self._schedule(_Job(session_id, snapshot_bytes(agent), answers))
 
