@@ -117,14 +117,12 @@ class Human:
 Trace = dict[int, tuple[int, bool]]  # answers -> (epochs trained, whether at an episode gate)
 
 
-def play_to(
-    manager: SessionManager, token: str, human: Human, answers: int, trace: dict[int, tuple[int, bool]]
-) -> bool:
+def play_to(manager: SessionManager, token: str, human: Human, answers: int, trace: Trace) -> bool:
     """Answer until the session has ``answers`` stored; False if it finished before. ``trace``
     gets, after each answer, the epochs trained so far and whether a snapshot could be taken."""
     session_id = session_of(manager, token).id
     manager.state(token)
-    while (agent := manager._live[session_id]).answers_received < answers:
+    while manager._live[session_id].answers_received < answers:
         query = manager.state(token)["query"]
         if query is None:
             return False
@@ -232,7 +230,7 @@ def print_row(r: dict[str, float | int]) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--answers", default="50,100,200", help="answer counts to rebuild at, comma-separated")
-    parser.add_argument("--map", default="open", help="open, island, wide or a file of ASCII art (see above)")
+    parser.add_argument("--map", default="open", help="open, island, wide or a file of ASCII art (see the docstring)")
     parser.add_argument("--human", choices=("safe-moves", "any"), default="safe-moves", help="what the human errs on")
     parser.add_argument("--mistakes", type=float, default=0.3, help="probability of a wrong answer")
     parser.add_argument("--seed", type=int, default=1, help="the first session seed tried")
