@@ -170,7 +170,8 @@ def test_jpal_serves_and_a_bot_plays_a_session_from_the_wheel(installed: Install
         assert link.startswith(f"{base_url}/s/")
         page = httpx.get(link, timeout=30)  # a template of the wheel
         assert page.status_code == 200 and "participant.js" in page.text
-        assert httpx.get(f"{base_url}/static/participant.js", timeout=30).status_code == 200
+        for script in re.findall(r'src="(/static/[^"]+\.js)"', page.text):  # the page's parts, in the wheel
+            assert httpx.get(f"{base_url}{script}", timeout=30).status_code == 200, script
         played = json.loads(installed.run("bot", link, "--seed", "1"))
         assert played["status"] == "finished" and played["answers"] > 0
     finally:

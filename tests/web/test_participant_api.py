@@ -188,6 +188,24 @@ def test_participant_page_loads_its_api_client_before_its_own_script(client, tok
     assert "window.JpalParticipantApi" in client.get("/static/participant-api.js").text
 
 
+# static/participant.js's parts and the global each defines; plain <script defer> tags run in the
+# page's order, so each part must come after the ones it reads (board before questions).
+PARTICIPANT_PARTS = [
+    ("participant-views.js", "window.JpalParticipantViews"),
+    ("participant-board.js", "window.JpalParticipantBoard"),
+    ("participant-questions.js", "window.JpalParticipantQuestions"),
+]
+
+
+def test_participant_page_loads_its_parts_in_order_before_its_own_script(client, token):
+    page = client.get(f"/s/{token}").text
+    names = ["messages.js", "grid.js", *(name for name, _ in PARTICIPANT_PARTS), "participant.js"]
+    positions = [page.find(f'src="/static/{name}"') for name in names]
+    assert positions[0] > -1 and positions == sorted(positions), dict(zip(names, positions, strict=True))
+    for name, defined in PARTICIPANT_PARTS:
+        assert defined in client.get(f"/static/{name}").text, name
+
+
 def test_a_session_stored_with_exact_numerics_is_replayed_with_them(client, manager, database_url):
     """Sessions played before the fast numerics (migration 0004 marks them 'exact'), and those
     played before the lean ones ('fast'), must rebuild exactly as they were played: with other
