@@ -60,6 +60,21 @@ def robot_setup(db: Session, *, token_hash: str | None = None, session_id: int |
     return RobotSetup(session, answers, bool(wait), bool(shows), int(timeout), bool(has_link), bool(connected), seen_at)
 
 
+def setup_of(db: Session, participant_session: ParticipantSession, study: Study) -> RobotSetup:
+    """``robot_setup`` of a session row and its study already read (only its link is queried)."""
+    link = link_of_session(db, participant_session.id)
+    return RobotSetup(
+        participant_session.id,
+        participant_session.answers_count,
+        bool(study.robot_wait),
+        bool(study.robot_shows_position),
+        int(study.robot_timeout_s),
+        link is not None,
+        link is not None and bool(link.connected),
+        None if link is None else link.seen_at,
+    )
+
+
 def link_by_key_hash(db: Session, key_hash: str) -> RobotLink | None:
     return db.scalar(select(RobotLink).where(RobotLink.key_hash == key_hash))
 

@@ -68,6 +68,14 @@ def study_by_id(db: Session, study_id: int, *, lock: bool = False) -> Study | No
     return db.scalar(for_writer(select(Study).where(Study.id == study_id), lock))
 
 
+def study_of(db: Session, participant_session: ParticipantSession) -> Study:
+    """The session's study, read once per transaction: checks that run on the same session row
+    (consent, the robot) share it from the transaction's identity map."""
+    study = db.get(Study, participant_session.study_id)
+    assert study is not None  # a session's study is never deleted before it
+    return study
+
+
 def answers_of(db: Session, session_id: int, start: int = 0, stop: int | None = None) -> Sequence[SessionAnswer]:
     """The session's answers in order; only those to questions ``start`` to ``stop - 1`` if given."""
     query = select(SessionAnswer).where(SessionAnswer.session_id == session_id, SessionAnswer.query_index >= start)

@@ -329,8 +329,8 @@ def with_robot(
     factory: Factory, token_hash: str, state: dict[str, Any], known: RobotState | None = None
 ) -> dict[str, Any]:
     """The participant state with the robot's fields; while the robot moves the question is
-    withheld (``query`` null, ``robot_pending`` true). ``known``: the state ``refuse_if_moving``
-    read just before this request's answer; only ``NO_ROBOT`` is reused (an answer cannot make
+    withheld (``query`` null, ``robot_pending`` true). ``known``: the state ``AnswerShown``
+    read with this request's answer; only ``NO_ROBOT`` is reused (an answer cannot make
     a session wait), any other is read again (the answer's moves may have made it pending)."""
     robot = NO_ROBOT if known is NO_ROBOT else state_for_token(factory, token_hash)
     state.update(robot.json())
@@ -345,18 +345,27 @@ def _asks_about_current_state(query: dict[str, Any] | None) -> bool:
     return query is not None and query.get("kind") != "episode_gate" and not query.get("after_the_fact")
 
 
-def refuse_if_moving(factory: Factory, token_hash: str, seq: int) -> RobotState | None:
-    """An answer to the pending question while the robot still moves could not have been given
-    after seeing it: refused with 409 (repeats of earlier answers pass). Returns the robot's
-    state as read (None for a repeat or an unknown session), for ``with_robot``."""
-    with transaction(factory, read_only=True) as db:
-        setup = db_robot.robot_setup(db, token_hash=token_hash)
-        if setup is None or seq != setup.answers_count:
-            return None
-        robot = _state_of(db, setup)
-    if robot.pending:
-        raise RobotMoving(f"question {seq} is not shown yet: the robot has not finished its moves ({robot.status})")
-    return robot
+@dataclass
+class AnswerShown:
+    """The robot check of one answer, run on the session row in the transaction that reads it
+    for the answer (``SessionManager.submit``'s ``check``): an answer to the pending question
+    while the robot still moves could not have been given after seeing it, and is refused with
+    ``RobotMoving`` (409); repeats of earlier answers pass. ``state``: the robot's state as read
+    (None for a repeat), for ``with_robot``. A study that does not wait costs no query."""
+
+    seq: int
+    state: RobotState | None = None
+
+    def __call__(self, db: Session, participant_session: ParticipantSession) -> None:
+        if self.seq != participant_session.answers_count:
+            return
+        study = stored_sessions.study_of(db, participant_session)
+        robot = _state_of(db, db_robot.setup_of(db, participant_session, study)) if study.robot_wait else NO_ROBOT
+        if robot.pending:
+            raise RobotMoving(
+                f"question {self.seq} is not shown yet: the robot has not finished its moves ({robot.status})"
+            )
+        self.state = robot
 
 
 # ---- the robot's time (analysis) ---------------------------------------------------------------

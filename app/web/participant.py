@@ -59,9 +59,9 @@ def session_state(token: Token, manager: Manager) -> dict[str, Any]:
     responses=error_responses(404, 409, 413, 422, 429, 503),
 )
 def submit_answer(token: Token, body: AnswerBody, manager: Manager) -> dict[str, Any]:
-    robot_before = robot.refuse_if_moving(manager.session_factory, hash_token(token), body.seq)  # 409: not shown yet
-    reply = manager.submit(token, AnswerSubmission(**body.model_dump()))
-    _with_robot(manager, token, _with_completion_url(manager, token, reply["state"]), robot_before)
+    shown = robot.AnswerShown(body.seq)  # 409 while the robot moves: the question is not shown yet
+    reply = manager.submit(token, AnswerSubmission(**body.model_dump()), check=shown)
+    _with_robot(manager, token, _with_completion_url(manager, token, reply["state"]), shown.state)
     return reply
 
 

@@ -15,11 +15,11 @@ from app.services.study_form import StudyForm, StudyValidationError, validate_st
 from app.services.wire import answer_to_wire, query_from_json
 
 
-def answer(manager, token):
+def answer(manager, token, check=None):
     query = manager.state(token)["query"]
     preference, warning = answer_to_wire(SimulatedHuman().answer(query_from_json(query)))
     submission = AnswerSubmission(seq=query["seq"], kind=query["kind"], preference=preference, warning=warning)
-    return manager.submit(token, submission)
+    return manager.submit(token, submission, check=check)
 
 
 def answer_until_moves(manager, token):
@@ -65,8 +65,10 @@ def test_the_next_question_waits_for_the_acknowledgement_of_its_moves(manager):
     state = view(manager, token)
     assert state["robot_pending"] and state["robot_status"] == "moving" and state["query"] is None
     assert state["robot_message"] == robot.MOVING_MESSAGE
+    seq, answered = manager.state(token)["query"]["seq"], manager.state(token)["questions_answered"]
     with pytest.raises(robot.RobotMoving):
-        robot.refuse_if_moving(manager.session_factory, hash_token(token), manager.state(token)["query"]["seq"])
+        answer(manager, token, check=robot.AnswerShown(seq))
+    assert manager.state(token)["questions_answered"] == answered  # refused before anything was stored
     stream = ack_all(manager, session_id)
     moves = [c for c in stream if c["command"] == "move"]
     assert [(m["from"], m["to"]) for m in moves[-len(reply["moves"]) :]] == [
@@ -75,6 +77,9 @@ def test_the_next_question_waits_for_the_acknowledgement_of_its_moves(manager):
     state = view(manager, token)
     assert state["robot_status"] == "idle" and not state["robot_pending"]
     assert state["query"] == manager.state(token)["query"]
+    shown = robot.AnswerShown(seq)
+    answer(manager, token, check=shown)
+    assert shown.state is not None and shown.state.status == "idle"
 
 
 def test_a_disconnected_robot_makes_the_session_say_so(manager):

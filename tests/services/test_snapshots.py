@@ -8,9 +8,11 @@ import torch
 from sqlalchemy import select, update
 
 from app.core.oracle import SimulatedHuman
+from app.db import sessions as stored_sessions
 from app.db.models import AgentSnapshot, ParticipantSession, SessionAnswer
 from app.services import robot
 from app.services.participant import AnswerSubmission, SessionBroken, hash_token
+from app.services.participant.transactions import transaction
 from app.services.wire import answer_to_wire, query_from_json
 
 SEED = 29  # a JPAL-HA session of several episodes with the simulated human
@@ -118,7 +120,10 @@ def test_the_robot_state_is_read_while_another_process_holds_the_write_lock(mana
     other.execute("BEGIN IMMEDIATE")
     try:
         state = robot.with_robot(manager.session_factory, hash_token(token), manager.state(token))
-        assert robot.refuse_if_moving(manager.session_factory, hash_token(token), 0) is robot.NO_ROBOT
+        shown = robot.AnswerShown(0)
+        with transaction(manager.session_factory, read_only=True) as db:  # as the answer's read
+            shown(db, stored_sessions.session_by_token_hash(db, hash_token(token)))
+        assert shown.state is robot.NO_ROBOT
     finally:
         other.execute("ROLLBACK")
         other.close()

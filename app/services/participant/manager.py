@@ -42,7 +42,7 @@ from app.services.participant.errors import (
     SessionClosed,
     SessionNotFound,
 )
-from app.services.participant.live import LiveAgents
+from app.services.participant.live import LiveAgents, SessionCheck
 from app.services.participant.submission import MAX_RESPONSE_MS, AnswerSubmission
 from app.services.participant.tokens import hash_token
 from app.services.participant.transactions import transaction
@@ -60,10 +60,21 @@ CLOSED_STATUSES = ("finished", "abandoned", "failed", "timed_out", "declined")
 def _require_consent(db: Session, participant_session: ParticipantSession) -> None:
     """``ConsentRequired`` unless the study asks no consent or the participant agreed; checked in
     the transaction that reads the session for the answer (not one of its own)."""
-    study = stored_sessions.study_by_id(db, participant_session.study_id)
-    assert study is not None
+    study = stored_sessions.study_of(db, participant_session)
     if protocol_of(study.protocol).on("consent") and participant_session.consent_choice != "agreed":
         raise ConsentRequired("the consent page comes first: this session takes answers once consent is given")
+
+
+def _answer_checks(first: SessionCheck | None) -> SessionCheck:
+    """The checks of an answer's session row: the caller's (``first``) and then consent."""
+    if first is None:
+        return _require_consent
+
+    def both(db: Session, participant_session: ParticipantSession) -> None:
+        first(db, participant_session)
+        _require_consent(db, participant_session)
+
+    return both
 
 
 class _AnsweredMeanwhile(Exception):
@@ -151,16 +162,16 @@ class SessionManager:
 
     # ---- answering ---------------------------------------------------------------------------
 
-    def submit(self, token: str, submission: AnswerSubmission) -> dict[str, Any]:
-        """Phase 1: read (consent checked in the same transaction) and validate; then refuse (a
-        miss), or accept (phases 2 and 3)."""
+    def submit(self, token: str, submission: AnswerSubmission, check: SessionCheck | None = None) -> dict[str, Any]:
+        """Phase 1: read (``check``, e.g. the robot's, and consent checked in the same
+        transaction) and validate; then refuse (a miss), or accept (phases 2 and 3)."""
         if not 0 <= submission.response_ms <= MAX_RESPONSE_MS:
             raise InvalidAnswer("response_ms must be between 0 and 86400000")
         session_id = self._live.session_id(token)
         if self.rate_limit is not None:
             self.rate_limit.take(session_id)
         with self._live.lock_for(session_id):
-            participant_session, answers = self._live.load(token, check=_require_consent)
+            participant_session, answers = self._live.load(token, check=_answer_checks(check))
             idle.expire_if_idle(self._factory, participant_session)  # no query unless past its limit
             agent = self._live.agent_for(participant_session, answers)
             pending_index = participant_session.answers_count
