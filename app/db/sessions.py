@@ -69,8 +69,7 @@ def study_by_id(db: Session, study_id: int, *, lock: bool = False) -> Study | No
 
 
 def study_of(db: Session, participant_session: ParticipantSession) -> Study:
-    """The session's study, read once per transaction: checks that run on the same session row
-    (consent, the robot) share it from the transaction's identity map."""
+    """The session's study (by primary key: not read again while the transaction holds it)."""
     study = db.get(Study, participant_session.study_id)
     assert study is not None  # a session's study is never deleted before it
     return study

@@ -23,7 +23,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.core.gridworld import Action, GridMap
 from app.db import robot as db_robot
 from app.db import sessions as stored_sessions
-from app.db.models import ParticipantSession, RobotAck, SessionEvent, utc_now
+from app.db.models import ParticipantSession, RobotAck, SessionEvent, Study, utc_now
 from app.errors import AppError, Conflict, Forbidden, NotFound
 from app.services.participant.events import LogEvent
 from app.services.participant.transactions import transaction
@@ -356,10 +356,9 @@ class AnswerShown:
     seq: int
     state: RobotState | None = None
 
-    def __call__(self, db: Session, participant_session: ParticipantSession) -> None:
+    def __call__(self, db: Session, participant_session: ParticipantSession, study: Study) -> None:
         if self.seq != participant_session.answers_count:
             return
-        study = stored_sessions.study_of(db, participant_session)
         robot = _state_of(db, db_robot.setup_of(db, participant_session, study)) if study.robot_wait else NO_ROBOT
         if robot.pending:
             raise RobotMoving(

@@ -122,7 +122,8 @@ def test_the_robot_state_is_read_while_another_process_holds_the_write_lock(mana
         state = robot.with_robot(manager.session_factory, hash_token(token), manager.state(token))
         shown = robot.AnswerShown(0)
         with transaction(manager.session_factory, read_only=True) as db:  # as the answer's read
-            shown(db, stored_sessions.session_by_token_hash(db, hash_token(token)))
+            participant_session = stored_sessions.session_by_token_hash(db, hash_token(token))
+            shown(db, participant_session, stored_sessions.study_of(db, participant_session))
         assert shown.state is robot.NO_ROBOT
     finally:
         other.execute("ROLLBACK")

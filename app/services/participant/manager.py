@@ -17,6 +17,7 @@ would be (same reply if it is the same answer, a conflict if it is a different o
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Any
 
 from sqlalchemy.exc import IntegrityError
@@ -28,7 +29,7 @@ from app.core.gridworld import DEFAULT_MAP, GridMap
 from app.core.queries import Answer, Query
 from app.core.trial import simulated_human_for
 from app.db import sessions as stored_sessions
-from app.db.models import ParticipantSession, SessionAnswer, utc_now
+from app.db.models import ParticipantSession, SessionAnswer, Study, utc_now
 from app.languages import N_, SOURCE_LANGUAGE
 from app.services import idle, telemetry
 from app.services.answer_limits import RateLimitedAnswers
@@ -57,24 +58,30 @@ CAPPED_MESSAGE = N_(
 CLOSED_STATUSES = ("finished", "abandoned", "failed", "timed_out", "declined")
 
 
-def _require_consent(db: Session, participant_session: ParticipantSession) -> None:
+# A check of an answer's session row and its study, run in the transaction that reads the
+# session for the answer; it raises to refuse the answer.
+AnswerCheck = Callable[[Session, ParticipantSession, Study], None]
+
+
+def _require_consent(db: Session, participant_session: ParticipantSession, study: Study) -> None:
     """``ConsentRequired`` unless the study asks no consent or the participant agreed; checked in
     the transaction that reads the session for the answer (not one of its own)."""
-    study = stored_sessions.study_of(db, participant_session)
     if protocol_of(study.protocol).on("consent") and participant_session.consent_choice != "agreed":
         raise ConsentRequired("the consent page comes first: this session takes answers once consent is given")
 
 
-def _answer_checks(first: SessionCheck | None) -> SessionCheck:
-    """The checks of an answer's session row: the caller's (``first``) and then consent."""
-    if first is None:
-        return _require_consent
+def _answer_checks(first: AnswerCheck | None) -> SessionCheck:
+    """The checks of an answer's session row: the caller's (``first``, e.g. the robot's) and then
+    consent, on the study read once for both (the identity map holds a row only while it is
+    referenced, so each check reading it would query it again)."""
 
-    def both(db: Session, participant_session: ParticipantSession) -> None:
-        first(db, participant_session)
-        _require_consent(db, participant_session)
+    def checks(db: Session, participant_session: ParticipantSession) -> None:
+        study = stored_sessions.study_of(db, participant_session)
+        if first is not None:
+            first(db, participant_session, study)
+        _require_consent(db, participant_session, study)
 
-    return both
+    return checks
 
 
 class _AnsweredMeanwhile(Exception):
@@ -162,7 +169,7 @@ class SessionManager:
 
     # ---- answering ---------------------------------------------------------------------------
 
-    def submit(self, token: str, submission: AnswerSubmission, check: SessionCheck | None = None) -> dict[str, Any]:
+    def submit(self, token: str, submission: AnswerSubmission, check: AnswerCheck | None = None) -> dict[str, Any]:
         """Phase 1: read (``check``, e.g. the robot's, and consent checked in the same
         transaction) and validate; then refuse (a miss), or accept (phases 2 and 3)."""
         if not 0 <= submission.response_ms <= MAX_RESPONSE_MS:
