@@ -29,7 +29,9 @@ API_PREFIX = "/dashboard/api/"
 _helpers_guard = threading.Lock()
 
 
-def get_manager(request: Request) -> SessionManager:
+async def get_manager(request: Request) -> SessionManager:
+    # async: FastAPI runs a plain function dependency in its thread pool, a thread hop (and a
+    # wake-up of the event loop) per request for reading one attribute
     manager: SessionManager = request.app.state.manager
     return manager
 
