@@ -7,7 +7,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from datetime import datetime
 
-from sqlalchemy import func, select
+from sqlalchemy import func, insert, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -96,20 +96,26 @@ def add_answer(db: Session, answer: SessionAnswer) -> None:
 def append_events(
     db: Session, participant_session: ParticipantSession, events: Sequence[tuple[str, int | None, dict[str, object]]]
 ) -> None:
-    """Append (event_type, query_index, payload) rows, numbering them after the existing ones."""
-    now = utc_now()
-    for event_type, query_index, payload in events:
-        db.add(
-            SessionEvent(
-                session_id=participant_session.id,
-                seq=participant_session.events_count,
-                event_type=event_type,
-                query_index=query_index,
-                payload=payload,
-                created_at=now,
-            )
-        )
-        participant_session.events_count += 1
+    """Append (event_type, query_index, payload) rows, numbering them after the existing ones.
+
+    One bulk INSERT (rows, not objects): the log is written and not read back as objects in the
+    same transaction, and the unit of work tracking each entry as an object cost about twice
+    the CPU (several entries per answer)."""
+    now, first = utc_now(), participant_session.events_count
+    rows = [
+        {
+            "session_id": participant_session.id,
+            "seq": first + offset,
+            "event_type": event_type,
+            "query_index": query_index,
+            "payload": payload,
+            "created_at": now,
+        }
+        for offset, (event_type, query_index, payload) in enumerate(events)
+    ]
+    if rows:
+        db.execute(insert(SessionEvent), rows)
+        participant_session.events_count = first + len(rows)
 
 
 def events_of(db: Session, session_id: int, event_type: str | None = None) -> Sequence[SessionEvent]:
