@@ -114,8 +114,9 @@ def append_events(
         for offset, (event_type, query_index, payload) in enumerate(events)
     ]
     if rows:
-        db.execute(insert(SessionEvent), rows)
+        # counted first: the INSERT's autoflush then writes the session row once, with the count
         participant_session.events_count = first + len(rows)
+        db.execute(insert(SessionEvent), rows)
 
 
 def events_of(db: Session, session_id: int, event_type: str | None = None) -> Sequence[SessionEvent]:
