@@ -10,6 +10,7 @@ from typing import NamedTuple
 from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
 
+from app.db import entry
 from app.db.models import ParticipantSession, RobotAck, RobotLink, SessionEvent, Study
 
 # The event types a robot command comes from, in log order: a move, the end of an episode (the
@@ -34,7 +35,8 @@ class RobotSetup(NamedTuple):
 
 
 def robot_setup(db: Session, *, token_hash: str | None = None, session_id: int | None = None) -> RobotSetup | None:
-    """The session's ``RobotSetup`` (by its token's hash or its id); None if there is no such session."""
+    """The session's ``RobotSetup`` (by a token's hash, its own or one given at the entry link,
+    or by its id); None if there is no such session."""
     query = (
         select(
             ParticipantSession.id,
@@ -54,6 +56,9 @@ def robot_setup(db: Session, *, token_hash: str | None = None, session_id: int |
     else:
         query = query.where(ParticipantSession.id == session_id)
     row = db.execute(query).first()
+    if row is None and token_hash is not None:  # a token given when the participant came back
+        returned = entry.session_by_access_token(db, token_hash)
+        return None if returned is None else robot_setup(db, session_id=returned.id)
     if row is None:
         return None
     session, answers, wait, shows, timeout, has_link, connected, seen_at = row

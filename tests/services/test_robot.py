@@ -191,3 +191,21 @@ def test_show_me_logs_the_greedy_walk_again_for_the_robot(manager):
     stream = robot.command_stream(manager.session_factory, session_id)
     assert [c["command"] for c in stream[-2:]] == ["greedy_walk", "greedy_walk"]
     assert stream[-1]["moves"] == stream[-2]["moves"] == moves and moves[0]["from"] == stream[-1]["from"]
+
+
+def test_a_participant_back_through_the_entry_link_waits_for_the_robot_too(manager):
+    """A returning participant holds a further token of the same session (app.db.entry): the
+    robot's state is found by it as by the session's own."""
+    from app.db import entry
+
+    token, session_id = manager.create_session(seed=3)
+    set_study(manager, session_id, robot_wait=True)
+    robot.new_robot_key(manager.session_factory, session_id)
+    robot.heartbeat(manager.session_factory, session_id)
+    with manager.session_factory() as db, db.begin():
+        entry.add_access_token(db, session_id, hash_token("came-back"), keep=5)
+    answer_until_moves(manager, token)
+    state = view(manager, "came-back")
+    assert state["robot_pending"] and state["robot_status"] == "moving" and state["query"] is None
+    ack_all(manager, session_id)
+    assert view(manager, "came-back")["query"] == manager.state(token)["query"] is not None
