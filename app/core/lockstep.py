@@ -44,7 +44,7 @@ from app.core.randomness import TrialRandomness
 from app.core.trial import TrialResult, simulated_human_for
 
 # Trials per worker trained together, chosen by measurement (docs/benchmarks.md, "Lockstep").
-DEFAULT_LOCKSTEP = 16
+DEFAULT_LOCKSTEP = 32
 
 
 @dataclass
