@@ -45,11 +45,13 @@ unit:
 # needs PostgreSQL's server binaries: apt-get install postgresql). The crash test kills the
 # server 25 times here instead of 50, so that both passes fit CI's time budget.
 unit-postgres:
-	JPAL_CRASH_KILLS=25 scripts/with-postgres.sh $(BIN)/pytest -q --durations=25 -m database
+	JPAL_CRASH_KILLS=25 scripts/with-postgres.sh $(BIN)/pytest -q -p no:cacheprovider --durations=25 -m database
 
 # Browser tests need Debian's chromium at /usr/bin/chromium, the second pass PostgreSQL's server
 # binaries: system-deps installs them when run as root, else says what to install and stops.
-test: system-deps install-dev lint typecheck unit unit-postgres
+# The two passes run side by side (scripts/test-passes.sh): each keeps about one core busy.
+test: system-deps install-dev lint typecheck
+	@MAKE="$(MAKE)" scripts/test-passes.sh
 
 system-deps:
 	@PYTHON=$(PYTHON) scripts/system-deps.sh
