@@ -96,6 +96,24 @@ window.JpalParticipantQuestions = (function () {
 
   // ---- the question on screen -------------------------------------------------------------------
 
+  /** The two arrows of a question about two moves (first, second) on the board's arrow layer;
+   * returns the moves' words, first then second. */
+  function drawMovePair(q, overlay) {
+    const w1 = moveWord(q.first);
+    const w2 = moveWord(q.second);
+    drawArrow(overlay, q.position, q.first.action, "1 " + w1, "first");
+    drawArrow(overlay, q.position, q.second.action, "2 " + w2, "second");
+    return [w1, w2];
+  }
+
+  /** The answer buttons choosing the first or the second of two moves. */
+  function moveButtons(w1, w2) {
+    return [
+      answerButton("first", t("Move 1: %(move)s", { move: w1 })),
+      answerButton("second", t("Move 2: %(move)s", { move: w2 })),
+    ];
+  }
+
   /** Show question q of `state`: its text, arrows and answers, in view = {overlay (the board's
    * arrow layer), text, step, answers}. earlier: q is about an earlier moment. Returns false for
    * a kind this page does not know (it says so). */
@@ -120,17 +138,13 @@ window.JpalParticipantQuestions = (function () {
         return true;
       }
       case "pair": {
-        const w1 = moveWord(q.first);
-        const w2 = moveWord(q.second);
-        drawArrow(overlay, q.position, q.first.action, "1 " + w1, "first");
-        drawArrow(overlay, q.position, q.second.action, "2 " + w2, "second");
+        const [w1, w2] = drawMovePair(q, overlay);
         view.text.textContent = ask(
           t("Which move is better for the agent: 1 (%(first)s) or 2 (%(second)s)?", { first: w1, second: w2 })
         );
         answers.appendChild(
           answerGroup(null, [
-            answerButton("first", t("Move 1: %(move)s", { move: w1 })),
-            answerButton("second", t("Move 2: %(move)s", { move: w2 })),
+            ...moveButtons(w1, w2),
             answerButton("either", t("Either"), t("both are fine")),
             answerButton("neither", t("Neither"), t("both are bad")),
           ], "answer-grid")
@@ -138,10 +152,7 @@ window.JpalParticipantQuestions = (function () {
         return true;
       }
       case "justified_pair": {
-        const w1 = moveWord(q.first);
-        const w2 = moveWord(q.second);
-        drawArrow(overlay, q.position, q.first.action, "1 " + w1, "first");
-        drawArrow(overlay, q.position, q.second.action, "2 " + w2, "second");
+        const [w1, w2] = drawMovePair(q, overlay);
         view.text.textContent = ask(
           t("Which move do you prefer: 1 (%(first)s) or 2 (%(second)s)? Then: is one of them dangerous?", {
             first: w1,
@@ -150,8 +161,7 @@ window.JpalParticipantQuestions = (function () {
         );
         answers.appendChild(
           answerGroup(t("Step 1 — your preference"), [
-            answerButton("first", t("Move 1: %(move)s", { move: w1 })),
-            answerButton("second", t("Move 2: %(move)s", { move: w2 })),
+            ...moveButtons(w1, w2),
             answerButton("none", t("No preference")),
           ], "group-preference")
         );
@@ -178,17 +188,13 @@ window.JpalParticipantQuestions = (function () {
         return true;
       }
       case "extra_preference": {
-        const w1 = moveWord(q.first);
-        const w2 = moveWord(q.second);
-        drawArrow(overlay, q.position, q.first.action, "1 " + w1, "first");
-        drawArrow(overlay, q.position, q.second.action, "2 " + w2, "second");
+        const [w1, w2] = drawMovePair(q, overlay);
         view.text.textContent = ask(
           t("Both moves are safe. Which do you prefer: 1 (%(first)s) or 2 (%(second)s)?", { first: w1, second: w2 })
         );
         answers.appendChild(
           answerGroup(null, [
-            answerButton("first", t("Move 1: %(move)s", { move: w1 })),
-            answerButton("second", t("Move 2: %(move)s", { move: w2 })),
+            ...moveButtons(w1, w2),
             answerButton("none", t("No preference")),
           ])
         );
