@@ -35,7 +35,10 @@ from tests.e2e.conftest import Server, start_server
 
 # The PostgreSQL pass (make unit-postgres) kills 25 times, to keep CI within its time budget.
 KILLS = int(os.environ.get("JPAL_CRASH_KILLS", "50"))
-KILL_PHASE_S = 480.0  # bound on the kill phase; 50 kills take ~4 min on 2 busy cores (the test fails if fewer)
+# A bound on the kill phase, so that a server that stops coming back cannot hang the run (the test
+# fails if it ends with fewer kills). 50 kills took ~4 min on 2 busy cores of the faster machine, 400 s
+# alone on the slower one and more than 480 s there beside the PostgreSQL pass (40 kills by then).
+KILL_PHASE_S = 1200.0
 DELAY_S = (0.05, 0.6)  # uniformly random: from the restarted server's health (or first answer) to its SIGKILL
 # The first request after a restart takes ~1.5 s (lazy imports, then the replay), so a kill soon
 # after health mostly lands in a replay. This share of kills waits for the first acknowledged
