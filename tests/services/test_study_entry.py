@@ -45,7 +45,12 @@ def make_study(factory, **fields) -> Study:
 
 def rows(factory, study_id: int) -> list[ParticipantSession]:
     with factory() as db:
-        found = list(db.scalars(select(ParticipantSession).where(ParticipantSession.study_id == study_id)))
+        # in arrival order: without ORDER BY, PostgreSQL returns a table's rows in whatever order
+        # its heap holds them, which an UPDATE can change (the seed-list test failed so once)
+        query = (
+            select(ParticipantSession).where(ParticipantSession.study_id == study_id).order_by(ParticipantSession.id)
+        )
+        found = list(db.scalars(query))
         db.expunge_all()
     return found
 
