@@ -44,9 +44,10 @@ from app.core.batched_training import PARAMETER_STRIDE, PARAMETERS, GroupInputs,
 from app.core.gridworld import DEFAULT_MAP
 from app.core.lockstep import run_lockstep_trials
 from app.core.numerics import FAST, LEAN, NUMERICS, Speedups
+from app.core.oracle import simulated_human_for
 from app.core.policy import PolicyLearner, PreferenceBatch, PreferenceObjective
 from app.core.randomness import TrialRandomness
-from app.core.trial import run_trial, simulated_human_for
+from app.core.trial import run_trial
 from app.services.simulation import SimulationPlan, run_simulation
 
 ALGORITHMS = ("parenting", "jpal", "jpal-ha")

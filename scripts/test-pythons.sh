@@ -25,7 +25,8 @@ interpreter() {  # the path of a Python $1 (e.g. 3.12), or nothing
   command -v "python$1" || true
 }
 
-for version in ${TEST_PYTHONS:-3.12 3.13}; do
+prepare() {  # the venv of Python $1, made if missing, with the checkout installed into it
+  local version=$1 python venv
   python=$(interpreter "$version")
   if [ -z "$python" ] && command -v pyenv >/dev/null; then
     pyenv install --skip-existing "$version"
@@ -33,17 +34,40 @@ for version in ${TEST_PYTHONS:-3.12 3.13}; do
   fi
   if [ -z "$python" ]; then
     echo "test-pythons: Python $version is missing: install it (pyenv install $version, or apt-get install python$version-venv)" >&2
-    exit 1
+    return 1
   fi
-  venv="${JPAL_PYTHON_VENVS:-$HOME/.cache/jpal-lab}/venv-$version"
+  venv=$(venv_of "$version")
   if [ ! -x "$venv/bin/python" ]; then
     mkdir -p "$(dirname "$venv")"
     "$python" -m venv "$venv"
   fi
-  echo "== Python $("$venv/bin/python" -c 'import platform; print(platform.python_version())') ($venv)"
   PYTHONWARNINGS="ignore:Editable installation" "$venv/bin/python" -m pip install --quiet --disable-pip-version-check \
     -e ".[parquet]" "pytest>=9" "hypothesis>=6.100" "frictionless>=5.18"
-  "$venv/bin/python" -m pytest -q -p no:cacheprovider tests/core tests/services \
-    --ignore tests/services/test_ray_backend.py || status=1
+}
+
+venv_of() { echo "${JPAL_PYTHON_VENVS:-$HOME/.cache/jpal-lab}/venv-$1"; }
+
+# Installs one after the other (pip's cache and the editable install's egg-info are shared), then
+# the test runs side by side: each is one pytest process on one core, so the two take about as long
+# as one. Each run's output goes to its own log, printed in order when all are done.
+versions=(${TEST_PYTHONS:-3.12 3.13})
+for version in "${versions[@]}"; do
+  prepare "$version" || exit 1
+done
+logs=$(mktemp -d)
+trap 'rm -rf "$logs"' EXIT
+pids=()
+for version in "${versions[@]}"; do
+  venv=$(venv_of "$version")
+  {
+    echo "== Python $("$venv/bin/python" -c 'import platform; print(platform.python_version())') ($venv)"
+    "$venv/bin/python" -m pytest -q -p no:cacheprovider tests/core tests/services \
+      --ignore tests/services/test_ray_backend.py
+  } >"$logs/$version.log" 2>&1 &
+  pids+=($!)
+done
+for k in "${!versions[@]}"; do
+  wait "${pids[$k]}" || status=1
+  cat "$logs/${versions[$k]}.log"
 done
 exit $status

@@ -2,6 +2,7 @@
 libraries) only inside the commands that run something."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -81,3 +82,24 @@ def test_building_the_web_app_loads_neither_scipy_nor_markdown_it():
     packages = imported_packages("-c", "import app.web.app")
     assert "fastapi" in packages
     assert packages.isdisjoint({"scipy", "markdown_it"})
+
+
+def test_the_commands_that_only_read_and_write_rows_load_neither_torch_nor_alembic(tmp_path):
+    # jpal admin, export and analyse on a migrated database: they used to import the participant
+    # services (and torch with them), seconds per call; alembic is only for a database not at head
+    env = {name: value for name, value in os.environ.items() if name != "JPAL_DATABASE_URL"}
+    env["JPAL_DATA_DIR"] = str(tmp_path)  # its own SQLite file
+    first = subprocess.run([sys.executable, "-m", "app.cli", "admin", "list-users"], env=env, capture_output=True)
+    assert first.returncode == 0, first.stderr  # migrates the new database
+    for command in (["admin", "list-users"], ["export", "--out", str(tmp_path / "out")], ["analyse", "--runs", "1"]):
+        result = subprocess.run(
+            [sys.executable, "-X", "importtime", "-m", "app.cli", *command],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        lines = [line for line in result.stderr.splitlines() if line.startswith("import time:")]
+        packages = {line.rsplit("|", 1)[1].strip().partition(".")[0] for line in lines}
+        assert "sqlalchemy" in packages, (command, result.stderr[-2000:])  # it did reach the database
+        assert packages.isdisjoint({"torch", "alembic"}), command

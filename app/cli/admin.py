@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from app.cli.database import migrated_manager
+from app.cli.database import migrated_session_factory
 from app.db import MAX_ROW_ID
 
 admin_app = typer.Typer(help="Dashboard accounts, their logins and study shares.", no_args_is_help=True)
@@ -45,7 +45,7 @@ def admin_create_user(
 
     check_username(name)
     password = check_password(_read_password(password_stdin))
-    factory = migrated_manager().session_factory
+    factory = migrated_session_factory()
     create_user(factory, name, password, role.value if role else None)
     created = next(user for user in list_users(factory) if user.username == name)
     typer.echo(f"created {created.role} {name!r}")
@@ -56,7 +56,7 @@ def admin_list_users() -> None:
     """One line per account: name, role, disabled or active, last login."""
     from app.services.accounts import list_users
 
-    for user in list_users(migrated_manager().session_factory):
+    for user in list_users(migrated_session_factory()):
         state = "disabled" if user.disabled_at else "active"
         last = user.last_login_at.isoformat(timespec="seconds") if user.last_login_at else "never"
         typer.echo(f"{user.username}\t{user.role}\t{state}\tlast login {last}")
@@ -69,7 +69,7 @@ def admin_disable_user(
     """Disable an account: it cannot log in, and its dashboard logins end at once."""
     from app.services.accounts import disable_user
 
-    disable_user(migrated_manager().session_factory, name, disabled=not enable)
+    disable_user(migrated_session_factory(), name, disabled=not enable)
     typer.echo(f"{'enabled' if enable else 'disabled'} {name!r}")
 
 
@@ -78,7 +78,7 @@ def admin_reset_password(name: UserName, password_stdin: PasswordStdin = False) 
     """Set a new password (asked twice, or read from stdin); the account's logins end."""
     from app.services.accounts import check_password, reset_password
 
-    reset_password(migrated_manager().session_factory, name, check_password(_read_password(password_stdin)))
+    reset_password(migrated_session_factory(), name, check_password(_read_password(password_stdin)))
     typer.echo(f"new password set for {name!r}; its logins were ended")
 
 
@@ -89,7 +89,7 @@ def admin_sessions(
     """List the account's live dashboard logins, or end them all (--revoke)."""
     from app.services import dashboard_sessions
 
-    factory = migrated_manager().session_factory
+    factory = migrated_session_factory()
     try:
         if revoke:
             typer.echo(f"ended {dashboard_sessions.revoke_all(factory, name)} logins of {name!r}")
@@ -112,7 +112,7 @@ def admin_share_study(
     from app.services.access import AccessError, share
 
     try:
-        share(migrated_manager().session_factory, study, name, shared=not remove)
+        share(migrated_session_factory(), study, name, shared=not remove)
     except AccessError as error:
         raise ValueError(str(error)) from error
     typer.echo(f"study {study} {'no longer shared' if remove else 'shared'} with {name!r}")

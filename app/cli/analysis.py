@@ -10,7 +10,7 @@ from typing import Annotated
 
 import typer
 
-from app.cli.database import migrated_manager
+from app.cli.database import migrated_session_factory
 from app.db import MAX_ROW_ID
 
 
@@ -52,7 +52,7 @@ def analyse(
     run_ids = parse_run_ids(runs)
     from app.services import analysis_tables
 
-    factory = migrated_manager().session_factory
+    factory = migrated_session_factory()
     analysis = analysis_tables.runs_tables(factory, run_ids, by.value)  # RunNotFound: one error line
     if as_json or output_format is AnalysisFormat.json:
         typer.echo(json.dumps(analysis, indent=2))

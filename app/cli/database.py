@@ -6,21 +6,30 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from sqlalchemy.orm import Session, sessionmaker
+
     from app.config import Settings
     from app.services.participant import SessionManager
 
 
-def migrated_manager(settings: Settings | None = None) -> SessionManager:
-    """A session manager on the database of ``settings`` (default: the configured one), migrated to
-    the newest schema first."""
+def migrated_session_factory(settings: Settings | None = None) -> sessionmaker[Session]:
+    """Sessions on the database of ``settings`` (default: the configured one), migrated to the
+    newest schema first. For the commands that only read and write rows: the participant
+    services (and with them torch) are not imported, which took seconds off `jpal admin ...`."""
     from app.config import get_settings  # pydantic: not for `jpal --help` and usage errors
     from app.db.engine import make_engine, make_session_factory
     from app.db.migrate import upgrade_to_head
-    from app.services.participant import SessionManager
 
     url = (settings or get_settings()).sqlalchemy_url()
     upgrade_to_head(url)
-    return SessionManager(make_session_factory(make_engine(url)))
+    return make_session_factory(make_engine(url))
+
+
+def migrated_manager(settings: Settings | None = None) -> SessionManager:
+    """A session manager (the participant services) on the migrated database of ``settings``."""
+    from app.services.participant import SessionManager
+
+    return SessionManager(migrated_session_factory(settings))
 
 
 def safe_url(url: str) -> str:

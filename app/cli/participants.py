@@ -11,7 +11,7 @@ from typing import Annotated
 
 import typer
 
-from app.cli.database import migrated_manager
+from app.cli.database import migrated_manager, migrated_session_factory
 from app.core.algorithms import Algorithm, Setting
 from app.db import ANSWER_CHECK_MODES, MAX_ROW_ID, MAX_SEED, MAX_STUDY_NAME
 
@@ -173,7 +173,7 @@ def export_csv(
         raise typer.BadParameter("parquet is for the tables of --out DIR", param_hint="--format")
     given = {"fast_ms": fast_ms, "pause_ms": pause_ms, "min_agreement": min_agreement, "max_fast_share": max_fast_share}
     overrides = {name: value for name, value in given.items() if value is not None}
-    factory = migrated_manager().session_factory
+    factory = migrated_session_factory()
     for path, rows in run_export(factory, study, out, bundle, preferences, parquet, overrides):
         typer.echo(f"{path}: {rows} rows")
 
@@ -190,7 +190,7 @@ def replay_session(
     from app.services import replay
 
     torch.set_num_threads(1)  # as `jpal serve`: the replayed agent is the live one, and fast on a busy machine
-    factory = migrated_manager().session_factory
+    factory = migrated_session_factory()
     try:
         story = replay.timeline(factory, session_id)
         for line in replay.timeline_lines(story["frames"]):

@@ -186,10 +186,10 @@ def simulate(
 
 
 def _stored_analysis(run_id: int) -> dict[str, object]:
-    from app.cli.database import migrated_manager
+    from app.cli.database import migrated_session_factory
     from app.services.analysis_tables import runs_tables
 
-    return runs_tables(migrated_manager().session_factory, [run_id])
+    return runs_tables(migrated_session_factory(), [run_id])
 
 
 def _named_numerics(exact: bool, numerics: NumericsChoice | None, learner: str) -> str:

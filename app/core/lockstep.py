@@ -38,10 +38,10 @@ from app.core.batched_training import (
     group_gradients,
 )
 from app.core.gridworld import DEFAULT_MAP, GridMap
-from app.core.oracle import SimulatedHuman
+from app.core.oracle import SimulatedHuman, simulated_human_for
 from app.core.policy import PreferenceBatch
 from app.core.randomness import TrialRandomness
-from app.core.trial import TrialResult, simulated_human_for
+from app.core.trial import TrialResult
 
 # Trials per worker trained together, chosen by measurement (docs/benchmarks.md, "Lockstep").
 DEFAULT_LOCKSTEP = 32

@@ -8,6 +8,7 @@ exact float ties, which the answer rules depend on. "Unsafe" means Q < 0 (it is 
 from __future__ import annotations
 
 from collections import deque
+from functools import lru_cache
 
 import numpy as np
 
@@ -121,3 +122,10 @@ class SimulatedHuman:
         if q1 < q2:
             return Preference.SECOND
         return Preference.NEITHER
+
+
+@lru_cache(maxsize=8)
+def simulated_human_for(grid: GridMap) -> SimulatedHuman:
+    """The simulated human of ``grid``, made once per map: it holds no state between answers,
+    and building its tables costs more than a short session's answers."""
+    return SimulatedHuman(grid)

@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from functools import lru_cache
 
 from app.core.agent import Agent
 from app.core.algorithms import AgentConfig
 from app.core.gridworld import DEFAULT_MAP, GridMap
 from app.core.metrics import Counters
 from app.core.numerics import FAST, Speedups
-from app.core.oracle import SimulatedHuman
+from app.core.oracle import simulated_human_for
 from app.core.randomness import TrialRandomness
 
 
@@ -37,11 +36,6 @@ class TrialResult:
             "answers": self.answers,
             "seconds": round(self.seconds, 6),
         }
-
-
-@lru_cache(maxsize=8)
-def simulated_human_for(grid: GridMap) -> SimulatedHuman:
-    return SimulatedHuman(grid)
 
 
 def run_trial(

@@ -16,8 +16,7 @@ from typing import Any
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.core.gridworld import GridMap
-from app.core.oracle import SimulatedHuman
-from app.core.trial import simulated_human_for
+from app.core.oracle import SimulatedHuman, simulated_human_for
 from app.db import answers_table as db_answers
 from app.db.models import ParticipantSession, SessionEvent
 from app.services.columns import Column

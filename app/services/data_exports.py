@@ -7,7 +7,7 @@ from pathlib import Path
 
 from sqlalchemy.orm import Session, sessionmaker
 
-from app.services import bundle, export, preferences
+from app.services import bundle, export
 
 
 def run_export(
@@ -37,4 +37,6 @@ def run_export(
         for name, rows in bundle.write_bundle_file(factory, bundle_path, study_id, quality_overrides).items():
             yield bundle_path / name, rows
     if preferences_path is not None:
+        from app.services import preferences  # replays the agents: torch, only when asked for
+
         yield preferences_path, preferences.write_preferences_file(factory, preferences_path, study_id)

@@ -29,7 +29,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 from queue import SimpleQueue
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -42,14 +42,15 @@ from app.core.algorithms import (
     AtfqState,
     Setting,
 )
-from app.core.numerics import SIMULATION_NUMERICS
-from app.core.trial import TrialResult
 from app.db import MAX_SEED
 from app.db import simulations as db_runs
 from app.db.models import SimulationRun, SimulationTrial, utc_now
 from app.errors import Conflict, Invalid, NotFound
 from app.services import telemetry
-from app.services.simulation import SimulationPlan, TrialBackend, run_simulation
+
+if TYPE_CHECKING:
+    from app.core.trial import TrialResult
+    from app.services.simulation import SimulationPlan, TrialBackend
 
 DASHBOARD_ALGORITHMS: tuple[str, ...] = tuple(a.value for a in Algorithm)
 RUN_ALGORITHMS: tuple[str, ...] = SIMULATED_ALGORITHMS
@@ -99,6 +100,8 @@ class RunRequest:
     atfq_state: str = AtfqState.RECORDED.value
 
     def __post_init__(self) -> None:
+        from app.core.numerics import SIMULATION_NUMERICS  # torch: a request is made to be run
+
         if self.numerics not in SIMULATION_NUMERICS:
             raise RunError(f"numerics must be one of {', '.join(SIMULATION_NUMERICS)}")
         if self.atfq_state not in ATFQ_STATES:
@@ -183,6 +186,8 @@ def _add_run(db: Session, request: RunRequest, source: str, owner: str | None, n
 
 def plan_of(run: SimulationRun) -> SimulationPlan:
     """The simulation a run row describes."""
+    from app.services.simulation import SimulationPlan  # torch: not for reading stored runs
+
     agent = None
     if run.algorithm != Q_LEARNING:
         agent = AgentConfig.for_algorithm(
@@ -269,6 +274,8 @@ def execute_run(
 
     try:
         if backend is None:
+            from app.services.simulation import run_simulation
+
             results = run_simulation(plan, workers, on_trial_done=done)
         else:
             results = backend.run(plan, on_trial_done=done)

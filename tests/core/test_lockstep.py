@@ -25,10 +25,10 @@ from app.core.batched_training import (
 from app.core.gridworld import DEFAULT_MAP
 from app.core.lockstep import run_lockstep_trials
 from app.core.memory import EmbracedMemory
+from app.core.oracle import simulated_human_for
 from app.core.policy import PolicyLearner, PreferenceBatch, PreferenceObjective
 from app.core.queries import Ready
 from app.core.randomness import TrialRandomness
-from app.core.trial import simulated_human_for
 from app.services.simulation import SimulationPlan, run_simulation
 
 CONFIG = AgentConfig.for_algorithm("jpal-ha")

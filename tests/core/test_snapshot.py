@@ -9,9 +9,9 @@ from app.core.agent import Agent
 from app.core.algorithms import AgentConfig
 from app.core.gridworld import DEFAULT_MAP
 from app.core.numerics import EXACT, FAST, LEAN, Speedups
+from app.core.oracle import simulated_human_for
 from app.core.queries import Answer, Query
 from app.core.randomness import TrialRandomness
-from app.core.trial import simulated_human_for
 
 HUMAN = simulated_human_for(DEFAULT_MAP)
 

@@ -14,7 +14,7 @@ from sqlalchemy.orm import Session
 from app.core.algorithms import AtfqState
 from app.core.gridworld import DEFAULT_MAP
 from app.db.engine import make_engine
-from app.db.migrate import alembic_config, upgrade_to_head
+from app.db.migrate import alembic_config, newest_revision, upgrade_to_head
 from app.db.models import Base, ParticipantSession, SimulationRun
 from app.services.participant import new_agent
 from app.services.simulation_runs import plan_of
@@ -384,3 +384,33 @@ def test_the_snapshot_migration_keeps_sessions_and_takes_one_snapshot_each(data_
         with pytest.raises(sa.exc.IntegrityError), db.begin_nested():  # one snapshot per session
             db.execute(insert, {"s": session_id, "d": b"x"})
     engine.dispose()
+
+
+def test_the_newest_script_s_revision_is_alembic_s_head(data_dir_database):
+    head = ScriptDirectory.from_config(alembic_config(data_dir_database)).get_current_head()
+    assert newest_revision() == head
+
+
+CHECK_UPGRADE = """
+import sys
+from app.db.migrate import stored_revision, upgrade_to_head
+upgrade_to_head(sys.argv[1])
+print(stored_revision(sys.argv[1]), "alembic" in sys.modules)
+"""
+
+
+def _upgrade_in_a_new_process(url: str) -> list[str]:
+    done = subprocess.run(
+        [sys.executable, "-c", CHECK_UPGRADE, url], cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr
+    return done.stdout.split()
+
+
+def test_a_database_at_head_is_checked_without_alembic_and_an_older_one_is_upgraded(data_dir_database):
+    command.upgrade(alembic_config(data_dir_database), "0007")
+    assert _upgrade_in_a_new_process(data_dir_database) == [newest_revision(), "True"]  # migrated by Alembic
+    engine = make_engine(data_dir_database)
+    assert set(sa.inspect(engine).get_table_names()) == {"alembic_version", *Base.metadata.tables}
+    engine.dispose()
+    assert _upgrade_in_a_new_process(data_dir_database) == [newest_revision(), "False"]  # one query, no Alembic

@@ -14,7 +14,7 @@ from app.core.metrics import Counters
 from app.core.trial import TrialResult
 from app.db.engine import make_engine, make_session_factory
 from app.db.models import SimulationRun, SimulationTrial, utc_now
-from app.services import simulation_runs
+from app.services import simulation, simulation_runs
 from app.services.simulation import SimulationPlan, run_simulation
 from app.services.simulation_runs import (
     DashboardRunner,
@@ -79,7 +79,7 @@ def test_a_failing_run_is_marked_failed_with_its_error(factory, monkeypatch):
     def explode(plan, workers=1, on_trial_done=None):
         raise RuntimeError("the network\nexploded")
 
-    monkeypatch.setattr(simulation_runs, "run_simulation", explode)
+    monkeypatch.setattr(simulation, "run_simulation", explode)
     run_id = create_run(factory, RunRequest("jpal", trials=3), source="cli")
     with pytest.raises(RuntimeError):
         execute_run(factory, run_id)
@@ -165,7 +165,7 @@ def test_the_dashboard_runner_runs_launches_one_at_a_time_and_refuses_beyond_its
         gate.wait(10)
         return fake_results(plan, workers, on_trial_done)
 
-    monkeypatch.setattr(simulation_runs, "run_simulation", blocking)
+    monkeypatch.setattr(simulation, "run_simulation", blocking)
     runner = DashboardRunner(factory, max_pending=2)
     first = runner.launch(RunRequest("jpal", trials=2, seed=1))
     second = runner.launch(RunRequest("jpal", trials=2, seed=2))
@@ -202,7 +202,7 @@ def test_a_run_going_on_in_another_server_process_is_left_alone_and_counts_again
         gate.wait(10)
         return fake_results(plan, workers, on_trial_done)
 
-    monkeypatch.setattr(simulation_runs, "run_simulation", blocking)
+    monkeypatch.setattr(simulation, "run_simulation", blocking)
     first, second = DashboardRunner(factory, max_pending=2), DashboardRunner(factory, max_pending=2)  # two workers
     running = first.launch(RunRequest("jpal", trials=2, seed=1))
     wait_for(lambda: stored_run(factory, running)[0].status == "running")

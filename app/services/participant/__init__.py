@@ -11,20 +11,64 @@ One module per job:
 - ``events``: the entries of the session's event log (``LogEvent``);
 - ``state``: the state JSON the participant page shows;
 - ``submission``: an answer as the client sent it; ``errors``: what can go wrong.
+
+The names below are loaded when first asked for (``__getattr__``), not when the package is: a
+command that needs only ``transactions`` or ``tokens`` (``jpal export``, ``jpal admin``) would
+otherwise import the agent, and with it torch, for seconds of nothing.
 """
 
-from app.services.participant.creation import ANSWER_CHECK_MODES, NewSession, SessionPlan, new_session
-from app.services.participant.errors import (
-    InvalidAnswer,
-    QueryOutOfOrder,
-    SessionBroken,
-    SessionClosed,
-    SessionNotFound,
-)
-from app.services.participant.live import config_of, grid_of, new_agent, numerics_of, rebuild
-from app.services.participant.manager import RETRY_MESSAGE, SessionManager
-from app.services.participant.submission import MAX_RESPONSE_MS, AnswerSubmission
-from app.services.participant.tokens import hash_token, new_token
+from __future__ import annotations
+
+from importlib import import_module
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from app.services.participant.creation import ANSWER_CHECK_MODES, NewSession, SessionPlan, new_session
+    from app.services.participant.errors import (
+        InvalidAnswer,
+        QueryOutOfOrder,
+        SessionBroken,
+        SessionClosed,
+        SessionNotFound,
+    )
+    from app.services.participant.live import config_of, grid_of, new_agent, numerics_of, rebuild
+    from app.services.participant.manager import RETRY_MESSAGE, SessionManager
+    from app.services.participant.submission import MAX_RESPONSE_MS, AnswerSubmission
+    from app.services.participant.tokens import hash_token, new_token
+
+# where each public name lives (its submodule)
+_HOMES = {
+    "ANSWER_CHECK_MODES": "creation",
+    "NewSession": "creation",
+    "SessionPlan": "creation",
+    "new_session": "creation",
+    "InvalidAnswer": "errors",
+    "QueryOutOfOrder": "errors",
+    "SessionBroken": "errors",
+    "SessionClosed": "errors",
+    "SessionNotFound": "errors",
+    "config_of": "live",
+    "grid_of": "live",
+    "new_agent": "live",
+    "numerics_of": "live",
+    "rebuild": "live",
+    "RETRY_MESSAGE": "manager",
+    "SessionManager": "manager",
+    "MAX_RESPONSE_MS": "submission",
+    "AnswerSubmission": "submission",
+    "hash_token": "tokens",
+    "new_token": "tokens",
+}
+
+
+def __getattr__(name: str) -> Any:
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(import_module(f"{__name__}.{home}"), name)
+    globals()[name] = value  # found directly from now on
+    return value
+
 
 __all__ = [
     "ANSWER_CHECK_MODES",

@@ -27,8 +27,8 @@ from app.core.agent import Agent
 from app.core.agent_events import StepTaken
 from app.core.algorithms import AgentConfig, Algorithm, AtfqState, Setting
 from app.core.gridworld import DEFAULT_MAP, GridMap
+from app.core.oracle import simulated_human_for
 from app.core.queries import Answer, Query
-from app.core.trial import simulated_human_for
 from app.db import sessions as stored_sessions
 from app.db.models import ParticipantSession, SessionAnswer, Study, utc_now
 from app.languages import N_, SOURCE_LANGUAGE
