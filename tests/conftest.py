@@ -54,13 +54,18 @@ def fresh_database():
     return databases.fresh_database
 
 
-@pytest.fixture
-def database_url(tmp_path, fresh_database):
-    """A new database migrated to the newest schema, as `jpal serve` would."""
-    from app.db.migrate import upgrade_to_head
+@pytest.fixture(scope="session")
+def migrated_template(tmp_path_factory) -> Iterator[databases.MigratedTemplate]:
+    template = databases.MigratedTemplate(tmp_path_factory.mktemp("template"))
+    yield template
+    template.drop()
 
-    with fresh_database(tmp_path / "test.sqlite3") as url:
-        upgrade_to_head(url)
+
+@pytest.fixture
+def database_url(tmp_path, migrated_template):
+    """A new database at the newest schema, as `jpal serve` would leave it (a copy of one
+    database migrated once per run; see tests/databases.py)."""
+    with migrated_template.new_database(tmp_path / "test.sqlite3") as url:
         yield url
 
 

@@ -11,11 +11,12 @@ subprocess gets its test's database through ``jpal_env``.
 from __future__ import annotations
 
 import os
+import sqlite3
 import subprocess
 import sys
 import uuid
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import closing, contextmanager
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -68,6 +69,63 @@ def fresh_database(sqlite_file: Path) -> Iterator[str]:
     finally:
         with _admin().connect() as connection:
             connection.exec_driver_sql(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+
+class MigratedTemplate:
+    """One database migrated to the newest schema once per test run, copied for each test that
+    wants a migrated database (``new_database``): a copy takes a few milliseconds where running
+    the migrations took 0.3 s on SQLite and 0.4 s on PostgreSQL, for each of hundreds of tests.
+    The migrations themselves are tested in tests/db, from empty databases."""
+
+    def __init__(self, directory: Path) -> None:
+        self._directory = directory
+        self._url: str | None = None
+        self._name = f"jpal_template_{uuid.uuid4().hex[:16]}"
+
+    def _template_url(self) -> str:
+        if self._url is None:
+            from app.db.migrate import upgrade_to_head
+
+            if POSTGRES_SERVER is None:
+                url = f"sqlite:///{(self._directory / 'template.sqlite3').resolve()}"
+            else:
+                with _admin().connect() as connection:
+                    connection.exec_driver_sql(f'CREATE DATABASE "{self._name}"')
+                url = POSTGRES_SERVER.set(database=self._name).render_as_string(hide_password=False)
+            upgrade_to_head(url)  # its engines are disposed: nothing stays connected to the template
+            self._url = url
+        return self._url
+
+    @contextmanager
+    def new_database(self, sqlite_file: Path) -> Iterator[str]:
+        """Like ``fresh_database``, but the new database is already at the newest schema."""
+        template = self._template_url()
+        if POSTGRES_SERVER is None:
+            _copy_sqlite(Path(make_url(template).database or ""), sqlite_file)
+            yield f"sqlite:///{sqlite_file.resolve()}"
+            return
+        name = f"jpal_test_{uuid.uuid4().hex[:16]}"
+        with _admin().connect() as connection:
+            connection.exec_driver_sql(f'CREATE DATABASE "{name}" TEMPLATE "{self._name}"')
+        try:
+            yield POSTGRES_SERVER.set(database=name).render_as_string(hide_password=False)
+        finally:
+            with _admin().connect() as connection:
+                connection.exec_driver_sql(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+    def drop(self) -> None:
+        if POSTGRES_SERVER is not None and self._url is not None:
+            with _admin().connect() as connection:
+                connection.exec_driver_sql(f'DROP DATABASE IF EXISTS "{self._name}" WITH (FORCE)')
+
+
+def _copy_sqlite(source: Path, target: Path) -> None:
+    """``source`` into a new owner-only file ``target`` by SQLite's backup API, page for page."""
+    from app.db.engine import create_private_sqlite_file
+
+    create_private_sqlite_file(f"sqlite:///{target.resolve()}")
+    with closing(sqlite3.connect(source)) as original, closing(sqlite3.connect(target)) as copy:
+        original.backup(copy)
 
 
 def data_dir_sqlite(data_dir: Path) -> Path:
