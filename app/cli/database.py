@@ -27,9 +27,10 @@ def migrated_session_factory(settings: Settings | None = None) -> sessionmaker[S
 
 def migrated_manager(settings: Settings | None = None) -> SessionManager:
     """A session manager (the participant services) on the migrated database of ``settings``."""
+    factory = migrated_session_factory(settings)  # a database that cannot be used fails before torch loads
     from app.services.participant import SessionManager
 
-    return SessionManager(migrated_session_factory(settings))
+    return SessionManager(factory)
 
 
 def safe_url(url: str) -> str:
