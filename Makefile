@@ -3,7 +3,7 @@ PYTHON ?= python3.11
 VENV   := .venv
 BIN    := $(VENV)/bin
 
-.PHONY: run test test-postgres test-pythons test-image system-deps lock install install-dev lint typecheck unit unit-postgres bench messages clean
+.PHONY: run test bytecode test-postgres test-pythons test-image system-deps lock install install-dev lint typecheck unit unit-postgres bench messages clean
 
 # Quiet installs (the first screen of `make run` is the demo links): pip's errors still show, its
 # version nag and setuptools' notice about editable installs do not.
@@ -50,8 +50,15 @@ unit-postgres:
 # Browser tests need Debian's chromium at /usr/bin/chromium, the second pass PostgreSQL's server
 # binaries: system-deps installs them when run as root, else says what to install and stops.
 # The two passes run side by side (scripts/test-passes.sh): each keeps about one core busy.
-test: system-deps install-dev lint typecheck
+test: system-deps install-dev lint typecheck bytecode
 	@MAKE="$(MAKE)" scripts/test-passes.sh
+
+# The app's bytecode, written once before the tests. These machines set PYTHONDONTWRITEBYTECODE=1,
+# so no import writes a .pyc, and every `jpal` process the tests start (hundreds: servers, the
+# crash test's restarts, CLI calls) compiled the app's ~150 modules from source again, about
+# 0.5 s of each start. Python reads a .pyc whatever that variable says, and ignores a stale one.
+bytecode:
+	$(BIN)/python -m compileall -q app migrations
 
 system-deps:
 	@PYTHON=$(PYTHON) scripts/system-deps.sh

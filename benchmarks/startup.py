@@ -155,6 +155,9 @@ def entry_points(scratch: Path, data_dir: Path) -> list[EntryPoint]:
         EntryPoint("simulate's imports", ["-c", IMPORT_PROBE], {"JPAL_STARTUP_IMPORTS": str(scratch / "trial.json")}),
         EntryPoint("jpal bot's imports", ["-c", IMPORT_PROBE], {"JPAL_STARTUP_IMPORTS": str(scratch / "bot.json")}),
         EntryPoint("jpal serve, app built", [*cli, "serve", "--port", "8999"], serve_env),
+        # the data commands, on the same (already migrated, empty) database
+        EntryPoint("jpal admin list-users", [*cli, "admin", "list-users"], serve_env),
+        EntryPoint("jpal export --out", [*cli, "export", "--out", str(scratch / "export")], serve_env),
     ]
 
 
