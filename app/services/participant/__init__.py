@@ -36,29 +36,42 @@ if TYPE_CHECKING:
     from app.services.participant.submission import MAX_RESPONSE_MS, AnswerSubmission
     from app.services.participant.tokens import hash_token, new_token
 
-# where each public name lives (its submodule)
-_HOMES = {
-    "ANSWER_CHECK_MODES": "creation",
-    "NewSession": "creation",
-    "SessionPlan": "creation",
-    "new_session": "creation",
-    "InvalidAnswer": "errors",
-    "QueryOutOfOrder": "errors",
-    "SessionBroken": "errors",
-    "SessionClosed": "errors",
-    "SessionNotFound": "errors",
-    "config_of": "live",
-    "grid_of": "live",
-    "new_agent": "live",
-    "numerics_of": "live",
-    "rebuild": "live",
-    "RETRY_MESSAGE": "manager",
-    "SessionManager": "manager",
-    "MAX_RESPONSE_MS": "submission",
-    "AnswerSubmission": "submission",
-    "hash_token": "tokens",
-    "new_token": "tokens",
+# each submodule and the public names it gives the package
+_EXPORTS: dict[str, tuple[str, ...]] = {
+    "creation": (
+        "ANSWER_CHECK_MODES",
+        "NewSession",
+        "SessionPlan",
+        "new_session",
+    ),
+    "errors": (
+        "InvalidAnswer",
+        "QueryOutOfOrder",
+        "SessionBroken",
+        "SessionClosed",
+        "SessionNotFound",
+    ),
+    "live": (
+        "config_of",
+        "grid_of",
+        "new_agent",
+        "numerics_of",
+        "rebuild",
+    ),
+    "manager": (
+        "RETRY_MESSAGE",
+        "SessionManager",
+    ),
+    "submission": (
+        "MAX_RESPONSE_MS",
+        "AnswerSubmission",
+    ),
+    "tokens": (
+        "hash_token",
+        "new_token",
+    ),
 }
+_HOMES = {name: module for module, names in _EXPORTS.items() for name in names}
 
 
 def __getattr__(name: str) -> Any:
