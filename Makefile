@@ -66,7 +66,7 @@ system-deps:
 test-postgres: install-dev unit-postgres
 
 # The core and service unit tests again under Python 3.12 and 3.13 (pyenv's), a venv each
-# (~/.cache/jpal-lab/venv-3.12, ...; JPAL_PYTHON_VENVS moves them); TEST_PYTHONS="3.13" picks others. .ci/run runs its two steps (scripts/test-pythons.sh prepare, then run) beside make test.
+# (~/.cache/jpal-lab/venv-3.12, ...; JPAL_PYTHON_VENVS moves them); TEST_PYTHONS="3.13" picks others. .ci/run calls it after make test, beside make test-image.
 test-pythons:
 	scripts/test-pythons.sh
 
