@@ -47,29 +47,18 @@ prepare() {  # the venv of Python $1, made if missing, with the checkout install
 
 venv_of() { echo "${JPAL_PYTHON_VENVS:-$HOME/.cache/jpal-lab}/venv-$1"; }
 
-# `test-pythons.sh prepare` only makes and installs the venvs, `test-pythons.sh run` only runs the
-# tests (.ci/run prepares first, then runs them beside `make test`); no argument does both. The
-# installs go one after the other (pip's cache and the checkout's egg-info are shared); the test
-# runs go side by side, each one pytest process on one core, its output to its own log, printed in
-# order when all are done.
-step=${1:-all}
-case "$step" in all | prepare | run) ;; *) echo "usage: $0 [prepare|run]" >&2; exit 2 ;; esac
+# The installs go one after the other (pip's cache and the checkout's egg-info are shared); the
+# test runs go side by side, each one pytest process on one core, its output to its own log,
+# printed in order when all are done.
 versions=(${TEST_PYTHONS:-3.12 3.13})
-if [ "$step" != run ]; then
-  for version in "${versions[@]}"; do
-    prepare "$version" || exit 1
-  done
-fi
-[ "$step" = prepare ] && exit 0
+for version in "${versions[@]}"; do
+  prepare "$version" || exit 1
+done
 logs=$(mktemp -d)
 trap 'rm -rf "$logs"' EXIT
 pids=()
 for version in "${versions[@]}"; do
   venv=$(venv_of "$version")
-  if [ ! -x "$venv/bin/pytest" ]; then
-    echo "test-pythons: $venv is not prepared (run $0 prepare)" >&2
-    exit 1
-  fi
   {
     echo "== Python $("$venv/bin/python" -c 'import platform; print(platform.python_version())') ($venv)"
     "$venv/bin/python" -m pytest -q -p no:cacheprovider tests/core tests/services \

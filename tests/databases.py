@@ -61,14 +61,31 @@ def fresh_database(sqlite_file: Path) -> Iterator[str]:
     if POSTGRES_SERVER is None:
         yield f"sqlite:///{sqlite_file.resolve()}"
         return
+    with _postgres_database() as url:
+        yield url
+
+
+@contextmanager
+def _postgres_database(template: str | None = None) -> Iterator[str]:
+    """A new database on the PostgreSQL server (a copy of ``template`` if given), dropped on exit."""
     name = f"jpal_test_{uuid.uuid4().hex[:16]}"
+    copied = f' TEMPLATE "{template}"' if template else ""
     with _admin().connect() as connection:
-        connection.exec_driver_sql(f'CREATE DATABASE "{name}"')
+        connection.exec_driver_sql(f'CREATE DATABASE "{name}"{copied}')
     try:
-        yield POSTGRES_SERVER.set(database=name).render_as_string(hide_password=False)
+        yield _postgres_url(name)
     finally:
-        with _admin().connect() as connection:
-            connection.exec_driver_sql(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+        _drop_postgres_database(name)
+
+
+def _drop_postgres_database(name: str) -> None:
+    with _admin().connect() as connection:
+        connection.exec_driver_sql(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+
+def _postgres_url(name: str) -> str:
+    assert POSTGRES_SERVER is not None
+    return POSTGRES_SERVER.set(database=name).render_as_string(hide_password=False)
 
 
 class MigratedTemplate:
@@ -91,7 +108,7 @@ class MigratedTemplate:
             else:
                 with _admin().connect() as connection:
                     connection.exec_driver_sql(f'CREATE DATABASE "{self._name}"')
-                url = POSTGRES_SERVER.set(database=self._name).render_as_string(hide_password=False)
+                url = _postgres_url(self._name)
             upgrade_to_head(url)  # its engines are disposed: nothing stays connected to the template
             self._url = url
         return self._url
@@ -104,19 +121,12 @@ class MigratedTemplate:
             _copy_sqlite(Path(make_url(template).database or ""), sqlite_file)
             yield f"sqlite:///{sqlite_file.resolve()}"
             return
-        name = f"jpal_test_{uuid.uuid4().hex[:16]}"
-        with _admin().connect() as connection:
-            connection.exec_driver_sql(f'CREATE DATABASE "{name}" TEMPLATE "{self._name}"')
-        try:
-            yield POSTGRES_SERVER.set(database=name).render_as_string(hide_password=False)
-        finally:
-            with _admin().connect() as connection:
-                connection.exec_driver_sql(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+        with _postgres_database(template=self._name) as url:
+            yield url
 
     def drop(self) -> None:
         if POSTGRES_SERVER is not None and self._url is not None:
-            with _admin().connect() as connection:
-                connection.exec_driver_sql(f'DROP DATABASE IF EXISTS "{self._name}" WITH (FORCE)')
+            _drop_postgres_database(self._name)
 
 
 def _copy_sqlite(source: Path, target: Path) -> None:
