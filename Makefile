@@ -66,13 +66,14 @@ system-deps:
 test-postgres: install-dev unit-postgres
 
 # The core and service unit tests again under Python 3.12 and 3.13 (pyenv's), a venv each
-# (~/.cache/jpal-lab/venv-3.12, ...; JPAL_PYTHON_VENVS moves them); TEST_PYTHONS="3.13" picks others. .ci/run calls it after make test, beside make test-image.
+# (~/.cache/jpal-lab/venv-3.12, ...; JPAL_PYTHON_VENVS moves them); TEST_PYTHONS="3.13" picks others. .ci/run calls it after make test.
 test-pythons:
 	scripts/test-pythons.sh
 
 # The Docker image built for real and served from (scripts/test-image.sh): as root, installs
 # Debian's docker.io and debootstrap, starts an engine of its own, builds a Debian base and the
-# image on it from scratch, runs tests/e2e/test_image.py, stops the engine. .ci/run calls it.
+# image on it from scratch, runs tests/e2e/test_image.py, stops the engine. .ci/run runs its script
+# inside make test (AFTER_POSTGRES_PASS, scripts/test-passes.sh).
 test-image: install-dev
 	scripts/test-image.sh
 
