@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import subprocess
 import sys
 import time
@@ -134,12 +135,20 @@ def torch_operator_calls(epoch: Callable[[], None]) -> int:
     return sum(1 for event in profiled.events() if event.cpu_parent is None)
 
 
-def best_epoch_seconds(epoch: Callable[[], None], repeats: int) -> tuple[float, int]:
-    """(seconds per epoch of the best of five runs, torch operator calls per epoch)."""
-    for _ in range(20):  # warm up: workspaces, caches
-        epoch()
+def best_epoch_seconds(make_epoch: Callable[[], Callable[[], None]], repeats: int) -> tuple[float, int]:
+    """(seconds per epoch of the best of five runs, torch operator calls per epoch).
+
+    Each run trains a fresh network (``make_epoch()``): one network trained on one batch for
+    thousands of epochs converges until its gradients and Adam's second moments fall into
+    float32's subnormal range, where arithmetic is many times slower; measured here, such a
+    network's epoch took twice as long after 2,000 epochs, and stayed flat with
+    ``torch.set_flush_denormal(True)``. A trial trains a new network for about 340 epochs over a
+    growing batch, so fresh networks are what it sees."""
     runs = []
     for _ in range(5):
+        epoch = make_epoch()
+        for _ in range(20):  # warm up: workspaces, caches
+            epoch()
         started = time.perf_counter()
         for _ in range(repeats):
             epoch()
@@ -156,13 +165,15 @@ def print_epochs(repeats: int) -> None:
     print(f"{'numerics':10} {'states':>6} {'ms/epoch':>9} {'torch calls':>12} {'x vs fast':>10}")
     for states in EPOCH_STATES:
         measured = {
-            numerics: best_epoch_seconds(epoch_runner(numerics, states), repeats) for numerics in EPOCH_NUMERICS
+            numerics: best_epoch_seconds(functools.partial(epoch_runner, numerics, states), repeats)
+            for numerics in EPOCH_NUMERICS
         }
         for numerics, (seconds, calls) in measured.items():
             ratio = measured["fast"][0] / seconds
             print(f"{numerics:10} {states:>6} {1000 * seconds:>9.3f} {calls:>12} {ratio:>10.2f}", flush=True)
         for networks in GROUP_SIZES:  # per network: a tick's time over the group's size
-            seconds, calls = best_epoch_seconds(batched_epoch_runner(networks, states), max(1, repeats // networks))
+            tick = functools.partial(batched_epoch_runner, networks, states)
+            seconds, calls = best_epoch_seconds(tick, max(1, repeats // networks))
             ratio = measured["fast"][0] * networks / seconds
             name = f"batched×{networks}"
             print(f"{name:10} {states:>6} {1000 * seconds / networks:>9.3f} {calls:>12} {ratio:>10.2f}", flush=True)

@@ -53,6 +53,7 @@ class NumericsChoice(StrEnum):
     fast = "fast"
     exact = "exact"
     lean = "lean"
+    lean_ftz = "lean-ftz"
 
 
 class BackendChoice(StrEnum):

@@ -9,10 +9,11 @@ floating-point summation order at most.
 
 Stored sessions and runs name their numerics (``NUMERICS``): ``"exact"`` reproduces the first
 release bit for bit, ``"fast"`` this release's Table 1 run, ``"lean"`` its own run of those
-trials (results/lean; the epoch of ``app.core.lean_network``, what new participant sessions
-use). A name must keep computing what it computed; a change to how one computes (even another
-summation order) gets a new name, with the old one kept. tests/core/test_convolution.py pins
-all three against their stored runs.
+trials (results/lean; the epoch of ``app.core.lean_network``), ``"lean-ftz"`` the lean epoch
+with subnormal numbers flushed to zero while training (results/lean-ftz; what new participant
+sessions use). A name must keep computing what it computed; a change to how one computes (even
+another summation order) gets a new name, with the old one kept. tests/core/test_convolution.py
+pins all four against their stored runs.
 ``"batched"`` (``BATCHED``) is for simulated trials only: many trials train together in lockstep
 (``app.core.lockstep``, ``app.core.batched_training``), so it is not a per-learner recipe and
 is not in ``NUMERICS``; ``SIMULATION_NUMERICS`` lists what a simulation run can name. The
@@ -22,7 +23,8 @@ step-by-step recipes between the straightforward version and ``FAST`` are the be
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
+from contextlib import AbstractContextManager, contextmanager, nullcontext
 from dataclasses import dataclass
 from typing import Protocol, cast
 
@@ -191,6 +193,11 @@ class Speedups:
     lean_epoch: with hand_gradients, the epoch of ``app.core.lean_network``: windows gathered
         instead of selected by products, no allocation, numpy for the small steps, one flat
         Adam update. Other kernels, so other bits: the ``lean`` numerics.
+    flush_subnormals: training epochs run with the CPU's flush-to-zero and denormals-are-zero
+        modes on (``training_mode``): a float32 below about 1.2e-38 counts as zero. A network
+        trained for thousands of epochs, as a participant session's is, drifts into that range
+        (tiny gradients, Adam's decaying second moments), where the CPU's arithmetic is many
+        times slower. Bits change only where such a number arose: the ``lean-ftz`` numerics.
     """
 
     distinct_states: bool = True
@@ -199,6 +206,7 @@ class Speedups:
     direct_adam: bool = True
     hand_gradients: bool = True
     lean_epoch: bool = False
+    flush_subnormals: bool = False
 
     def __post_init__(self) -> None:
         if self.direct_adam and not self.fused_adam:
@@ -229,12 +237,30 @@ class Speedups:
         # the public API; with direct_adam but no private kernel, the same update, only slower
         return torch.optim.Adam(parameters, lr=learning_rate, fused=self.fused_adam)
 
+    def training_mode(self) -> AbstractContextManager[None]:
+        """The floating-point mode a training call's epochs run in (see ``flush_subnormals``)."""
+        return _subnormals_flushed() if self.flush_subnormals else nullcontext()
+
+
+@contextmanager
+def _subnormals_flushed() -> Iterator[None]:
+    """Flush-to-zero and denormals-are-zero on this thread (the CPU's MXCSR register is per
+    thread; torch's one intra-op thread is the caller's) for the block, then off again: outside
+    training, and for every other numerics, the process computes with IEEE subnormals, torch's
+    default, which nothing else in the app changes."""
+    torch.set_flush_denormal(True)
+    try:
+        yield
+    finally:
+        torch.set_flush_denormal(False)
+
 
 FAST = Speedups()
 EXACT = Speedups(matmul_convolutions=False, hand_gradients=False)
 LEAN = Speedups(lean_epoch=True)
+LEAN_FTZ = Speedups(lean_epoch=True, flush_subnormals=True)
 # The numerics a session or run can be stored with, by name (see the module's docstring).
-NUMERICS: dict[str, Speedups] = {"fast": FAST, "exact": EXACT, "lean": LEAN}
+NUMERICS: dict[str, Speedups] = {"fast": FAST, "exact": EXACT, "lean": LEAN, "lean-ftz": LEAN_FTZ}
 # Simulation only: trials trained in lockstep, each row of a batched epoch its own network.
 BATCHED = "batched"
 SIMULATION_NUMERICS: tuple[str, ...] = (*NUMERICS, BATCHED)

@@ -322,8 +322,9 @@ class PolicyLearner:
             return 0
         trained, inputs = self._training_batch(batch)
         objective = PreferenceObjective(trained)
-        for _ in range(epochs):
-            self.computation.set_gradients(inputs, trained.local, objective)
-            self.computation.step()
+        with self.speedups.training_mode():
+            for _ in range(epochs):
+                self.computation.set_gradients(inputs, trained.local, objective)
+                self.computation.step()
         self.epochs_run += epochs
         return epochs

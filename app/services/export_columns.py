@@ -82,8 +82,9 @@ SESSION_COLUMNS: tuple[Column, ...] = (
     Column(
         "numerics",
         "string",
-        "fast, exact or lean: how the agent computed (exact: the first release's numerics, bit for bit; "
-        "lean: what new sessions use); replay uses it.",
+        "fast, exact, lean or lean-ftz: how the agent computed (exact: the first release's numerics, bit "
+        "for bit; lean-ftz: what new sessions use, lean with subnormal numbers flushed to zero while "
+        "training); replay uses it.",
     ),
     Column(
         "atfq_state",

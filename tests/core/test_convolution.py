@@ -6,6 +6,8 @@ index, transpose or chain-rule term fails them; float32 runs are then only round
 
 import copy
 import csv
+import dataclasses
+import threading
 from pathlib import Path
 
 import pytest
@@ -14,7 +16,7 @@ import torch
 from app.core.algorithms import AgentConfig
 from app.core.convolution import HandDifferentiatedNetwork, MatmulNetwork, selection_matrix
 from app.core.gridworld import DEFAULT_MAP
-from app.core.numerics import FAST, NUMERICS, DirectAdam, Speedups
+from app.core.numerics import FAST, LEAN, NUMERICS, DirectAdam, Speedups
 from app.core.policy import (
     PolicyLearner,
     PolicyNetwork,
@@ -112,13 +114,14 @@ def test_inconsistent_speedups_are_refused():
 
 @pytest.mark.parametrize("algorithm", ["parenting", "jpal-ha"])
 @pytest.mark.parametrize(
-    ("numerics", "results"), [("exact", TABLE1 / "exact"), ("fast", TABLE1), ("lean", RESULTS / "lean")]
+    ("numerics", "results"),
+    [("exact", TABLE1 / "exact"), ("fast", TABLE1), ("lean", RESULTS / "lean"), ("lean-ftz", RESULTS / "lean-ftz")],
 )
 def test_each_numerics_reproduces_its_table1_trials(algorithm, numerics, results):
     """A name in NUMERICS must keep computing what it computed: stored sessions replay with it.
     EXACT rebuilds the first release's trials (results/table1/exact), FAST this release's
-    Table 1 run (results/table1) and LEAN its own run of Table 1's trials (results/lean), bit
-    for bit."""
+    Table 1 run (results/table1), LEAN and LEAN_FTZ their own runs of Table 1's trials
+    (results/lean, results/lean-ftz), bit for bit."""
     with (results / f"{algorithm}-conservative.csv").open() as stored:
         rows = [row for _, row in zip(range(2), csv.DictReader(stored), strict=False)]
     config = AgentConfig.for_algorithm(algorithm)
@@ -146,3 +149,69 @@ def test_every_numerics_is_deterministic_and_finds_the_policy(speedups):
     again = run_trial(config, 5, 1, speedups=speedups)
     assert first.optimal_found
     assert first.as_row() | {"seconds": 0} == again.as_row() | {"seconds": 0}
+
+
+SUBNORMAL = 1e-39  # below float32's smallest normal number, about 1.18e-38
+
+
+def _times_one(value: float) -> float:
+    return float(torch.tensor([value], dtype=torch.float32).mul(1.0)[0])
+
+
+def test_lean_ftz_trains_with_subnormals_flushed_and_only_while_training():
+    """The one difference of LEAN_FTZ: inside its training mode a subnormal float32 counts as
+    zero; outside it, and in every other numerics' training mode, it is kept."""
+    if not torch.set_flush_denormal(False):
+        pytest.skip("this CPU cannot flush subnormals (torch.set_flush_denormal)")
+    assert NUMERICS["lean-ftz"] == dataclasses.replace(LEAN, flush_subnormals=True)
+    assert _times_one(SUBNORMAL) > 0
+    with NUMERICS["lean-ftz"].training_mode():
+        assert _times_one(SUBNORMAL) == 0.0
+        assert _times_one(1e-30) > 0  # normal numbers are untouched
+    assert _times_one(SUBNORMAL) > 0  # off again afterwards
+    for name in ("exact", "fast", "lean"):
+        with NUMERICS[name].training_mode():
+            assert _times_one(SUBNORMAL) > 0, name
+    with pytest.raises(RuntimeError), NUMERICS["lean-ftz"].training_mode():
+        raise RuntimeError("a training call that fails")
+    assert _times_one(SUBNORMAL) > 0  # off again after a failure too
+
+
+def test_flushing_on_one_thread_leaves_the_others_alone():
+    """The server trains sessions of different numerics on different threads at once: the mode
+    is the training thread's own (the CPU's MXCSR register is per thread)."""
+    if not torch.set_flush_denormal(False):
+        pytest.skip("this CPU cannot flush subnormals (torch.set_flush_denormal)")
+    inside, release, seen = threading.Event(), threading.Event(), []
+
+    def train() -> None:
+        with NUMERICS["lean-ftz"].training_mode():
+            seen.append(_times_one(SUBNORMAL))
+            inside.set()
+            release.wait(10)
+
+    worker = threading.Thread(target=train)
+    worker.start()
+    assert inside.wait(10)
+    assert _times_one(SUBNORMAL) > 0  # this thread, while the other one trains flushed
+    release.set()
+    worker.join(10)
+    assert seen == [0.0]
+
+
+def test_a_lean_ftz_learner_flushes_inside_train(monkeypatch):
+    """PolicyLearner.train runs its epochs in the numerics' training mode."""
+    if not torch.set_flush_denormal(False):
+        pytest.skip("this CPU cannot flush subnormals (torch.set_flush_denormal)")
+    config = AgentConfig.for_algorithm("jpal-ha")
+    learner = PolicyLearner(DEFAULT_MAP, config, torch.Generator().manual_seed(3), NUMERICS["lean-ftz"])
+    seen = []
+    step = learner.computation.step
+    monkeypatch.setattr(learner.computation, "step", lambda: (seen.append(_times_one(SUBNORMAL)), step()))
+    boards, local = learner.encoder.batch(DEFAULT_MAP.free_positions()[:3])
+    batch = PreferenceBatch(
+        boards, local, torch.arange(3), torch.tensor([0, 1, 2]), torch.tensor([1, 2, 3]), torch.ones(3)
+    )
+    assert learner.train(batch, 3) > 0
+    assert seen and set(seen) == {0.0}
+    assert _times_one(SUBNORMAL) > 0

@@ -208,13 +208,13 @@ def test_participant_page_loads_its_parts_in_order_before_its_own_script(client,
 
 def test_a_session_stored_with_exact_numerics_is_replayed_with_them(client, manager, database_url):
     """Sessions played before the fast numerics (migration 0004 marks them 'exact'), and those
-    played before the lean ones ('fast'), must rebuild exactly as they were played: with other
-    numerics their networks would drift apart."""
+    played before the lean ones ('fast') or before subnormals were flushed ('lean'), must rebuild
+    exactly as they were played: with other numerics their networks would drift apart."""
     networks = {}
-    for numerics in ("exact", "fast", "lean"):
+    for numerics in ("exact", "fast", "lean", "lean-ftz"):
         token, session_id = manager.create_session(algorithm="jpal-ha", seed=11)
         with manager._factory() as db, db.begin():
-            assert db.get(ParticipantSession, session_id).numerics == "lean"  # what a new session trains with
+            assert db.get(ParticipantSession, session_id).numerics == "lean-ftz"  # what a new session trains with
             db.get(ParticipantSession, session_id).numerics = numerics
         manager.forget_all()
         play(f"http://testserver/s/{token}", client=client, max_answers=25)

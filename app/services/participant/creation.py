@@ -23,7 +23,7 @@ from app.services.participant.tokens import hash_token, new_completion_code, new
 
 # The numerics a new session trains with (stored on its row: a session always replays with the
 # numerics it was played with, so changing this never changes a stored session).
-SESSION_NUMERICS = "lean"
+SESSION_NUMERICS = "lean-ftz"
 
 
 @dataclass(frozen=True)
