@@ -154,15 +154,20 @@ def test_every_numerics_is_deterministic_and_finds_the_policy(speedups):
 SUBNORMAL = 1e-39  # below float32's smallest normal number, about 1.18e-38
 
 
+# torch.set_flush_denormal returns whether this CPU can flush (x86 with SSE3, AArch64); False keeps IEEE.
+needs_flushing = pytest.mark.skipif(
+    not torch.set_flush_denormal(False), reason="this CPU cannot flush subnormals (torch.set_flush_denormal)"
+)
+
+
 def _times_one(value: float) -> float:
     return float(torch.tensor([value], dtype=torch.float32).mul(1.0)[0])
 
 
+@needs_flushing
 def test_lean_ftz_trains_with_subnormals_flushed_and_only_while_training():
     """The one difference of LEAN_FTZ: inside its training mode a subnormal float32 counts as
     zero; outside it, and in every other numerics' training mode, it is kept."""
-    if not torch.set_flush_denormal(False):
-        pytest.skip("this CPU cannot flush subnormals (torch.set_flush_denormal)")
     assert NUMERICS["lean-ftz"] == dataclasses.replace(LEAN, flush_subnormals=True)
     assert _times_one(SUBNORMAL) > 0
     with NUMERICS["lean-ftz"].training_mode():
@@ -177,11 +182,10 @@ def test_lean_ftz_trains_with_subnormals_flushed_and_only_while_training():
     assert _times_one(SUBNORMAL) > 0  # off again after a failure too
 
 
+@needs_flushing
 def test_flushing_on_one_thread_leaves_the_others_alone():
     """The server trains sessions of different numerics on different threads at once: the mode
     is the training thread's own (the CPU's MXCSR register is per thread)."""
-    if not torch.set_flush_denormal(False):
-        pytest.skip("this CPU cannot flush subnormals (torch.set_flush_denormal)")
     inside, release, seen = threading.Event(), threading.Event(), []
 
     def train() -> None:
@@ -199,10 +203,9 @@ def test_flushing_on_one_thread_leaves_the_others_alone():
     assert seen == [0.0]
 
 
+@needs_flushing
 def test_a_lean_ftz_learner_flushes_inside_train(monkeypatch):
     """PolicyLearner.train runs its epochs in the numerics' training mode."""
-    if not torch.set_flush_denormal(False):
-        pytest.skip("this CPU cannot flush subnormals (torch.set_flush_denormal)")
     config = AgentConfig.for_algorithm("jpal-ha")
     learner = PolicyLearner(DEFAULT_MAP, config, torch.Generator().manual_seed(3), NUMERICS["lean-ftz"])
     seen = []
