@@ -6,9 +6,9 @@
 #   results/run-table1.sh DIR [FLAG ...]      e.g. results/run-table1.sh lean --numerics lean
 set -euo pipefail
 [ $# -ge 1 ] || { echo "usage: $0 DIR [jpal simulate flags ...]" >&2; exit 2; }
+JPAL=${JPAL:-$(cd "$(dirname "$0")/.." && pwd)/.venv/bin/jpal}
 cd "$(dirname "$0")/$1"
 shift
-JPAL=${JPAL:-$(cd ../.. && pwd)/.venv/bin/jpal}
 started_all=$(date +%s)
 for alg in ${ALGORITHMS:-parenting jpal jpal-ha}; do
   started=$(date +%s)
