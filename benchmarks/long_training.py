@@ -81,10 +81,18 @@ def main() -> None:
         parser.error(f"--numerics: {', '.join(unknown)} is not one of {', '.join(NUMERICS)}")
     if not 0 <= args.mistakes <= 1 or args.max_answers < 1 or args.pairs < 1:
         parser.error("--mistakes is in [0, 1]; --max-answers and --pairs are at least 1")
+    try:
+        seeds = [int(s) for s in args.seeds.split(",")]
+    except ValueError:
+        parser.error(f"--seeds: {args.seeds!r} is not a comma-separated list of integers")
+    try:
+        map_named(args.map)
+    except (OSError, ValueError) as error:
+        parser.error(f"--map: {args.map!r} is neither island, open nor wide, nor a readable map file ({error})")
     torch.set_num_threads(1)
     print(f"map {args.map}, mistakes {args.mistakes}, 1 torch thread; ms/epoch per block of {BLOCK} epochs")
     print(f"{'seed':>4} {'numerics':9} {'answers':>7} {'epochs':>7} {'training s':>10}  ms/epoch by block")
-    for seed in (int(s) for s in args.seeds.split(",")):
+    for seed in seeds:
         for _ in range(args.pairs):
             for name in names:
                 r = play_session(name, args.map, seed, args.mistakes, args.max_answers)
