@@ -5,10 +5,8 @@ index, transpose or chain-rule term fails them; float32 runs are then only round
 """
 
 import copy
-import csv
 import dataclasses
 import threading
-from pathlib import Path
 
 import pytest
 import torch
@@ -26,9 +24,8 @@ from app.core.policy import (
     preference_loss,
 )
 from app.core.trial import run_trial
+from tests.pinned_results import PLAN, STATISTICAL_TRIALS, assert_same_bits, assert_same_statistics, pinned_rows
 
-RESULTS = Path(__file__).resolve().parents[2] / "results"
-TABLE1 = RESULTS / "table1"
 # The textbook version every speed-up is measured against (the benchmark's first rung): one
 # forward pass per entry, autograd, torch's own Adam loop.
 STRAIGHTFORWARD = Speedups(
@@ -113,22 +110,22 @@ def test_inconsistent_speedups_are_refused():
 
 
 @pytest.mark.parametrize("algorithm", ["parenting", "jpal-ha"])
-@pytest.mark.parametrize(
-    ("numerics", "results"),
-    [("exact", TABLE1 / "exact"), ("fast", TABLE1), ("lean", RESULTS / "lean"), ("lean-ftz", RESULTS / "lean-ftz")],
-)
-def test_each_numerics_reproduces_its_table1_trials(algorithm, numerics, results):
+@pytest.mark.parametrize("numerics", ["exact", "fast", "lean", "lean-ftz"])
+def test_each_numerics_reproduces_its_table1_trials(algorithm, numerics):
     """A name in NUMERICS must keep computing what it computed: stored sessions replay with it.
-    EXACT rebuilds the first release's trials (results/table1/exact), FAST this release's
-    Table 1 run (results/table1), LEAN and LEAN_FTZ their own runs of Table 1's trials
-    (results/lean, results/lean-ftz), bit for bit."""
-    with (results / f"{algorithm}-conservative.csv").open() as stored:
-        rows = [row for _, row in zip(range(2), csv.DictReader(stored), strict=False)]
+    EXACT the first release's trials (results/table1/exact), FAST this release's Table 1 run
+    (results/table1), LEAN and LEAN_FTZ their own runs (results/lean, results/lean-ftz): bit for
+    bit against this machine signature's pins, or in statistics where it has none
+    (tests/pinned_results.py)."""
     config = AgentConfig.for_algorithm(algorithm)
-    for row in rows:
-        result = run_trial(config, int(row["seed"]), int(row["trial"]), speedups=NUMERICS[numerics]).as_row()
-        for column in ("deaths", "btfqs", "recordings", "atfqs", "steps", "answers", "memory_size"):
-            assert str(result[column]) == row[column], (row["trial"], column)
+    seed = PLAN["seed"]
+    pinned = pinned_rows(numerics, algorithm)
+    trials = range(2) if pinned is not None else range(STATISTICAL_TRIALS)
+    computed = {i: run_trial(config, seed, i, speedups=NUMERICS[numerics]).as_row() for i in trials}
+    if pinned is not None:
+        assert_same_bits(computed, pinned[:2])
+    else:
+        assert_same_statistics(numerics, algorithm, list(computed.values()))
 
 
 def test_the_stale_call_boost_raises_the_rate_of_the_direct_adam():

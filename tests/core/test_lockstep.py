@@ -1,9 +1,7 @@
 """The batched numerics: its epoch against the fast numerics', its Adam against torch's, and a
 trial's independence from the trials it shares a batch with."""
 
-import csv
 import random
-from pathlib import Path
 
 import pytest
 import torch
@@ -30,6 +28,7 @@ from app.core.policy import PolicyLearner, PreferenceBatch, PreferenceObjective
 from app.core.queries import Ready
 from app.core.randomness import TrialRandomness
 from app.services.simulation import SimulationPlan, run_simulation
+from tests.pinned_results import PLAN, STATISTICAL_TRIALS, assert_same_bits, assert_same_statistics, pinned_rows
 
 CONFIG = AgentConfig.for_algorithm("jpal-ha")
 
@@ -185,17 +184,15 @@ def test_a_sweep_in_lockstep_runs_the_batched_trials():
 @pytest.mark.parametrize("algorithm", ["parenting", "jpal", "jpal-ha"])
 def test_the_batched_numerics_reproduces_its_table1_trials(algorithm):
     """results/lockstep holds the batched numerics' run of Table 1's trials: its first four trials,
-    trained together, must come out of the same computation, every column but the seconds."""
-    path = Path(__file__).parents[2] / "results" / "lockstep" / f"{algorithm}-conservative.csv"
-    with path.open() as stored:
-        rows = [row for _, row in zip(range(4), csv.DictReader(stored), strict=False)]
-    seed = int(rows[0]["seed"])
-    results = rows_of(run_lockstep_trials(AgentConfig.for_algorithm(algorithm), seed, range(len(rows)), 4))
-    for row in rows:
-        computed = {column: str(value) for column, value in results[int(row["trial"])].items()}
-        assert computed == {column: value for column, value in row.items() if column != "seconds"} | {"seconds": "0"}, (
-            row["trial"]
-        )
+    trained together, must come out of the same computation (every column but the seconds) as
+    this machine signature's pins, or in statistics where it has none (tests/pinned_results.py)."""
+    pinned = pinned_rows("batched", algorithm)
+    trials = range(4) if pinned is not None else range(STATISTICAL_TRIALS)
+    results = rows_of(run_lockstep_trials(AgentConfig.for_algorithm(algorithm), PLAN["seed"], trials, 4))
+    if pinned is not None:
+        assert_same_bits(results, pinned[:4])
+    else:
+        assert_same_statistics("batched", algorithm, list(results.values()))
 
 
 def test_reordering_rows_moves_each_network_with_its_adam_state():

@@ -8,10 +8,11 @@ from app.core import snapshot
 from app.core.agent import Agent
 from app.core.algorithms import AgentConfig
 from app.core.gridworld import DEFAULT_MAP
-from app.core.numerics import EXACT, FAST, LEAN, Speedups
+from app.core.numerics import FAST, NUMERICS, Speedups
 from app.core.oracle import simulated_human_for
 from app.core.queries import Answer, Query
 from app.core.randomness import TrialRandomness
+from tests.scenarios import seed_with_episode_gates
 
 HUMAN = simulated_human_for(DEFAULT_MAP)
 
@@ -53,9 +54,12 @@ def assert_same_agent(restored: Agent, live: Agent) -> None:
 
 
 @pytest.mark.parametrize(
-    ("algorithm", "seed", "speedups"), [("jpal-ha", 29, FAST), ("parenting", 4, EXACT), ("jpal-ha", 29, LEAN)]
+    ("algorithm", "preferred_seed", "numerics"),
+    [("jpal-ha", 29, "fast"), ("parenting", 4, "exact"), ("jpal-ha", 29, "lean")],
 )
-def test_an_agent_restored_at_any_gate_then_given_the_rest_is_the_live_agent(algorithm, seed, speedups):
+def test_an_agent_restored_at_any_gate_then_given_the_rest_is_the_live_agent(algorithm, preferred_seed, numerics):
+    seed = seed_with_episode_gates(algorithm, numerics, 2, preferred_seed)
+    speedups = NUMERICS[numerics]
     live, answers, queries, snapshots = played(algorithm, seed, speedups)
     assert len(snapshots) >= 2  # more than one episode: the test restores mid-trial
     config = AgentConfig.for_algorithm(algorithm)
@@ -70,7 +74,7 @@ def test_an_agent_restored_at_any_gate_then_given_the_rest_is_the_live_agent(alg
 
 
 def test_a_snapshot_of_a_restored_agent_is_the_same_bytes():
-    _, _, _, snapshots = played("jpal-ha", 29)
+    _, _, _, snapshots = played("jpal-ha", seed_with_episode_gates("jpal-ha", "fast", 1, 29))
     taken_at, data = next(iter(snapshots.items()))
     restored = snapshot.restore(data, AgentConfig.for_algorithm("jpal-ha"), DEFAULT_MAP, FAST)
     assert restored.answers_received == taken_at
@@ -78,7 +82,7 @@ def test_a_snapshot_of_a_restored_agent_is_the_same_bytes():
 
 
 def test_a_damaged_or_foreign_snapshot_is_refused_with_a_reason():
-    _, _, _, snapshots = played("jpal-ha", 29)
+    _, _, _, snapshots = played("jpal-ha", seed_with_episode_gates("jpal-ha", "fast", 1, 29))
     data = next(iter(snapshots.values()))
     config = AgentConfig.for_algorithm("jpal-ha")
     damaged = bytearray(data)

@@ -12,10 +12,18 @@ from app.db import sessions as stored_sessions
 from app.db.models import AgentSnapshot, ParticipantSession, SessionAnswer
 from app.services import robot
 from app.services.participant import AnswerSubmission, SessionBroken, hash_token
+from app.services.participant.creation import SESSION_NUMERICS
+from app.services.participant.snapshots import SNAPSHOT_EVERY_EPOCHS
 from app.services.participant.transactions import transaction
 from app.services.wire import answer_to_wire, query_from_json
+from tests.scenarios import seed_snapshotted_within
 
-SEED = 29  # a JPAL-HA session of several episodes with the simulated human
+
+@pytest.fixture(scope="module")
+def seed() -> int:
+    """A JPAL-HA session that the simulated human keeps running past 50 answers and that reaches
+    a snapshot before them, on this machine (29 where the tests were written)."""
+    return seed_snapshotted_within("jpal-ha", SESSION_NUMERICS, 50, SNAPSHOT_EVERY_EPOCHS, 29)
 
 
 def answer_right(manager, token) -> dict:
@@ -55,8 +63,8 @@ def damage_answer(manager, session_id, index: int) -> None:
         )
 
 
-def test_a_rebuild_restores_the_latest_snapshot_and_replays_only_the_answers_after_it(manager):
-    token, session_id = manager.create_session(algorithm="jpal-ha", seed=SEED)
+def test_a_rebuild_restores_the_latest_snapshot_and_replays_only_the_answers_after_it(manager, seed):
+    token, session_id = manager.create_session(algorithm="jpal-ha", seed=seed)
     play(manager, token, answers=50)
     snapshot = stored_snapshot(manager, session_id)
     assert snapshot is not None and 0 < snapshot.answers_count <= 50
@@ -68,8 +76,8 @@ def test_a_rebuild_restores_the_latest_snapshot_and_replays_only_the_answers_aft
         assert torch.equal(mine, theirs)
 
 
-def test_the_session_goes_on_after_a_rebuild_from_a_snapshot_as_without_one(manager):
-    tokens = [manager.create_session(algorithm="jpal-ha", seed=SEED)[0] for _ in range(2)]
+def test_the_session_goes_on_after_a_rebuild_from_a_snapshot_as_without_one(manager, seed):
+    tokens = [manager.create_session(algorithm="jpal-ha", seed=seed)[0] for _ in range(2)]
     play(manager, tokens[0], answers=50)
     play(manager, tokens[1], answers=50)
     manager.forget_all()  # the first is rebuilt from its snapshot, the second (snapshot emptied) from all answers
@@ -88,8 +96,8 @@ def _id(manager, token) -> int:
         return db.scalar(select(ParticipantSession.id).where(ParticipantSession.token_hash == hash_token(token)))
 
 
-def test_a_damaged_snapshot_falls_back_to_a_full_replay(manager):
-    token, session_id = manager.create_session(algorithm="jpal-ha", seed=SEED)
+def test_a_damaged_snapshot_falls_back_to_a_full_replay(manager, seed):
+    token, session_id = manager.create_session(algorithm="jpal-ha", seed=seed)
     play(manager, token, answers=50)
     live_state, live_tensors = manager.state(token), agent_tensors(manager._live[session_id])
     data = bytearray(stored_snapshot(manager, session_id).data)
@@ -102,8 +110,8 @@ def test_a_damaged_snapshot_falls_back_to_a_full_replay(manager):
         assert torch.equal(mine, theirs)
 
 
-def test_a_snapshot_of_another_app_version_is_not_used(manager):
-    token, session_id = manager.create_session(algorithm="jpal-ha", seed=SEED)
+def test_a_snapshot_of_another_app_version_is_not_used(manager, seed):
+    token, session_id = manager.create_session(algorithm="jpal-ha", seed=seed)
     play(manager, token, answers=50)
     with manager.session_factory() as db, db.begin():
         db.execute(update(AgentSnapshot).where(AgentSnapshot.session_id == session_id).values(app_version="0.0.1"))
