@@ -9,7 +9,8 @@ signature: results/pins/SIGNATURE.json holds the first trials of each pinned run
 On a signature with no pins the test runs ``STATISTICAL_TRIALS`` trials instead and checks each
 counter's mean against the stored 1000-trial run: within ``TOLERANCE_SE`` standard errors of the
 difference of two means (the stored run's spread for both). With 20 trials that catches a shift
-of about 0.9 of a counter's standard deviation (BTFQs off by ~6 of 33 for Parenting), not a
+of about 0.9 of a counter's standard deviation (for fast Parenting: BTFQs off by 5.5 of a mean
+of 25.8, answers by 7.3 of 30.4; the heavy-tailed steps and deaths only by 37 and 0.9), not a
 small one; it warns (``PinsMissing``) with the command that adds the signature's pins, so that
 the weaker check is never taken silently.
 """

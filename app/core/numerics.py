@@ -13,7 +13,8 @@ trials (results/lean; the epoch of ``app.core.lean_network``), ``"lean-ftz"`` th
 with subnormal numbers flushed to zero while training (results/lean-ftz; what new participant
 sessions use). A name must keep computing what it computed; a change to how one computes (even
 another summation order) gets a new name, with the old one kept. tests/core/test_convolution.py
-pins all four against their stored runs.
+pins all four against their stored runs, bit for bit per machine signature (app.core.machine;
+results/pins/), in statistics on a signature with no pins.
 ``"batched"`` (``BATCHED``) is for simulated trials only: many trials train together in lockstep
 (``app.core.lockstep``, ``app.core.batched_training``), so it is not a per-learner recipe and
 is not in ``NUMERICS``; ``SIMULATION_NUMERICS`` lists what a simulation run can name. The
