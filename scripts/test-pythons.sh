@@ -11,8 +11,11 @@
 # beside the checkout.
 #
 # torch==2.13.0 has no CPU-only wheel for 3.12/3.13 on PyPI (only this machine's local cp311 one),
-# so pip installs PyPI's CUDA build there with its nvidia-* dependencies: a few GB the first time,
-# from pip's cache after that.
+# so pip installs PyPI's CUDA build there with its nvidia-* dependencies: about 3 GB and 9 minutes
+# a version on a new machine, from the venv itself after that. `--dependencies` only makes the
+# venvs and installs those third-party packages (not the checkout, whose editable install would
+# rewrite its egg-info under a running `make test`): .ci/run starts it in the background beside
+# `make test`, so that a new machine's downloads overlap the suite instead of following it.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PYENV_ROOT="${PYENV_ROOT:-$HOME/.pyenv}"
@@ -41,8 +44,19 @@ prepare() {  # the venv of Python $1, made if missing, with the checkout install
     mkdir -p "$(dirname "$venv")"
     "$python" -m venv "$venv"
   fi
-  PYTHONWARNINGS="ignore:Editable installation" "$venv/bin/python" -m pip install --quiet --disable-pip-version-check \
-    -e ".[parquet]" "pytest>=9" "hypothesis>=6.100" "frictionless>=5.18"
+  if [ "$only_dependencies" = 1 ]; then
+    "$venv/bin/python" -m pip install --quiet --disable-pip-version-check -r <(project_dependencies "$venv") $TEST_ONLY
+  else
+    PYTHONWARNINGS="ignore:Editable installation" "$venv/bin/python" -m pip install --quiet --disable-pip-version-check \
+      -e ".[parquet]" $TEST_ONLY
+  fi
+}
+
+TEST_ONLY='pytest>=9 hypothesis>=6.100 frictionless>=5.18'
+
+project_dependencies() {  # pyproject's dependencies and its parquet extra, one a line
+  "$1/bin/python" -c 'import tomllib; p = tomllib.load(open("pyproject.toml", "rb"))["project"]
+print("\n".join(p["dependencies"] + p["optional-dependencies"]["parquet"]))'
 }
 
 venv_of() { echo "${JPAL_PYTHON_VENVS:-$HOME/.cache/jpal-lab}/venv-$1"; }
@@ -50,10 +64,13 @@ venv_of() { echo "${JPAL_PYTHON_VENVS:-$HOME/.cache/jpal-lab}/venv-$1"; }
 # The installs go one after the other (pip's cache and the checkout's egg-info are shared); the
 # test runs go side by side, each one pytest process on one core, its output to its own log,
 # printed in order when all are done.
+only_dependencies=0
+[ "${1:-}" = --dependencies ] && only_dependencies=1
 versions=(${TEST_PYTHONS:-3.12 3.13})
 for version in "${versions[@]}"; do
   prepare "$version" || exit 1
 done
+[ "$only_dependencies" = 1 ] && { echo "test-pythons: the dependencies of ${versions[*]} are installed"; exit 0; }
 logs=$(mktemp -d)
 trap 'rm -rf "$logs"' EXIT
 pids=()
