@@ -30,6 +30,14 @@ def test_simulate_smoke_json(algorithm, tmp_path):
     rows = list(csv.DictReader(out.open()))
     assert [row["trial"] for row in rows] == ["0", "1"]
     assert {"deaths", "btfqs", "janew_deadly_pattern", "human_questions", "optimal_found"} <= set(rows[0])
+    machine = report["machine"]  # whose bits these trials are
+    assert set(machine) == {"vendor", "family", "capability", "torch", "blas", "onednn", "slug"}
+    assert machine["capability"] and machine["slug"].count("_") == 5
+    metadata = json.loads((tmp_path / "trials.csv.meta.json").read_text())
+    assert metadata["machine"] == machine and metadata["trials_csv"] == "trials.csv"
+    assert (metadata["seed"], metadata["trials"], metadata["algorithm"]) == (3, 2, algorithm)
+    assert metadata["numerics"] == report["numerics"] == (None if algorithm == "q-learning" else "fast")
+    assert metadata["app_version"]
 
 
 def test_simulate_table_prints_table1_rows():

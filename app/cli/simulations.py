@@ -110,7 +110,14 @@ def simulate(
     trials: Annotated[int, typer.Option(min=1, help="Number of trials.")] = 100,
     seed: Annotated[int, typer.Option(min=0, max=MAX_SEED, help="Run seed; trial i depends only on (seed, i).")] = 0,
     workers: WorkersOption = None,
-    out: Annotated[Path | None, typer.Option(help="Write one CSV row per trial here.", dir_okay=False)] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            help="Write one CSV row per trial here, and the run's metadata (numerics, seed, app version, machine "
+            "signature) beside it as FILE.meta.json.",
+            dir_okay=False,
+        ),
+    ] = None,
     output_format: Annotated[OutputFormat, typer.Option("--format", case_sensitive=False)] = OutputFormat.table,
     progress: Annotated[bool, typer.Option(help="Progress bar on stderr.")] = True,
     save: Annotated[bool, typer.Option("--save", help="Store the run and its trials in the database.")] = False,
@@ -169,13 +176,19 @@ def simulate(
         else:
             results = _run_with_progress(plan, runner, progress)
         seconds = time.perf_counter() - started
+    from app.core.machine import machine_signature
+    from app.resources import version
     from app.services import reports
 
+    stored_numerics = None if agent is None else plan.numerics
+    machine = machine_signature().as_dict()
+    report = reports.run_report(
+        learner, setting.value, probabilities, seed, results, seconds, stored_numerics, run_id, machine
+    )
+    report["atfq_state"] = None if agent is None else agent.atfq_state.value
     if out is not None:
         reports.write_trials_csv(out, results)
-    stored_numerics = None if agent is None else plan.numerics
-    report = reports.run_report(learner, setting.value, probabilities, seed, results, seconds, stored_numerics, run_id)
-    report["atfq_state"] = None if agent is None else agent.atfq_state.value
+        reports.write_run_metadata(out, report, version())
     if output_format is OutputFormat.json:
         if run_id is not None:  # the numbers `jpal analyse --runs ID` and the dashboard give for the stored run
             report["analysis"] = _stored_analysis(run_id)

@@ -191,6 +191,12 @@ class ParticipantSession(Base):
     consent_choice: Mapped[str | None] = mapped_column(String(16), nullable=True)
     consent_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
     questionnaire_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    # The machine signature (app.core.machine) the session was created on; None: before it was kept.
+    machine: Mapped[str | None] = mapped_column(String(200), nullable=True)
+    # Stored answers a rebuild could not replay on its machine (their question was not the one
+    # this machine's agent asked), as [[start, stop], ...] of query indexes; kept, not replayed
+    # (app.services.participant.skips). None: every answer replays.
+    replay_skips: Mapped[list[list[int]] | None] = mapped_column(JSON, nullable=True)
 
 
 class SessionAccessToken(Base):
@@ -272,6 +278,9 @@ class SessionAnswer(Base):
     preference_ms: Mapped[int | None] = mapped_column(Integer, nullable=True)
     agreed: Mapped[bool] = mapped_column(Boolean)
     received_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
+    # The digest of the question answered (app.services.wire.query_digest): a
+    # replay checks it asks the same one. None: stored before digests were kept (kind checked only).
+    query_digest: Mapped[str | None] = mapped_column(String(16), nullable=True)
 
 
 class SessionEvent(Base):
@@ -369,6 +378,8 @@ class SimulationRun(Base):
     # said it is alive; a run whose heartbeat stopped is failed by the other processes.
     owner: Mapped[str | None] = mapped_column(String(64), nullable=True)
     heartbeat_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    # The machine signature (app.core.machine) of the process that computed the run's trials.
+    machine: Mapped[str | None] = mapped_column(String(200), nullable=True)
 
 
 class SimulationTrial(Base):

@@ -152,7 +152,20 @@ def runs_tables(factory: Factory, run_ids: Sequence[int], by: str = "algorithm")
 
 
 def _run_facts(run: Any) -> dict[str, Any]:
-    names = ("id", "label", "algorithm", "setting", "p_btfq", "p_rec", "p_atfq", "trials", "seed", "status")
+    names = (
+        "id",
+        "label",
+        "algorithm",
+        "setting",
+        "p_btfq",
+        "p_rec",
+        "p_atfq",
+        "trials",
+        "seed",
+        "numerics",
+        "status",
+        "machine",
+    )
     return {name: getattr(run, name) for name in names}
 
 

@@ -13,6 +13,7 @@ No torch here: a report is built from finished trials.
 from __future__ import annotations
 
 import csv
+import json
 import math
 from collections.abc import Sequence
 from pathlib import Path
@@ -118,14 +119,50 @@ def run_report(
     seconds: float,
     numerics: str | None,
     run_id: int | None = None,
+    machine: dict[str, str] | None = None,
 ) -> Report:
     """``jpal simulate``'s report: ``simulation_report``, the numerics the trials ran with (None
-    for Q-learning, which has no network) and the stored run's id (with ``--save``)."""
+    for Q-learning, which has no network), the machine signature they ran on
+    (``app.core.machine``: the trials' bits are those of that signature) and the stored run's
+    id (with ``--save``)."""
     report = simulation_report(algorithm, setting, probabilities, seed, results, seconds)
     report["numerics"] = numerics
+    report["machine"] = machine
     if run_id is not None:
         report["run_id"] = run_id
     return report
+
+
+# What the metadata beside a trials CSV (``--out FILE`` writes ``FILE.meta.json``) repeats of
+# the report: everything needed to run the same trials again and to know whose bits they are.
+RUN_METADATA_KEYS = (
+    "algorithm",
+    "setting",
+    "p_btfq",
+    "p_rec",
+    "p_atfq",
+    "atfq_state",
+    "trials",
+    "seed",
+    "numerics",
+    "machine",
+    "run_id",
+)
+
+
+def metadata_path(trials_csv: Path) -> Path:
+    """Where ``jpal simulate --out FILE`` writes the run's metadata: ``FILE.meta.json``."""
+    return trials_csv.with_name(trials_csv.name + ".meta.json")
+
+
+def write_run_metadata(trials_csv: Path, report: Report, app_version: str) -> Path:
+    """The metadata of the trials in ``trials_csv`` (``RUN_METADATA_KEYS`` of their report and
+    the app version), as JSON beside it; returns its path."""
+    metadata: dict[str, object] = {"app_version": app_version, "trials_csv": trials_csv.name}
+    metadata.update({key: report[key] for key in RUN_METADATA_KEYS if key in report})
+    path = metadata_path(trials_csv)
+    path.write_text(json.dumps(metadata, indent=2) + "\n", encoding="utf-8")
+    return path
 
 
 def format_table(report: Report) -> str:

@@ -239,7 +239,16 @@ def _start(factory: Factory, run_id: int) -> SimulationPlan:
         if run.status != "queued":
             raise RunError(f"simulation run {run_id} is {run.status}, not queued")
         run.status = "running"
+        # The signature of the process that runs the trials here. A Ray run's tasks may run on
+        # other machines; this is its driver's signature (the tasks do not report theirs).
+        run.machine = _machine_slug()
         return plan_of(run)
+
+
+def _machine_slug() -> str:
+    from app.core.machine import machine_signature  # torch: only where trials are run
+
+    return machine_signature().slug
 
 
 def _finish(factory: Factory, run_id: int, status: str, seconds: float, error: str | None = None) -> None:

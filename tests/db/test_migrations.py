@@ -386,6 +386,47 @@ def test_the_snapshot_migration_keeps_sessions_and_takes_one_snapshot_each(data_
     engine.dispose()
 
 
+def test_the_divergence_migration_keeps_sessions_runs_and_answers_with_no_machine_or_digest(data_dir_database):
+    command.upgrade(alembic_config(data_dir_database), "0012_headroom")
+    engine = create_engine(data_dir_database)
+    with engine.begin() as db:
+        db.execute(
+            text(
+                "INSERT INTO studies (name, description, answer_check, algorithms, setting, created_at)"
+                " VALUES ('s', 'kept', 'retry', '[\"jpal\"]', 'conservative', '2026-01-01')"
+            )
+        )
+        db.execute(
+            text(
+                "INSERT INTO participant_sessions (study_id, token_hash, label, algorithm, setting, p_btfq, p_rec,"
+                " p_atfq, map_art, seed, answer_check, numerics, status, completion_code, answers_count,"
+                " events_count, misses, excluded, url_params, created_at) VALUES ((SELECT id FROM studies), 'h', '',"
+                " 'jpal', 'conservative', 0.95, 0.8, 0.8, 'A', 1, 'retry', 'fast', 'running', 'C', 1, 3, 0, false,"
+                " '{}', '2026-01-01')"
+            )
+        )
+        db.execute(
+            text(
+                "INSERT INTO session_answers (session_id, query_index, kind, response_ms, agreed, received_at)"
+                " VALUES ((SELECT id FROM participant_sessions), 0, 'episode_gate', 5, true, '2026-01-01')"
+            )
+        )
+        db.execute(
+            text(
+                "INSERT INTO simulation_runs (label, algorithm, setting, p_btfq, p_rec, p_atfq, trials, seed,"
+                " source, status, trials_done, created_at) VALUES ('r', 'jpal', 'conservative', 0.95, 0.8, 0.8,"
+                " 2, 0, 'cli', 'finished', 2, '2026-01-01')"
+            )
+        )
+    upgrade_to_head(data_dir_database)
+    with engine.begin() as db:
+        session = db.execute(text("SELECT answers_count, machine, replay_skips FROM participant_sessions")).one()
+        assert session == (1, None, None)
+        assert db.execute(text("SELECT kind, query_digest FROM session_answers")).one() == ("episode_gate", None)
+        assert db.execute(text("SELECT label, machine FROM simulation_runs")).one() == ("r", None)
+    engine.dispose()
+
+
 def test_the_newest_script_s_revision_is_alembic_s_head(data_dir_database):
     head = ScriptDirectory.from_config(alembic_config(data_dir_database)).get_current_head()
     assert newest_revision() == head

@@ -10,6 +10,7 @@ import pytest
 from sqlalchemy import select
 
 from app.core.algorithms import AgentConfig
+from app.core.machine import machine_signature
 from app.core.metrics import Counters
 from app.core.trial import TrialResult
 from app.db.engine import make_engine, make_session_factory
@@ -67,6 +68,7 @@ def test_a_stored_run_has_the_trials_and_counters_of_run_simulation_and_commits_
     assert seen == [("running", 1, 1), ("running", 2, 2)]
     run, trials = stored_run(factory, run_id)
     assert (run.status, run.trials_done, run.error, run.label) == ("finished", 2, None, "tiny")
+    assert run.machine == machine_signature().slug
     assert run.seconds > 0 and run.finished_at is not None
     direct = run_simulation(SimulationPlan(agent=AgentConfig.for_algorithm("parenting"), trials=2, seed=5))
     assert [t.trial_index for t in trials] == [0, 1]
@@ -253,6 +255,7 @@ def test_jpal_simulate_save_stores_the_run_in_the_data_dir(tmp_path, data_dir_da
         engine.dispose()
     assert (run.status, run.source, run.label, run.trials_done, run.seed) == ("finished", "cli", "from cli", 1, 4)
     assert run.numerics == "exact" and simulation_runs.plan_of(run).numerics == "exact"
+    assert run.machine == report["machine"]["slug"]  # the signature of the process that ran the trials
     assert [t.counters["btfqs"] for t in trials] == [report["metrics"]["btfqs"]["mean"]]
 
 

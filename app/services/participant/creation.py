@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from sqlalchemy.orm import Session
 
 from app.core.algorithms import AgentConfig, Setting
+from app.core.machine import machine_signature
 from app.db import ANSWER_CHECK_MODES, MAX_SEED
 from app.db import sessions as stored_sessions
 from app.db.models import ParticipantSession, Study
@@ -91,6 +92,7 @@ def _session_row(study_id: int, token: str, plan: SessionPlan) -> ParticipantSes
         completion_code=plan.completion_code or new_completion_code(),
         idle_limit_s=plan.idle_limit_s,
         numerics=SESSION_NUMERICS,
+        machine=machine_signature().slug,  # where it started; a rebuild elsewhere logs its own
     )
 
 
