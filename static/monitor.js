@@ -79,7 +79,7 @@
     const tr = document.createElement("tr");
     tr.dataset.session = String(row.id);
     tr.className = "status-" + row.status + (row.idle ? " idle" : "") + (row.excluded ? " excluded" : "") +
-      (ROBOT_STUCK.includes(row.robot) ? " robot-stuck" : "");
+      (ROBOT_STUCK.includes(row.robot) ? " robot-stuck" : "") + (row.replay_diverged_at != null ? " diverged" : "");
     cell(tr, row.participant);
     cell(tr, row.algorithm);
     cell(tr, row.status);
@@ -91,7 +91,12 @@
     cell(tr, duration(row.active_seconds), true);
     cell(tr, row.idle_seconds === null ? "—" : duration(row.idle_seconds) + " ago");
     cell(tr, row.idle ? "idle" : "");
-    cell(tr, [row.excluded ? "excluded" : "", row.quality_flag ? "flagged: " + row.quality_flag : ""].filter(Boolean).join("; "));
+    cell(tr, [
+      row.excluded ? "excluded" : "",
+      row.quality_flag ? "flagged: " + row.quality_flag : "",
+      // A rebuild on another machine did not reproduce this answer's question (docs/architecture.md).
+      row.replay_diverged_at != null ? "replay diverged at Q" + row.replay_diverged_at : "",
+    ].filter(Boolean).join("; "));
     const actions = document.createElement("td");
     actions.className = "row-actions";
     const replay = document.createElement("a");

@@ -149,7 +149,10 @@
     el.response.textContent = answered ? `${frame.detail.response_ms} ms` : "–";
     el.agreed.textContent = answered ? (frame.detail.agreed ? "agrees" : "disagrees") + " with the simulated human" : "–";
     const policy = S.policies.get(frame.answers);
-    el.policy.textContent = `${frame.answers} answers` + (policy ? "" : " (loading…)");
+    // Past left_record_at the policy is this machine's re-computation, not the recorded agent's
+    // (another machine signature: app/services/replay.py).
+    const offRecord = policy && policy.recomputed ? ` (re-computed: left the record at answer ${policy.left_record_at})` : "";
+    el.policy.textContent = `${frame.answers} answers` + (policy ? offRecord : " (loading…)");
   }
 
   function show(index) {

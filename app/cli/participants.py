@@ -198,6 +198,11 @@ def replay_session(
         if policy:
             final = replay.PolicyReplayer(factory).policy(session_id)
             typer.echo(f"policy after {final['answers']} answers (most likely move in each free cell):")
+            if final["recomputed"]:
+                typer.echo(
+                    f"(a re-computation on this machine that left the record at answer {final['left_record_at']}:"
+                    " not the policy the participant's agent had)"
+                )
             typer.echo(replay.policy_ascii(GridMap.from_ascii(story["grid"]["art"]), final["cells"]))
     except AppError as error:
         raise ValueError(str(error)) from error

@@ -20,6 +20,7 @@ from app.core.oracle import SimulatedHuman, simulated_human_for
 from app.db import answers_table as db_answers
 from app.db.models import ParticipantSession, SessionEvent
 from app.services.columns import Column
+from app.services.participant.skips import is_skipped
 from app.services.wire import QUERY_KINDS, answer_to_wire, query_from_json
 
 SESSIONS_PER_BATCH = 50
@@ -69,7 +70,18 @@ ANSWER_COLUMNS: tuple[Column, ...] = (
     Column("origin", "string", "What led to a hypothetical or extra question.", values=ORIGINS),
     Column("after_the_fact", "boolean", "The question is about a recorded earlier state."),
     Column("served_at", "datetime", "When the question was served (server clock)."),
-    Column("answered", "boolean", "An answer was accepted (false: the session stopped at this question)."),
+    Column(
+        "answered",
+        "boolean",
+        "An answer was accepted (false: the session stopped at this question, or a rebuild on another machine"
+        " asked another question in its place: the row after it, of the same query_index).",
+    ),
+    Column(
+        "replayed",
+        "boolean",
+        "The accepted answer is part of the agent's training as rebuilt today: false for the answers a rebuild on"
+        " another machine could not replay (sessions.csv replay_skips); they are kept, not used.",
+    ),
     Column("preference", "string", "The accepted answer's preference.", values=PREFERENCES),
     Column("warning", "boolean", "The accepted answer's warning (justified_pair, hypothetical)."),
     Column("agreed", "boolean", "The accepted answer agrees with the simulated human."),
@@ -140,6 +152,7 @@ def session_answer_records(participant_session: ParticipantSession, events: Sequ
             if question is not None:
                 yield _finish(question)
             question = _Question(_served_row(base, event, where, human))
+            question.row["replayed"] = not is_skipped(participant_session, event.query_index)
         elif event.event_type in ("answer", "answer_refused") and question is not None:
             question.attempts.append({"accepted": event.event_type == "answer", **event.payload})
         else:

@@ -42,6 +42,7 @@ from app.services.export_columns import (
     ROBOT_MOVE_COLUMNS,
     SESSION_COLUMNS,
 )
+from app.services.participant.skips import diverged_at
 from app.services.protocol.records import QUESTIONNAIRE_COLUMNS, questionnaire_records
 from app.services.protocol.records import session_fields as protocol_fields
 from app.services.quality import QUALITY_COLUMNS, quality_records
@@ -171,6 +172,7 @@ def _session_record(
 ) -> dict[str, Any]:
     record: dict[str, Any] = {name: getattr(ps, name) for name in _SESSION_ATTRIBUTES}
     record.update(session_id=ps.id, study=study, map="/".join(ps.map_art.split("\n")), url_params=ps.url_params)
+    record["replay_diverged_at"] = diverged_at(ps)
     record.update(consent=ps.consent_choice, consent_at=ps.consent_at, questionnaire_at=ps.questionnaire_at)
     counters = finished.payload if finished is not None else {}
     for name in (*COUNTER_NAMES, *FINAL_EXTRAS):
@@ -191,6 +193,8 @@ _SESSION_ATTRIBUTES = (
     "seed",
     "answer_check",
     "numerics",
+    "machine",
+    "replay_skips",
     "atfq_state",
     "status",
     "excluded",

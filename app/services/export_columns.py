@@ -87,6 +87,24 @@ SESSION_COLUMNS: tuple[Column, ...] = (
         "training); replay uses it.",
     ),
     Column(
+        "machine",
+        "string",
+        "The machine signature (CPU vendor and family, torch's CPU capability, torch, BLAS and oneDNN versions) the"
+        " session was created on: its agent's bits are those of that signature (empty: before it was recorded).",
+    ),
+    Column(
+        "replay_diverged_at",
+        "integer",
+        "The first stored answer a rebuild on another machine could not replay (its question was not the one"
+        " asked there); the session went on from the answers before it (empty: every answer replays).",
+    ),
+    Column(
+        "replay_skips",
+        "json",
+        "The stored answers not replayed since a divergence, as [[start, stop], ...] of query indexes (stop"
+        " excluded); they are kept in answers.csv with replayed false.",
+    ),
+    Column(
         "atfq_state",
         "string",
         "recorded or current: whether an after-the-fact query was about the clip's recorded position (the paper)"
@@ -133,7 +151,9 @@ EVENT_COLUMNS: tuple[Column, ...] = (
     Column(
         "event_type",
         "string",
-        "query_served, answer, answer_refused, step, episode_end, greedy_check or finished.",
+        "query_served, answer, answer_refused, step, episode_end, greedy_check, finished or divergence (a"
+        " rebuild on another machine did not reproduce this answer's question; its payload, in extra, has"
+        " stored_count, skipped and both machine signatures).",
     ),
     Column("query_index", "integer", "Number of the query the event belongs to (the answer that caused it)."),
     Column("created_at", "datetime", "When the event was stored."),

@@ -19,6 +19,7 @@ from app.db.models import ParticipantSession, utc_now
 from app.errors import Conflict
 from app.services import idle, quality, robot, telemetry
 from app.services.participant import SessionNotFound
+from app.services.participant.skips import diverged_at
 from app.services.studies import URL_PARAM_NAMES, StudyNotFound
 
 IDLE_AFTER_SECONDS = 120
@@ -53,6 +54,7 @@ def snapshot(factory: sessionmaker[Session], study_id: int, now: datetime | None
     counts["excluded"] = sum(1 for row in rows if row["excluded"])
     counts["idle"] = sum(1 for row in rows if row["idle"])
     counts["robot_stuck"] = sum(1 for row in rows if row["robot"] in robot.STUCK)
+    counts["diverged"] = sum(1 for row in rows if row["replay_diverged_at"] is not None)
     return {"study_id": study_id, "generated_at": now.isoformat(), "counts": counts, "sessions": rows}
 
 
@@ -94,6 +96,8 @@ def _row(
         "excluded": participant_session.excluded,
         "platform": participant_session.platform,
         "platform_id": participant_session.platform_id,
+        # The first stored answer a rebuild on another machine could not replay (None: all replay).
+        "replay_diverged_at": diverged_at(participant_session),
     }
 
 

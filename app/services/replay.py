@@ -28,7 +28,8 @@ from app.db.models import ParticipantSession, SessionAnswer, SessionEvent
 from app.errors import Invalid
 from app.services.export import iso_utc
 from app.services.participant import SessionNotFound, grid_of, new_agent
-from app.services.wire import answer_from_wire, grid_json
+from app.services.participant.skips import diverged_at
+from app.services.wire import WireError, answer_from_wire, grid_json, query_digest
 
 MAX_CACHED_SESSIONS = 4
 ARROWS = {Action.UP: "^", Action.DOWN: "v", Action.LEFT: "<", Action.RIGHT: ">"}
@@ -40,6 +41,11 @@ PolicyCells = list[dict[str, Any]]
 
 class AnswerCountOutOfRange(Invalid):
     """A policy asked for after more answers than the session has (or fewer than none)."""
+
+
+class ReplayOffRecord(Invalid):
+    """The re-computation left the record (another machine signature) so far that a stored
+    answer no longer fits the question it asks: the policy past it cannot be recomputed here."""
 
 
 # ---- timeline ---------------------------------------------------------------------------------
@@ -93,6 +99,9 @@ def session_summary(participant_session: ParticipantSession, study: str) -> dict
         "excluded": ps.excluded,
         "answers_count": ps.answers_count,
         "misses": ps.misses,
+        "machine": ps.machine,
+        "replay_diverged_at": diverged_at(ps),
+        "replay_skips": ps.replay_skips or [],
         "created_at": iso_utc(ps.created_at),
         "finished_at": iso_utc(ps.finished_at) if ps.finished_at else None,
     }
@@ -213,6 +222,13 @@ def describe(event_type: str, query_index: int | None, detail: dict[str, Any]) -
         verdict = "optimal" if detail.get("optimal") else "not optimal"
         hidden = _number(detail.get("hidden_return"))
         return f"greedy check after episode {detail.get('episode')}: return {hidden}, {verdict}"
+    if event_type == "divergence":
+        stop = detail.get("stored_count")
+        return (
+            f"Q{query_index}: a rebuild on {detail.get('replay_machine')} asked another question than the one"
+            f" answered (recorded on {detail.get('session_machine')}); answers {query_index} to {_number(stop)}"
+            " (excluded) kept, not replayed; the session went on from the answers before"
+        )
     if event_type == "finished":
         found = "optimal policy found" if detail.get("optimal_found") else "no optimal policy"
         return f"finished: {detail.get('episodes')} episodes, {detail.get('deaths')} deaths, {found}"
@@ -240,6 +256,10 @@ class _Replay:
     rows: list[SessionAnswer]
     agent: Agent
     policies: dict[int, PolicyCells] = field(default_factory=dict)
+    # The first stored answer whose question this re-computation does not reproduce (its digest
+    # differs), and the first one a rebuild could not replay (recorded on the session).
+    left_record_at: int | None = None
+    recorded_divergence: int | None = None
     lock: threading.Lock = field(default_factory=threading.Lock)
 
 
@@ -254,7 +274,11 @@ class PolicyReplayer:
         self.rebuilds = 0  # fresh agents made (for tests and benchmarks)
 
     def policy(self, session_id: int, answers: int | None = None) -> dict[str, Any]:
-        """{"answers", "answers_total", "cells"} after ``answers`` answers (default: all)."""
+        """{"answers", "answers_total", "cells", "left_record_at", "recomputed"} after ``answers``
+        answers (default: all). ``left_record_at`` is the first answer from which this replay is
+        a re-computation that left the record (its question is not the one stored, or the session
+        records a divergence there; None: it reproduces the record as far as it went), and
+        ``recomputed`` says whether this policy lies past it."""
         replay = self._replay_for(session_id)
         with replay.lock:
             total = self._refresh(replay, answers)
@@ -264,7 +288,15 @@ class PolicyReplayer:
             cells = replay.policies.get(wanted)
             if cells is None:
                 cells = self._advance(replay, wanted)
-        return {"session_id": session_id, "answers": wanted, "answers_total": total, "cells": cells}
+            left = min((i for i in (replay.left_record_at, replay.recorded_divergence) if i is not None), default=None)
+        return {
+            "session_id": session_id,
+            "answers": wanted,
+            "answers_total": total,
+            "cells": cells,
+            "left_record_at": left,
+            "recomputed": left is not None and wanted >= left,
+        }
 
     def _replay_for(self, session_id: int) -> _Replay:
         with self._guard:
@@ -288,6 +320,8 @@ class PolicyReplayer:
         """Reload the stored answers if the request may need more than are known; return their count."""
         if wanted is None or wanted > len(replay.rows) or not replay.rows:
             with self._factory() as db:
+                stored = stored_sessions.session_by_id(db, replay.participant_session.id)
+                replay.recorded_divergence = None if stored is None else diverged_at(stored)
                 replay.rows = list(stored_sessions.answers_of(db, replay.participant_session.id))
                 for row in replay.rows:
                     db.expunge(row)
@@ -301,9 +335,23 @@ class PolicyReplayer:
             agent = replay.agent = self._fresh_agent(replay.participant_session)
         replay.policies.setdefault(agent.answers_received, policy_cells(agent))
         for row in replay.rows[agent.answers_received : wanted]:
-            if agent.pending is None:
-                raise RuntimeError(f"session {replay.participant_session.id} has answers beyond its end")
-            agent.answer(answer_from_wire(agent.pending, row.kind, row.preference, row.warning))
+            pending = agent.pending
+            off_record = row.query_digest is not None and (pending is None or query_digest(pending) != row.query_digest)
+            if off_record and replay.left_record_at is None:
+                replay.left_record_at = row.query_index
+            if pending is None:
+                raise ReplayOffRecord(
+                    f"the re-computation of session {replay.participant_session.id} ends before its answer"
+                    f" {row.query_index}: the policy past it cannot be recomputed on this machine"
+                )
+            try:
+                answer = answer_from_wire(pending, row.kind, row.preference, row.warning)
+            except WireError as error:
+                raise ReplayOffRecord(
+                    f"stored answer {row.query_index} of session {replay.participant_session.id} does not fit the"
+                    f" question the re-computation asks ({error}): the policy past it cannot be recomputed here"
+                ) from error
+            agent.answer(answer)
             agent.drain_events()
             replay.policies.setdefault(agent.answers_received, policy_cells(agent))
         return replay.policies[wanted]

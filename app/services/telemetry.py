@@ -23,7 +23,9 @@ TRAINING_SECONDS = Histogram(
 ANSWERS_STORED = Counter("jpal_answers_stored", "Participant answers committed to the database.")
 ANSWERS_REFUSED = Counter("jpal_answers_refused", "Answers refused by the retry answer check (not stored).")
 SESSION_EVENTS = Counter(
-    "jpal_session_events", "Participant sessions started, finished, abandoned or failed.", ["event"]
+    "jpal_session_events",
+    "Participant sessions started, finished, abandoned, failed or diverged (a replay left the record).",
+    ["event"],
 )
 RUNS_FAILED = Counter("jpal_simulation_runs_failed", "Simulation runs that ended in an error.")
 
@@ -56,6 +58,24 @@ def session_abandoned(session_id: int) -> None:
 def session_failed(session_id: int) -> None:
     SESSION_EVENTS.labels("failed").inc()
     _event("session_failed", "session %d failed", session_id, level=logging.ERROR, session_id=session_id)
+
+
+def session_diverged(session_id: int, index: int, count: int, recorded_on: str | None, replayed_on: str) -> None:
+    """A rebuild did not reproduce the session's stored answers from ``index`` on (another machine
+    signature); the session goes on from the answers before it."""
+    SESSION_EVENTS.labels("diverged").inc()
+    _event(
+        "session_diverged",
+        "session %d: the replay on %s left the stored answers at answer %d of %d (recorded on %s); going on from"
+        " the answers before it, the rest kept and not replayed",
+        session_id,
+        replayed_on,
+        index,
+        count,
+        recorded_on,
+        level=logging.WARNING,
+        session_id=session_id,
+    )
 
 
 def answer_refused(session_id: int, index: int) -> None:

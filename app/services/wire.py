@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
 from typing import TYPE_CHECKING, Any
 
 from app.core.gridworld import MAX_EPISODE_STEPS, Action, GridMap, Position
@@ -77,6 +79,18 @@ def query_json(query: Query, seq: int) -> dict[str, Any]:
     else:
         body["after_the_fact"] = query.after_the_fact
     return body
+
+
+QUERY_DIGEST_CHARS = 16
+
+
+def query_digest(query: Query) -> str:
+    """A short digest of the question (its wire form without the seq): stored with its answer, so
+    that a replay can check that it asks the same question (app.services.participant.live)."""
+    body = query_json(query, 0)
+    del body["seq"]
+    canonical = json.dumps(body, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(canonical.encode("utf-8")).hexdigest()[:QUERY_DIGEST_CHARS]
 
 
 def query_from_json(body: dict[str, Any]) -> Query:

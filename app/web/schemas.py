@@ -280,6 +280,11 @@ class MonitorRow(Shape):
     )
     platform_id: str | None = Field(description="the participant's id on that platform (cleaned, as stored)")
     robot: Literal["none", "idle", "moving", "late", "offline"]
+    replay_diverged_at: int | None = Field(
+        None,
+        description="the first stored answer a rebuild on another machine could not replay (docs/architecture.md);"
+        " null if every answer replays",
+    )
 
 
 class RankedSeed(Shape):
@@ -303,8 +308,8 @@ class SeedSearch(Shape):
 
 
 class MonitorSnapshot(Shape):
-    """The live monitor of a study; ``counts`` has the sessions per status, excluded, idle and
-    robot_stuck (a robot late or offline)."""
+    """The live monitor of a study; ``counts`` has the sessions per status, excluded, idle,
+    robot_stuck (a robot late or offline) and diverged (a rebuild left the stored answers)."""
 
     study_id: int
     generated_at: str
@@ -338,6 +343,13 @@ class SessionSummary(Shape):
     misses: int
     created_at: str
     finished_at: str | None
+    machine: str | None = Field(None, description="The machine signature the session was created on.")
+    replay_diverged_at: int | None = Field(
+        None, description="The first stored answer a rebuild on another machine could not replay (None: all replay)."
+    )
+    replay_skips: list[list[int]] = Field(
+        default_factory=list, description="Stored answers kept but not replayed, as [[start, stop], ...]."
+    )
 
 
 class Frame(Shape):
@@ -380,6 +392,12 @@ class Policy(Shape):
     answers: int
     answers_total: int
     cells: list[PolicyCell]
+    left_record_at: int | None = Field(
+        None,
+        description="The first answer from which this replay is a re-computation that left the record (its question"
+        " is not the one stored, or the session records a divergence there); None: it reproduces the record.",
+    )
+    recomputed: bool = Field(False, description="This policy lies past left_record_at: not the recorded agent's.")
 
 
 class RunProgress(Shape):

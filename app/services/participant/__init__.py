@@ -8,6 +8,8 @@ One module per job:
   when another process stored answers) and the per-session locks;
 - ``manager``: ``SessionManager``, the answer protocol (read and validate, advance the agent,
   store and commit, then reply) and the reads of a session;
+- ``skips``: the stored answers a diverged rebuild no longer replays, and the mapping between
+  the agent's answer count and the stored query indexes;
 - ``events``: the entries of the session's event log (``LogEvent``);
 - ``state``: the state JSON the participant page shows;
 - ``submission``: an answer as the client sent it; ``errors``: what can go wrong.

@@ -34,3 +34,14 @@ class SessionBroken(Conflict):
 
 class InvalidLanguage(Invalid):
     """A language that is not the study's, or that has no catalogue."""
+
+
+class ReplayDiverged(Exception):
+    """Internal: replaying the stored answers on this machine asked another question than the
+    one stored answer ``index`` was given to (its ``query_digest``). ``agent`` is the last good
+    state: advanced by the answers before it (app.services.participant.live)."""
+
+    def __init__(self, index: int, agent: object) -> None:
+        super().__init__(f"the replay asks another question than the one answer {index} was given to")
+        self.index = index
+        self.agent = agent

@@ -90,6 +90,19 @@ def agent_event(event: AgentEvent, index: int) -> LogEvent:
     return LogEvent("greedy_check", index, payload)
 
 
+def diverged(index: int, stored_count: int, recorded_on: str | None, replayed_on: str) -> LogEvent:
+    """A rebuild on this machine did not reproduce stored answer ``index``'s question: the stored
+    answers from it to ``stored_count`` are kept but not replayed (``replay_skips``)."""
+    payload: dict[str, object] = {
+        "diverged_at": index,
+        "stored_count": stored_count,
+        "skipped": [index, stored_count],
+        "session_machine": recorded_on,
+        "replay_machine": replayed_on,
+    }
+    return LogEvent("divergence", index, payload)
+
+
 def final_counters(agent: Agent) -> dict[str, object]:
     """The counters of a finished session (logged, and shown in its state)."""
     return {**agent.counters.as_dict(), "optimal_found": agent.optimal_found, "memory_size": len(agent.memory)}

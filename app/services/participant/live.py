@@ -7,6 +7,11 @@ Live agents are cached per process; the cache is checked against the stored answ
 every request. A cached agent that is behind (another server process stored answers since) is
 moved forward with just the answers it missed; one that cannot be is rebuilt.
 
+A replay checks that it asks the question each stored answer was given to (its ``query_digest``);
+on another machine signature it may not, and then the session goes on from the last good state
+with the rest of the stored answers kept but skipped (``LiveAgents._diverged``,
+``app.services.participant.skips``).
+
 The per-session lock only orders requests within one process; across processes the database
 decides (see ``app.services.participant.manager``).
 """
@@ -24,16 +29,19 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.core.agent import Agent
 from app.core.algorithms import AgentConfig, AtfqState
 from app.core.gridworld import GridMap
+from app.core.machine import machine_signature
 from app.core.numerics import NUMERICS, Speedups
 from app.core.randomness import TrialRandomness
 from app.db import sessions as stored_sessions
 from app.db.models import ParticipantSession, SessionAnswer
 from app.services import telemetry
-from app.services.participant.errors import SessionBroken, SessionNotFound
+from app.services.participant import events
+from app.services.participant.errors import ReplayDiverged, SessionBroken, SessionNotFound
+from app.services.participant.skips import applied_count, applied_rows, is_skipped, skips_of, stored_index, with_skip
 from app.services.participant.snapshots import Snapshots
 from app.services.participant.tokens import hash_token
 from app.services.participant.transactions import transaction
-from app.services.wire import WireError, answer_from_wire
+from app.services.wire import WireError, answer_from_wire, query_digest
 
 logger = logging.getLogger(__name__)
 
@@ -78,24 +86,35 @@ def new_agent(participant_session: ParticipantSession) -> Agent:
 
 
 def rebuild(participant_session: ParticipantSession, rows: list[SessionAnswer]) -> Agent:
-    """The agent as it is after the stored answers ``rows``: the live one, by construction."""
-    return replay_onto(new_agent(participant_session), rows, participant_session.id)
+    """The agent as it is after the stored answers ``rows`` that it replays (those outside the
+    session's skipped ranges): the live one, by construction. ``ReplayDiverged`` if this machine
+    does not ask the question a stored answer was given to."""
+    return replay_onto(new_agent(participant_session), applied_rows(participant_session, rows), participant_session.id)
 
 
 def replay_onto(agent: Agent, rows: list[SessionAnswer], session_id: int) -> Agent:
     """``agent`` advanced by the stored answers ``rows`` (the next ones it has not seen). The
-    agent is deterministic, so this equals a rebuild from all the answers."""
+    agent is deterministic, so this equals a rebuild from all the answers — on a machine of the
+    signature the answers were given on. Elsewhere the training may take other bits and ask
+    another question: an answer stored with the digest of its question is checked against the
+    question asked here, and the first that differs raises ``ReplayDiverged`` with the agent as
+    it is before it (an answer stored without a digest is checked by its kind only)."""
     for row in rows:
-        if agent.pending is None:
+        pending = agent.pending
+        if row.query_digest is not None and (pending is None or query_digest(pending) != row.query_digest):
+            agent.drain_events()
+            raise ReplayDiverged(row.query_index, agent)
+        if pending is None:
             raise RuntimeError(f"session {session_id} has answers beyond its end")
-        agent.answer(answer_from_wire(agent.pending, row.kind, row.preference, row.warning))
+        agent.answer(answer_from_wire(pending, row.kind, row.preference, row.warning))
     agent.drain_events()
     return agent
 
 
 @dataclass(frozen=True)
 class StoredAnswers:
-    """Consecutive stored answers of a session, the first one to question ``start``."""
+    """Consecutive stored answers of a session that its agent replays (skipped ones left out), the
+    first one the agent's answer number ``start``."""
 
     start: int
     rows: list[SessionAnswer]
@@ -110,6 +129,7 @@ class LiveAgents(Mapping[int, Agent]):
         self._factory = session_factory
         self.snapshots = Snapshots(session_factory)
         self._agents: OrderedDict[int, Agent] = OrderedDict()  # least recently used first
+        self._skips: dict[int, list[tuple[int, int]]] = {}  # the skipped ranges each cached agent was built with
         self._locks: dict[int, threading.Lock] = {}
         self._guard = threading.Lock()
         self._session_ids: OrderedDict[str, int] = OrderedDict()  # by token hash, least recent first
@@ -166,19 +186,30 @@ class LiveAgents(Mapping[int, Agent]):
                 raise SessionNotFound("no session has this link")
             if check is not None:
                 check(db, participant_session)
-            cached = self._agents.get(participant_session.id)
+            cached = self._cached(participant_session)
             start = 0
-            if cached is not None and cached.answers_received <= participant_session.answers_count:
+            if cached is not None and cached.answers_received <= applied_count(participant_session):
                 start = cached.answers_received
             answers = _answers_upto(db, participant_session, start)
             db.expunge(participant_session)
         return participant_session, answers
 
+    def _cached(self, participant_session: ParticipantSession) -> Agent | None:
+        """The cached agent of the session if it replays the answers the row says it does (the
+        same skipped ranges: a process that has not seen a divergence recorded by another one
+        holds an agent of another history)."""
+        cached = self._agents.get(participant_session.id)
+        if cached is None or self._skips.get(participant_session.id, []) != skips_of(participant_session):
+            return None
+        return cached
+
     def agent_for(self, participant_session: ParticipantSession, answers: StoredAnswers) -> Agent:
         """The cached agent if it has seen exactly the stored answers; else the cached agent moved
-        forward by the answers it missed (stored by another process); else a replayed one."""
-        session_id, count = participant_session.id, participant_session.answers_count
-        cached = self._agents.get(session_id)
+        forward by the answers it missed (stored by another process); else a replayed one. A
+        replay that diverges (``ReplayDiverged``) goes on from its last good state; the divergence
+        is recorded on the session (``_diverged``)."""
+        session_id, count = participant_session.id, applied_count(participant_session)
+        cached = self._cached(participant_session)
         if cached is not None and cached.answers_received == count:
             self._agents.move_to_end(session_id)
             return cached
@@ -192,12 +223,15 @@ class LiveAgents(Mapping[int, Agent]):
                     answers = _answers_upto(db, participant_session)
             snapshot = self.snapshots.stored(participant_session) if count else None
         try:
-            with self.compute:
-                if catch_up:
-                    assert cached is not None
-                    agent = replay_onto(cached, answers.rows, session_id)
-                else:
-                    agent = self._rebuilt(participant_session, answers.rows, snapshot)
+            try:
+                with self.compute:
+                    if catch_up:
+                        assert cached is not None
+                        agent = replay_onto(cached, answers.rows, session_id)
+                    else:
+                        agent = self._rebuilt(participant_session, answers.rows, snapshot)
+            except ReplayDiverged as divergence:
+                agent = self._diverged(participant_session, divergence)  # a write: not under the compute lock
         except (WireError, RuntimeError) as error:
             self.forget(session_id)  # a cached agent may be half moved forward
             self._mark_failed(participant_session.id)
@@ -207,14 +241,17 @@ class LiveAgents(Mapping[int, Agent]):
         except BaseException:
             self.forget(session_id)  # likewise: never cache an agent stopped halfway
             raise
-        self._remember(participant_session.id, agent)
+        self._remember(participant_session, agent)
         return agent
 
     def _rebuilt(
         self, participant_session: ParticipantSession, rows: list[SessionAnswer], snapshot: bytes | None
     ) -> Agent:
-        """The agent after ``rows``: the snapshot's agent moved on by the answers after it, or,
-        without a usable snapshot (or if its answers do not replay onto it), all of them replayed."""
+        """The agent after ``rows`` (the ones it replays): the snapshot's agent moved on by the
+        answers after it, or, without a usable snapshot (or if its answers do not fit it), all of
+        them replayed. A divergence after the snapshot is raised as it is: the snapshot's bytes
+        are the newest state known good, and a replay from the start on this machine could
+        only leave the record earlier."""
         if snapshot is not None:
             config, grid = config_of(participant_session), grid_of(participant_session)
             restored = self.snapshots.restore(
@@ -227,18 +264,52 @@ class LiveAgents(Mapping[int, Agent]):
                     logger.warning(
                         "session %d: answers do not replay onto its snapshot (%s)", participant_session.id, error
                     )
-        return rebuild(participant_session, rows)
+        return replay_onto(new_agent(participant_session), rows, participant_session.id)
+
+    def _diverged(self, participant_session: ParticipantSession, divergence: ReplayDiverged) -> Agent:
+        """Record that the replay left the stored log at answer ``divergence.index``: the stored
+        answers from it to the stored count are kept and skipped from now on (``replay_skips``),
+        the log gets a ``divergence`` entry and the question asked now; the session goes on with
+        the agent as it was before that answer (the last good state). ``participant_session`` (the
+        caller's detached row) is updated to match."""
+        agent = divergence.agent
+        assert isinstance(agent, Agent)
+        session_id, index = participant_session.id, divergence.index
+        here = machine_signature().slug
+        with transaction(self._factory) as db:
+            stored = stored_sessions.session_for_update(db, session_id)
+            if stored is None:
+                raise SessionNotFound("no session has this link")
+            if not is_skipped(stored, index):  # another process may have recorded it meanwhile
+                count = stored.answers_count
+                stored.replay_skips = with_skip(stored, index)
+                log = [events.diverged(index, count, stored.machine, here)]
+                if agent.pending is not None:
+                    log.append(events.served(agent.pending, stored_index(stored, agent.answers_received), agent.grid))
+                stored_sessions.append_events(db, stored, log)
+            events_count = stored.events_count
+        if not is_skipped(participant_session, index):
+            participant_session.replay_skips = with_skip(participant_session, index)
+        participant_session.events_count = events_count
+        telemetry.session_diverged(
+            session_id, index, participant_session.answers_count, participant_session.machine, here
+        )
+        return agent
 
     def answered(self, session_id: int, agent: Agent) -> None:
         """An answer of the session was committed (called under its lock): maybe snapshot the agent."""
         self.snapshots.after_answer(session_id, agent)
 
-    def _remember(self, session_id: int, agent: Agent) -> None:
-        """Cache a live agent; the least recently used ones go first (a rebuild is exact)."""
+    def _remember(self, participant_session: ParticipantSession, agent: Agent) -> None:
+        """Cache a live agent (with the skipped ranges it was built with); the least recently used
+        ones go first (a rebuild is exact)."""
+        session_id = participant_session.id
         self._agents[session_id] = agent
+        self._skips[session_id] = skips_of(participant_session)
         self._agents.move_to_end(session_id)
         while len(self._agents) > MAX_CACHED_AGENTS:
-            self._agents.popitem(last=False)
+            dropped, _agent = self._agents.popitem(last=False)
+            self._skips.pop(dropped, None)
 
     def _mark_failed(self, session_id: int) -> None:
         with transaction(self._factory) as db:
@@ -250,16 +321,21 @@ class LiveAgents(Mapping[int, Agent]):
     def forget(self, session_id: int) -> None:
         """Drop the session's cached agent (it is ahead of the database, or damaged)."""
         self._agents.pop(session_id, None)
+        self._skips.pop(session_id, None)
 
     def forget_all(self) -> None:
         """Drop every cached agent (as a restart would)."""
         self._agents.clear()
+        self._skips.clear()
 
 
 def _answers_upto(db: Session, participant_session: ParticipantSession, start: int = 0) -> StoredAnswers:
-    """The answers from question ``start`` on that the row counts, no more: another process
-    may have stored further ones since the row was read (on PostgreSQL every statement sees
-    the newest commits), and the agent must match the row it is reported with."""
+    """The answers the agent replays from its answer number ``start`` on (its count of answers,
+    which lags the stored query index by the skipped ranges before it), up to those the row
+    counts, no more: another process may have stored further ones since the row was read (on
+    PostgreSQL every statement sees the newest commits), and the agent must match the row it is
+    reported with."""
     count = participant_session.answers_count
-    rows = [] if start >= count else list(stored_sessions.answers_of(db, participant_session.id, start, count))
-    return StoredAnswers(start, rows)
+    first = stored_index(participant_session, start)
+    rows = [] if first >= count else list(stored_sessions.answers_of(db, participant_session.id, first, count))
+    return StoredAnswers(start, applied_rows(participant_session, rows))

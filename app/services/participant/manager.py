@@ -45,11 +45,12 @@ from app.services.participant.errors import (
     SessionNotFound,
 )
 from app.services.participant.live import LiveAgents, SessionCheck
+from app.services.participant.skips import skips_of
 from app.services.participant.submission import MAX_RESPONSE_MS, AnswerSubmission
 from app.services.participant.tokens import hash_token
 from app.services.participant.transactions import transaction
 from app.services.protocol.spec import protocol_of
-from app.services.wire import WireError, answer_from_wire, answer_to_wire, query_kind
+from app.services.wire import WireError, answer_from_wire, answer_to_wire, query_digest, query_kind
 
 # Sent in English; the participant page translates them (they are in the message catalogue).
 RETRY_MESSAGE = N_("Are you sure you gave the right answer? Please try again!")
@@ -181,8 +182,15 @@ class SessionManager:
         with self._live.lock_for(session_id):
             participant_session, answers = self._live.load(token, check=_answer_checks(check))
             idle.expire_if_idle(self._factory, participant_session)  # no query unless past its limit
+            skips_before = skips_of(participant_session)
             agent = self._live.agent_for(participant_session, answers)
             pending_index = participant_session.answers_count
+            if skips_of(participant_session) != skips_before and submission.seq >= pending_index:
+                # This request's rebuild left the stored log (another machine): the question the
+                # client shows is not the one asked now, so its answer must not be taken for it.
+                raise QueryOutOfOrder(
+                    "this session was rebuilt on another machine, which asks another question here; reload the question"
+                )
             if submission.seq < pending_index:
                 return self._repeat(participant_session, agent, submission)
             if participant_session.status in CLOSED_STATUSES or agent.pending is None:
@@ -254,6 +262,7 @@ class SessionManager:
                         preference_ms=submission.preference_ms,
                         agreed=agreed,
                         received_at=now,
+                        query_digest=query_digest(query),
                     ),
                 )
                 log = [events.answer_event(query, index, submission, agreed, accepted=True)]

@@ -27,6 +27,7 @@ from app.core.snapshot import SnapshotUnreadable, at_episode_gate, restore, snap
 from app.db import snapshots as stored_snapshots
 from app.db.models import ParticipantSession
 from app.resources import version
+from app.services.participant.skips import applied_count
 from app.services.participant.transactions import transaction
 
 logger = logging.getLogger(__name__)
@@ -111,10 +112,12 @@ class Snapshots:
     # ---- restoring ---------------------------------------------------------------------------
 
     def stored(self, participant_session: ParticipantSession) -> bytes | None:
-        """The session's usable stored snapshot (this version's, within its answers), if any."""
+        """The session's usable stored snapshot (this version's, within the answers its agent
+        replays), if any. A snapshot counts the answers its agent has seen, which lag the stored
+        ones by any skipped after a divergence (app.services.participant.skips)."""
         with transaction(self._factory, read_only=True) as db:
             row = stored_snapshots.latest_snapshot(
-                db, participant_session.id, self.app_version, participant_session.answers_count
+                db, participant_session.id, self.app_version, applied_count(participant_session)
             )
             return None if row is None else bytes(row.data)
 
@@ -135,7 +138,7 @@ class Snapshots:
                 "session %d: agent snapshot not used (%s); replaying all answers", participant_session.id, error
             )
             return None
-        if agent.answers_received > participant_session.answers_count:
+        if agent.answers_received > applied_count(participant_session):
             logger.warning("session %d: agent snapshot ahead of the answers; replaying all", participant_session.id)
             return None
         epochs = agent.policy.epochs_run

@@ -9,6 +9,7 @@ from app.core.agent import Agent
 from app.core.queries import EpisodeGate
 from app.db.models import ParticipantSession
 from app.services.participant.events import final_counters
+from app.services.participant.skips import stored_index
 from app.services.wire import grid_json, position_json, query_json
 
 
@@ -33,6 +34,10 @@ def session_state(participant_session: ParticipantSession, agent: Agent) -> dict
         "completion_code": participant_session.completion_code if finished else None,
         "grid": grid_json(agent.grid),
         "agent": position_json(agent.grid.start if at_gate or pending is None else agent.env.position),
-        "query": None if pending is None else query_json(pending, agent.answers_received),
+        # The seq is the query index its answer is stored at: the agent's answer count plus the
+        # stored answers it skips (app.services.participant.skips).
+        "query": None
+        if pending is None
+        else query_json(pending, stored_index(participant_session, agent.answers_received)),
         "counters": final_counters(agent) if finished else None,
     }
