@@ -210,3 +210,27 @@ def test_a_snapshot_of_a_perturbed_agent_diverges_where_its_questions_differ(man
     assert state["query"] is not None and state["query"]["seq"] == ps.answers_count
     assert answer_rows(manager, session_id) == before
     assert answer_right(manager, token)["accepted"] is True
+
+
+def test_another_process_drops_its_agent_of_the_old_history_and_catches_up_through_the_skips(
+    manager, seed, database_url
+):
+    from app.db.engine import make_engine, make_session_factory
+    from app.services.participant import SessionManager
+
+    engine = make_engine(database_url)
+    other = SessionManager(make_session_factory(engine))  # a second server process
+    try:
+        token, session_id, snapshot_at = played_past_a_snapshot(manager, seed)
+        other.state(token)  # caches the agent of the recorded history
+        foreign_digest_at(manager, session_id, snapshot_at + 1)
+        manager.forget_all()
+        diverged = manager.state(token)  # this process records the divergence
+        assert other.state(token) == diverged  # not the cached agent of the old history: rebuilt the same
+        answer_right(manager, token)
+        answer_right(manager, token)
+        cached = other._live[session_id]
+        assert other.state(token) == manager.state(token)  # caught up with the two answers, through the skips
+        assert other._live[session_id] is cached
+    finally:
+        engine.dispose()
