@@ -234,3 +234,31 @@ def test_another_process_drops_its_agent_of_the_old_history_and_catches_up_throu
         assert other._live[session_id] is cached
     finally:
         engine.dispose()
+
+
+def test_the_monitor_page_marks_a_diverged_session_s_row():
+    from app.web.templates import TEMPLATES
+
+    row = {
+        "id": 7,
+        "participant": "p",
+        "algorithm": "jpal-ha",
+        "status": "running",
+        "episode": 2,
+        "steps": 30,
+        "questions_answered": 12,
+        "deaths": 0,
+        "misses": 0,
+        "active_seconds": 60,
+        "idle_seconds": 5,
+        "idle": False,
+        "excluded": False,
+        "quality_flag": None,
+        "robot": "none",
+        "replay_diverged_at": None,
+    }
+    template = TEMPLATES.get_template("dashboard/partials/monitor_rows.html")
+    plain = template.render(snapshot={"sessions": [row]}, csrf="x")
+    marked = template.render(snapshot={"sessions": [{**row, "replay_diverged_at": 41}]}, csrf="x")
+    assert "diverged" not in plain
+    assert 'class="status-running diverged"' in marked and "replay diverged at Q41" in marked
