@@ -88,7 +88,10 @@ def create_entry_study(database_url: str, name: str, quota: int | None = None) -
     engine = make_engine(database_url)
     try:
         factory = make_session_factory(engine)
-        form = StudyForm(name=name, algorithms=ALGORITHMS, links="0", max_participants=str(quota or ""))
+        # every arrival of the flood comes from this one machine: no per-client rate (entry_guard)
+        form = StudyForm(
+            name=name, algorithms=ALGORITHMS, links="0", max_participants=str(quota or ""), entry_rate_limit="none"
+        )
         design, _ = validate_study(form)
         study_id, _ = create_study(factory, design, 0, "http://127.0.0.1")
         with factory() as db:

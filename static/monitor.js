@@ -63,6 +63,17 @@
   // (not sent with fetch: its reply is a page showing the new key once) that makes a robot key.
   const ROBOT_STUCK = ["late", "offline"];
 
+  // A new access link for a participant who cannot resume in a new browser (docs/prolific.md):
+  // a plain form too, its reply shows the link once.
+  const LINKABLE = ["created", "running", "finished"];
+
+  function accessLinkAction(actions, row) {
+    if (!LINKABLE.includes(row.status)) return;
+    const form = actionForm(row, "access-link", "New link");
+    form.className = "access-link-action";
+    actions.appendChild(form);
+  }
+
   function robotActions(actions, row) {
     if (ROBOT_STUCK.includes(row.robot)) {
       const flag = document.createElement("span");
@@ -100,6 +111,7 @@
     actions.appendChild(replay);
     actions.appendChild(actionForm(row, row.excluded ? "include" : "exclude", row.excluded ? "Include" : "Exclude"));
     if (row.status === "created" || row.status === "running") actions.appendChild(actionForm(row, "abandon", "Abandon"));
+    accessLinkAction(actions, row);
     robotActions(actions, row);
     tr.appendChild(actions);
     return tr;

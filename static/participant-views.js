@@ -95,9 +95,10 @@ window.JpalParticipantViews = (function () {
   /** The error view's title for a timed-out (or declined) session, and the screen-out redirect. */
   function fillScreenout(state) {
     el.errorTitle.textContent = state.status === "timed_out" ? t("This session has timed out") : t("Thank you");
-    if (state.screenout_url && !$("screenout-link")) {
+    // Its own id: the declined view's #screenout-link is another element, always in the page.
+    if (state.screenout_url && !$("error-screenout-link")) {
       const link = document.createElement("a");
-      link.id = "screenout-link";
+      link.id = "error-screenout-link";
       link.className = "btn";
       link.href = String(state.screenout_url);
       link.textContent = t("Return to the study platform");

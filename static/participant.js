@@ -242,9 +242,38 @@
     return res.data;
   }
 
+  // ---- a timeout while the page is open ---------------------------------------------------------
+
+  // The state says how long until the session times out without an answer (idle_timeout_in):
+  // the page looks again just after that, so an open page says so within a second or two (the
+  // answer of another tab may have moved the limit: then it waits for the new one).
+  const IDLE_RECHECK_MAX_S = 300;
+  let idleTimer = null;
+
+  function watchIdle(state) {
+    if (idleTimer) clearTimeout(idleTimer);
+    idleTimer = null;
+    const left = state ? state.idle_timeout_in : null;
+    if (typeof left !== "number") return;
+    idleTimer = setTimeout(checkIdle, Math.min(left + 1, IDLE_RECHECK_MAX_S) * 1000);
+  }
+
+  async function checkIdle() {
+    idleTimer = null;
+    const res = await api.getState();
+    if (res.status !== 200 || !res.data) return;
+    if (res.data.status === "timed_out") {
+      S.state = res.data;
+      showScreenout(res.data);
+    } else {
+      watchIdle(res.data);
+    }
+  }
+
   /** Show what a state calls for. */
   function applyState(state, keepTiming) {
     S.state = state;
+    watchIdle(state);
     if (state.status === "finished") {
       showCompletion(state);
       return;
@@ -316,7 +345,13 @@
     const res = await api.postAnswer(payload);
     const data = res.data || {};
     try {
-      if (res.status === 200 && data.accepted === true) {
+      if (res.status === 200 && data.accepted === true && answeredElsewhere(query, data.state)) {
+        // This question (and more) was answered in another tab: not this tab's moves, the current question.
+        S.acceptedSeqs.add(query.seq);
+        S.busy = false;
+        applyState(data.state, false);
+        showAnsweredElsewhere(data.state);
+      } else if (res.status === 200 && data.accepted === true) {
         S.acceptedSeqs.add(query.seq);
         clearMessage();
         await animateMoves(Array.isArray(data.moves) ? data.moves : [], data.state);
@@ -330,9 +365,13 @@
         if (data.state) applyState(data.state, true);
         else await refresh();
       } else if (res.status === 409) {
-        // Stale: answered elsewhere (another tab) or finished. Show the current state.
+        // Stale: answered elsewhere (another tab) or closed. Say so, and show the current state.
         S.busy = false;
-        await refresh();
+        const state = await fetchState();
+        if (state) {
+          applyState(state, false);
+          showAnsweredElsewhere(state);
+        }
       } else if (res.status === 404) {
         S.busy = false;
         showError(t("This participant link is not valid. Please check the link you were given."));
@@ -351,6 +390,18 @@
     } finally {
       S.busy = false;
     }
+  }
+
+  /** Whether an accepted reply's state is past the question after `query` (another tab answered). */
+  function answeredElsewhere(query, state) {
+    return Boolean(state && state.query && state.query.seq > query.seq + 1);
+  }
+
+  /** The message of a stale tab, over the current question (or the closing view). */
+  function showAnsweredElsewhere(state) {
+    if (state.status !== "created" && state.status !== "running") return;
+    body.dataset.stale = "1"; // for automated tests
+    showMessage(t("This question was already answered in another window. Here is the current one."), "warning");
   }
 
   // ---- move animation -------------------------------------------------------------------------
@@ -401,6 +452,7 @@
     const state = await fetchState();
     if (!state) return;
     S.state = state;
+    watchIdle(state); // also on the consent and instructions pages
     if (Protocol) Protocol.attach(showView);
     const step = Protocol ? await Protocol.start(state) : "instructions"; // the consent page, if due
     if (step === "declined") return;

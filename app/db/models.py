@@ -83,6 +83,15 @@ class Study(Base):
     seed_policy: Mapped[str] = mapped_column(String(16), default="random", server_default="random")  # random|fixed|list
     seed_list: Mapped[list[int] | None] = mapped_column(JSON, nullable=True)  # fixed: one seed; list: in order
     idle_limit_min: Mapped[int] = mapped_column(Integer, default=30, server_default="30")
+    # Who may resume a session by its recruitment id in a new browser (app.services.entry_guard):
+    # browser | verified (with the platform's per-submission value) | id (anyone with the id).
+    resume_policy: Mapped[str] = mapped_column(String(16), default="verified", server_default="verified")
+    # At most this many new sessions per client address in entry_guard.RATE_WINDOW_S (0: no limit).
+    entry_rate_limit: Mapped[int] = mapped_column(Integer, default=10, server_default="10")
+    require_recruitment_id: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
+    # A session without an answer or a protocol step after this many minutes no longer counts
+    # toward the quota (it frees its place).
+    start_deadline_min: Mapped[int] = mapped_column(Integer, default=5, server_default="5")
     # The pages a participant walks through and their texts and questionnaire
     # (app.services.protocol.spec, docs/study-protocol.md); None: the default protocol.
     protocol: Mapped[dict[str, object] | None] = mapped_column(JSON, nullable=True)
@@ -191,6 +200,19 @@ class ParticipantSession(Base):
     consent_choice: Mapped[str | None] = mapped_column(String(16), nullable=True)
     consent_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
     questionnaire_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+
+
+class EntryCreation(Base):
+    """A session made at a study's entry link, by which client (a hash of the study's key and the
+    client address, never the address): the rate of creation per client is counted from these
+    rows, which are dropped once older than the rate's window."""
+
+    __tablename__ = "entry_creations"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    study_id: Mapped[int] = mapped_column(ForeignKey("studies.id", ondelete="CASCADE"), index=True)
+    client_hash: Mapped[str] = mapped_column(String(64), index=True)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
 
 
 class SessionAccessToken(Base):

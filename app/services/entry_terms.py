@@ -1,12 +1,15 @@
 """A study's terms of entry, as the experimenter sets them on the study form: the quota, whether
 sessions that ended unfinished count, the completion code mode, the screen-out redirect and code,
-the seed policy and the idle limit (docs/running-a-study.md)."""
+the seed policy and the idle limit, and what guards the entry link: the resume policy, the rate of
+new sessions per client, whether a recruitment id is required and the start deadline
+(docs/running-a-study.md, app.services.entry_guard)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Any
 
+from app.services.entry_guard import DEFAULT_RATE_LIMIT, DEFAULT_RESUME_POLICY, DEFAULT_START_DEADLINE_MIN
 from app.services.seeds import SeedPolicy
 
 MAX_QUOTA = 100_000
@@ -38,6 +41,10 @@ class EntryTerms:
     screenout_code: str | None = None
     seeds: SeedPolicy = field(default_factory=lambda: SeedPolicy("random"))
     idle_limit_min: int = 30
+    resume_policy: str = DEFAULT_RESUME_POLICY
+    entry_rate_limit: int = DEFAULT_RATE_LIMIT  # 0: no limit
+    require_recruitment_id: bool = False
+    start_deadline_min: int = DEFAULT_START_DEADLINE_MIN
 
     def columns(self) -> dict[str, Any]:
         """The ``Study`` columns these terms fill."""
@@ -51,4 +58,8 @@ class EntryTerms:
             "seed_policy": self.seeds.policy,
             "seed_list": list(self.seeds.seeds) or None,
             "idle_limit_min": self.idle_limit_min,
+            "resume_policy": self.resume_policy,
+            "entry_rate_limit": self.entry_rate_limit,
+            "require_recruitment_id": self.require_recruitment_id,
+            "start_deadline_min": self.start_deadline_min,
         }

@@ -20,6 +20,7 @@ from app.db import ANSWER_CHECK_MODES, MAX_STUDY_NAME
 from app.errors import Invalid
 from app.languages import SOURCE_LANGUAGE, shipped_languages
 from app.services.completion import parse_code, parse_code_mode, parse_redirect_template
+from app.services.entry_guard import parse_rate_limit, parse_resume_policy, parse_start_deadline
 from app.services.entry_terms import EntryTerms, parse_quota
 from app.services.idle import parse_idle_limit
 from app.services.protocol.spec import parse_protocol_text, protocol_json
@@ -71,6 +72,10 @@ class StudyForm:
     seed_policy: str = "random"
     seeds: str = ""
     idle_limit_min: str = "30"
+    resume_policy: str = "verified"
+    entry_rate_limit: str = "10"  # new sessions per client address in 10 minutes; "none": no limit
+    require_recruitment_id: str = ""  # a checkbox
+    start_deadline_min: str = "5"
     protocol: str = ""  # JSON (docs/study-protocol.md); empty: the default protocol
 
 
@@ -143,6 +148,10 @@ def validate_study(form: StudyForm) -> tuple[StudyDesign, int]:
             screenout_code=checked("screenout_code", parse_code, form.screenout_code),
             seeds=checked("seeds", lambda v: parse_seed_policy(form.seed_policy, v), form.seeds),
             idle_limit_min=checked("idle_limit_min", parse_idle_limit, form.idle_limit_min),
+            resume_policy=checked("resume_policy", parse_resume_policy, form.resume_policy),
+            entry_rate_limit=checked("entry_rate_limit", parse_rate_limit, form.entry_rate_limit),
+            require_recruitment_id=checked("require_recruitment_id", parse_checkbox, form.require_recruitment_id),
+            start_deadline_min=checked("start_deadline_min", parse_start_deadline, form.start_deadline_min),
         ),
         protocol=checked("protocol", parse_protocol_field, form.protocol),
     )

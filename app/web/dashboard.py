@@ -65,6 +65,10 @@ FIELD_LABELS = {
     "screenout_code": "Screen-out code",
     "seeds": "Seeds",
     "idle_limit_min": "Inactivity limit",
+    "resume_policy": "Resuming in a new browser",
+    "entry_rate_limit": "New sessions per address",
+    "require_recruitment_id": "Require a recruitment id",
+    "start_deadline_min": "Start deadline",
     "protocol": "Protocol",
 }
 
@@ -157,6 +161,10 @@ def create_study(
     seed_policy: Text = "random",
     seeds: Text = "",
     idle_limit_min: Text = "30",
+    resume_policy: Text = "verified",
+    entry_rate_limit: Text = "10",
+    require_recruitment_id: Text = "",
+    start_deadline_min: Text = "5",
     protocol: Text = "",
 ) -> Response:
     """Create the study (owned by the account) and its first links; invalid input gives the form
@@ -188,6 +196,10 @@ def create_study(
         seed_policy=seed_policy,
         seeds=seeds,
         idle_limit_min=idle_limit_min,
+        resume_policy=resume_policy,
+        entry_rate_limit=entry_rate_limit,
+        require_recruitment_id=require_recruitment_id,
+        start_deadline_min=start_deadline_min,
         protocol=protocol,
     )
     try:
@@ -232,7 +244,10 @@ def _study_page(
         shared_with=access.shared_with(session_factory(request), study.id),
         may_share=access.may_share(experimenter, study),
         share_error=share_error,
-        entry_url=study_entry.entry_url(_base_url(request), study.entry_key),
+        # a viewer needs no entry: whoever has the link can make sessions
+        entry_url=study_entry.entry_url(_base_url(request), study.entry_key)
+        if access.can_write(experimenter)
+        else None,
     )
 
 

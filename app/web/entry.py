@@ -20,11 +20,12 @@ ENTRY_COOKIE_MAX_AGE = 30 * 24 * 3600  # a participant may come back to the stud
 @router.get("/join/{key}", response_class=HTMLResponse, tags=["participant"], status_code=303)
 def join(request: Request, key: str, manager: Manager) -> Response:
     """A new session (or the arrival's own one) and a redirect to its page; a page that says
-    so when the study is paused, closed or full, or the session is already completed; 404 for
-    an unknown key."""
+    so when the study is paused, closed or full (200), the session is already completed (200),
+    the id's session is held by another browser (403), the study needs a recruitment id (400),
+    or the client has made too many sessions (429 with Retry-After); 404 for an unknown key."""
     try:
         arrival = study_entry.join(
-            manager.session_factory, key, request.query_params, request.cookies.get(ENTRY_COOKIE)
+            manager.session_factory, key, request.query_params, request.cookies.get(ENTRY_COOKIE), _client(request)
         )
     except study_entry.EntryNotFound:
         return _page(request, "not_found", "", None, None, SOURCE_LANGUAGE, status_code=404)
@@ -43,14 +44,27 @@ def join(request: Request, key: str, manager: Manager) -> Response:
         response.headers["Cache-Control"] = "no-store"
         return response
     state = arrival.reason if arrival.kind == "unavailable" else arrival.kind
-    return _page(
+    page = _page(
         request,
         state or "unavailable",
         arrival.study_name,
         arrival.completion_code,
         arrival.redirect_url,
         arrival.language,
+        status_code=_REFUSED_STATUS.get(arrival.kind, 200),
     )
+    if arrival.retry_after is not None:
+        page.headers["Retry-After"] = str(arrival.retry_after)
+    return page
+
+
+_REFUSED_STATUS = {"elsewhere": 403, "no_id": 400, "busy": 429}
+
+
+def _client(request: Request) -> str:
+    """The client's address: uvicorn's, which is the forwarded one only from the proxies named
+    by `jpal serve --forwarded-allow-ips` (a header from anyone else is not believed)."""
+    return request.client.host if request.client else "unknown"
 
 
 def _page(

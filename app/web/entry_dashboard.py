@@ -1,5 +1,6 @@
-"""Dashboard routes of the entry link: open, pause or close a study's entry link, and the
-representative-seed search of the study form (bounded: app.services.seeds)."""
+"""Dashboard routes of the entry link: open, pause or close a study's entry link, a new access
+link for a participant who cannot resume in a new browser, and the representative-seed search
+of the study form (bounded: app.services.seeds)."""
 
 from __future__ import annotations
 
@@ -15,10 +16,12 @@ from app.db import MAX_ROW_ID
 from app.errors import Invalid
 from app.services import seeds, study_entry
 from app.services.study_form import parse_probability
-from app.web.access import check_study, check_writer
+from app.web.access import check_session, check_study, check_writer
 from app.web.api_errors import error_responses
+from app.web.auth import csrf_token
 from app.web.deps import CsrfChecked, CurrentExperimenter, session_factory
 from app.web.schemas import SeedSearch
+from app.web.templates import TEMPLATES
 
 router = APIRouter(prefix="/dashboard", tags=["dashboard"])
 
@@ -41,6 +44,17 @@ def set_entry_state(
     check_study(request, experimenter, study_id, change=True)
     study_entry.set_entry_state(session_factory(request), study_id, state)
     return RedirectResponse(f"/dashboard/studies/{study_id}", status_code=303)
+
+
+@router.post("/sessions/{session_id}/access-link", dependencies=[CsrfChecked], response_class=HTMLResponse)
+def issue_access_link(request: Request, experimenter: CurrentExperimenter, session_id: Id) -> HTMLResponse:
+    """A new link to the session for its participant, shown once (a viewer may not: 403)."""
+    check_session(request, experimenter, session_id, change=True)
+    link = study_entry.issue_access_link(session_factory(request), session_id, request.app.state.settings.base_url)
+    context = {"experimenter": experimenter, "csrf": csrf_token(request), "session_id": session_id, "link": link}
+    response = TEMPLATES.TemplateResponse(request, "dashboard/access_link.html", context)
+    response.headers["Cache-Control"] = "no-store"  # a secret shown once
+    return response
 
 
 @router.get("/api/seeds", response_model=SeedSearch, responses=error_responses(403, 422, 429))

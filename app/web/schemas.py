@@ -178,6 +178,10 @@ class SessionState(Shape):
     robot_status: Literal["none", "idle", "moving", "late", "offline"]
     robot_pending: bool
     robot_message: str | None
+    idle_timeout_in: int | None = Field(
+        default=None,
+        description="whole seconds until the session times out without an answer; null if it cannot",
+    )
 
 
 class ShowMe(Shape):

@@ -22,6 +22,7 @@ import pytest
 
 from app.services.protocol.spec import EXAMPLE_PROTOCOL, TLX_IDS
 from benchmarks.join_load import algorithm_counts, flood
+from tests.e2e.conftest import start_server
 from tests.e2e.test_participant_browser import keys_for, token_of, wait_ready
 
 PROLIFIC = {"PROLIFIC_PID": "60f1a2b3c4d5e6f7a8b9c0d1", "STUDY_ID": "study-42", "SESSION_ID": "sess-7"}
@@ -253,7 +254,8 @@ def test_the_third_arrival_at_a_quota_2_study_sees_full(server, page):
 
 @pytest.mark.parametrize("server", [2], indirect=True)
 def test_a_join_flood_on_two_workers_makes_one_balanced_session_per_id(server):
-    study_url = entry_study(server, "flood e2e", algorithms=["parenting", "jpal", "jpal-ha"])
+    # every arrival from this one machine: no per-client rate here (the next test floods with one)
+    study_url = entry_study(server, "flood e2e", algorithms=["parenting", "jpal", "jpal-ha"], entry_rate_limit="none")
     key = study_url.rsplit("/", 1)[1]
     pids = [f"flood-{i}" for i in range(300)]  # the issue's 300 arrivals, 30 at a time
     first = flood(server.base_url, key, pids, concurrency=30)
@@ -263,6 +265,128 @@ def test_a_join_flood_on_two_workers_makes_one_balanced_session_per_id(server):
     assert Counter(first.statuses) == Counter(again.statuses) == {303: 300}  # no 5xx
     assert sum(counts.values()) == 300 and max(counts.values()) - min(counts.values()) <= 1 and len(counts) == 3
     assert algorithm_counts(server.database_url, study_id) == counts  # the same ids again: nothing new
+
+
+# ---- issue 26: a stranger, a flood, a timeout, a stale tab -------------------------------------
+
+
+def test_a_stranger_with_the_pid_gets_no_session_and_the_session_id_resumes_in_a_new_browser(server, browser):
+    join = entry_study(server, "stranger e2e", algorithms=["jpal-ha"], seed_policy="fixed", seeds=str(SEED))
+    owner = browser.new_context(viewport={"width": 1280, "height": 720})
+    page = owner.new_page()
+    page.goto(join + "?" + "&".join(f"{k}={v}" for k, v in PROLIFIC.items()))
+    start_instructions(page, server)
+    pending = answer(page, server, count=2)
+    assert pending is not None
+    stranger = httpx.get(
+        join, params={"PROLIFIC_PID": PROLIFIC["PROLIFIC_PID"]}, timeout=60
+    )  # another address, no cookie
+    assert stranger.status_code == 403 and "/s/" not in stranger.text and "set-cookie" not in stranger.headers
+    page.goto(join + "?" + "&".join(f"{k}={v}" for k, v in PROLIFIC.items()))  # its own browser: its cookie
+    assert wait_ready(page, None) == pending
+    owner.close()
+    again = browser.new_context(viewport={"width": 1280, "height": 720})
+    other = again.new_page()
+    other.goto(join + "?" + "&".join(f"{k}={v}" for k, v in PROLIFIC.items()))  # new browser, matching SESSION_ID
+    assert wait_ready(other, None) == pending
+    again.close()
+
+
+def test_a_flood_of_200_ids_from_one_client_makes_at_most_the_limit_and_another_client_gets_in(
+    tmp_path, data_dir_database
+):
+    """Behind a trusted proxy (`--forwarded-allow-ips`): the client is the forwarded address."""
+    server = start_server(tmp_path, data_dir_database, extra_args=("--forwarded-allow-ips", "127.0.0.1"))
+    try:
+        study_url = entry_study(server, "rate e2e", algorithms=["jpal", "jpal-ha"])
+        key = study_url.rsplit("/", 1)[1]
+        statuses = Counter()
+        with httpx.Client(base_url=server.base_url, timeout=60, headers={"X-Forwarded-For": "198.51.100.7"}) as one:
+            for number in range(200):
+                one.cookies.clear()
+                statuses[one.get(f"/join/{key}", params={"PROLIFIC_PID": f"fake-{number}"}).status_code] += 1
+        other = httpx.get(
+            study_url, params={"PROLIFIC_PID": "real"}, headers={"X-Forwarded-For": "203.0.113.9"}, timeout=60
+        )
+        print(f"flood: {dict(statuses)} of 200; the other client's arrival: {other.status_code}")
+        assert statuses == {303: 10, 429: 190}
+        assert other.status_code == 303 and other.headers["location"].startswith("/s/")
+        assert sum(algorithm_counts(server.database_url, _study_id(server, key)).values()) == 11
+    finally:
+        server.process.terminate()
+        server.process.wait(timeout=10)
+
+
+def test_an_open_page_learns_of_its_timeout_and_its_return_link_reaches_the_platform(server, page, platform):
+    join = entry_study(
+        server,
+        "timeout e2e",
+        algorithms=["jpal"],
+        idle_limit_min="1",
+        screenout_redirect_url=f"{platform.base_url}/screenout?cc={{code}}&pid={{PROLIFIC_PID}}",
+        screenout_code="TIMEDOUT",
+    )
+    arrival = httpx.get(join, params={"PROLIFIC_PID": "slow"}, timeout=60)
+    token = token_of(arrival.headers["location"])
+    _set_last_activity(server, token, seconds_ago=56)  # 4 s left of the minute
+    page.goto(f"{server.base_url}/s/{token}")
+    wait_view(page, "instructions")
+    wait_view(page, "error")  # no key pressed: the page looked again when the limit ran out
+    link = page.wait_for_selector("#error-screenout-link")
+    assert link.is_visible() and page.text_content("#error-title") == "This session has timed out"
+    page.reload()
+    page.click("#error-screenout-link")
+    page.wait_for_selector("#platform")
+    (path,) = [p for p in platform.received if p != "/favicon.ico"]
+    assert dict(parse_qsl(urlsplit(path).query)) == {"cc": "TIMEDOUT", "pid": "slow"}
+
+
+def test_a_stale_tab_says_the_question_was_answered_elsewhere_and_moves_to_the_current_one(server, browser):
+    join = entry_study(server, "stale e2e", algorithms=["jpal-ha"], seed_policy="fixed", seeds=str(SEED))
+    url = join + "?" + "&".join(f"{k}={v}" for k, v in PROLIFIC.items())
+    contexts = [browser.new_context(viewport={"width": 1280, "height": 720}) for _ in range(2)]
+    try:
+        fresh, stale = (context.new_page() for context in contexts)
+        fresh.goto(url)
+        start_instructions(fresh, server)
+        first = answer(fresh, server, count=1)
+        stale.goto(url)  # another browser on the same session (its SESSION_ID matches)
+        assert wait_ready(stale, None) == first
+        token = token_of(urlsplit(stale.url).path)
+        stale_query = httpx.get(f"{server.base_url}/api/sessions/{token}", timeout=60).json()["query"]
+        current = answer(fresh, server, count=3)
+        assert current is not None and current["seq"] > first["seq"] + 1
+        assert int(stale.evaluate("document.body.dataset.seq")) == first["seq"]  # still the old question
+        for key in keys_for(stale_query):
+            stale.keyboard.press(key)
+        stale.wait_for_function("() => document.body.dataset.stale === '1'")
+        assert "answered in another window" in stale.text_content("#message")
+        assert wait_ready(stale, first["seq"]) == current
+        assert httpx.get(f"{server.base_url}/api/sessions/{token}", timeout=60).json()["query"]["seq"] == current["seq"]
+    finally:
+        for context in contexts:
+            context.close()
+
+
+def _set_last_activity(server, token: str, seconds_ago: int) -> None:
+    from datetime import timedelta
+
+    from sqlalchemy import update
+
+    from app.db.engine import make_engine
+    from app.db.models import ParticipantSession, utc_now
+    from app.services.participant import hash_token
+
+    engine = make_engine(server.database_url)
+    try:
+        with engine.begin() as db:
+            db.execute(
+                update(ParticipantSession)
+                .where(ParticipantSession.token_hash == hash_token(token))
+                .values(last_activity_at=utc_now() - timedelta(seconds=seconds_ago))
+            )
+    finally:
+        engine.dispose()
 
 
 def _study_id(server, key: str) -> int:

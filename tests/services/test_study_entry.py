@@ -3,6 +3,7 @@ screen-out templates, seed policies and idle sessions (app.services.study_entry 
 
 from __future__ import annotations
 
+import json
 from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
 from datetime import timedelta
@@ -12,10 +13,12 @@ import pytest
 from sqlalchemy import select, update
 
 from app.db.models import ParticipantSession, SessionAccessToken, Study, utc_now
-from app.services import monitor, study_entry
+from app.errors import NotFound
+from app.services import entry_guard, monitor, study_entry
 from app.services.completion import parse_redirect_template, render_redirect
 from app.services.export import session_records
 from app.services.participant import AnswerSubmission, SessionClosed
+from app.services.protocol import steps as protocol_steps
 from app.services.recruitment import clean_value, recruitment_of
 from app.services.studies import create_study
 from app.services.study_entry import EntryNotFound, join
@@ -120,6 +123,14 @@ def test_concurrent_arrivals_never_exceed_the_quota_and_stay_balanced(factory):
 
 
 PROLIFIC = {"PROLIFIC_PID": "5f1e-pid", "STUDY_ID": "st-1", "SESSION_ID": "se-1", "utm_source": "x"}
+CONSENT_PROTOCOL = json.dumps(
+    {
+        "pages": {"consent": True, "instructions": True, "practice": True, "questionnaire": True, "debrief": True},
+        "consent_text": "Agree?",
+        "debrief_text": "Thanks",
+        "questionnaire": [{"type": "likert", "id": "ease", "text": "Easy?", "points": 5, "low": "No", "high": "Yes"}],
+    }
+)
 
 
 def test_the_platform_id_is_stored_and_the_same_id_resumes_its_session(factory, manager):
@@ -144,15 +155,18 @@ def test_each_platform_is_recognised_in_order(factory):
     assert recruitment_of({"STUDY_ID": "only"}).platform is None
 
 
-def test_a_re_arrival_keeps_a_bounded_number_of_access_tokens(factory):
-    study = make_study(factory)
-    tokens = [
-        join(factory, study.entry_key, {"participant": "same"}).token for _ in range(study_entry.MAX_ACCESS_TOKENS + 3)
-    ]
+def test_re_arrivals_never_retire_another_tabs_token(factory, manager):
+    study = make_study(factory, resume_policy="id")
+    first = join(factory, study.entry_key, {"participant": "same"})
+    answer_gate(manager, first.token)
+    again = [join(factory, study.entry_key, {"participant": "same"}) for _ in range(entry_guard.MAX_ARRIVAL_TOKENS)]
+    assert {a.kind for a in again} == {"session"}
+    assert manager.state(first.token)["questions_answered"] == 0  # the first tab still works
+    assert all(manager.state(a.token)["query"] == manager.state(first.token)["query"] for a in again)
+    # past the bound a re-arrival gets no further token (none is retired): the researcher can issue one
+    assert join(factory, study.entry_key, {"participant": "same"}).kind == "elsewhere"
     with factory() as db:
-        kept = db.scalars(select(SessionAccessToken)).all()
-    assert len(kept) == study_entry.MAX_ACCESS_TOKENS
-    assert session_of(factory, tokens[-1]).id == session_of(factory, tokens[0]).id  # tokens[0]: its own
+        assert len(db.scalars(select(SessionAccessToken)).all()) == entry_guard.MAX_ARRIVAL_TOKENS
 
 
 def test_the_cookie_resumes_a_session_without_an_id(factory):
@@ -184,6 +198,155 @@ def test_hostile_ids_are_cleaned_cut_and_kept_as_typed_otherwise(factory):
     assert row.platform_id == clean_value(hostile) and len(row.platform_id) == 200
     assert join(factory, study.entry_key, {"PROLIFIC_PID": "\x00\x01 "}).created  # empty once cleaned: no id
     assert rows(factory, study.id)[-1].platform is None
+
+
+# ---- who can resume a session (issue 26) -------------------------------------------------------
+
+
+def test_a_stranger_with_only_the_pid_gets_no_session_access_and_no_code(factory, manager):
+    study = make_study(factory, completion_code_mode="fixed", fixed_completion_code="PAID1")
+    victim = join(factory, study.entry_key, PROLIFIC)
+    answer_gate(manager, victim.token)
+    pid_only = {"PROLIFIC_PID": PROLIFIC["PROLIFIC_PID"]}
+    wrong_session = {**PROLIFIC, "SESSION_ID": "guessed"}
+    for query in (pid_only, wrong_session):
+        stranger = join(factory, study.entry_key, query)  # no cookie: another browser
+        assert (stranger.kind, stranger.token, stranger.completion_code) == ("elsewhere", None, None)
+    with factory() as db:
+        assert db.scalars(select(SessionAccessToken)).all() == []  # nothing was handed out
+    with factory() as db, db.begin():
+        db.execute(update(ParticipantSession).values(status="finished"))
+    finished = join(factory, study.entry_key, pid_only)
+    assert (finished.kind, finished.completion_code, finished.redirect_url) == ("elsewhere", None, None)
+
+
+def test_the_same_pid_with_the_matching_session_id_resumes_in_a_new_browser(factory, manager):
+    study = make_study(factory)
+    first = join(factory, study.entry_key, PROLIFIC)
+    answer_gate(manager, first.token)
+    pending = manager.state(first.token)["query"]
+    new_browser = join(factory, study.entry_key, PROLIFIC)
+    assert new_browser.kind == "session" and new_browser.token != first.token
+    assert manager.state(new_browser.token)["query"] == pending
+    mturk = {"workerId": "W1", "assignmentId": "A1", "hitId": "H"}
+    assert join(factory, study.entry_key, mturk).created
+    assert join(factory, study.entry_key, mturk).kind == "session"
+    assert join(factory, study.entry_key, {**mturk, "assignmentId": "A2"}).kind == "elsewhere"
+
+
+@pytest.mark.parametrize("query", [{"participant": "17"}, {"survey_code": "4711"}])
+def test_sign_up_sheet_and_sona_ids_resume_only_in_their_own_browser(factory, query):
+    study = make_study(factory)
+    first = join(factory, study.entry_key, query)
+    assert join(factory, study.entry_key, query).kind == "elsewhere"  # counting through the sheet
+    assert join(factory, study.entry_key, query, cookie_token=first.token).token == first.token
+    assert join(factory, study.entry_key, {}, cookie_token=first.token).token == first.token
+
+
+def test_the_browser_policy_resumes_only_in_the_sessions_own_browser(factory):
+    study = make_study(factory, resume_policy="browser")
+    first = join(factory, study.entry_key, PROLIFIC)
+    assert join(factory, study.entry_key, PROLIFIC).kind == "elsewhere"  # even with the matching value
+    assert join(factory, study.entry_key, PROLIFIC, cookie_token=first.token).token == first.token
+
+
+def test_the_experimenter_issues_a_new_access_link_that_resumes_the_session(factory, manager):
+    study = make_study(factory, resume_policy="browser")
+    first = join(factory, study.entry_key, PROLIFIC)
+    answer_gate(manager, first.token)
+    link = study_entry.issue_access_link(factory, session_of(factory, first.token).id, BASE)
+    token = link.rsplit("/s/", 1)[1]
+    assert link.startswith(f"{BASE}/s/") and token != first.token
+    assert manager.state(token)["query"] == manager.state(first.token)["query"]
+    with pytest.raises(NotFound):
+        study_entry.issue_access_link(factory, 10**9, BASE)
+
+
+# ---- bounded creation (issue 26) -----------------------------------------------------------------
+
+
+def test_one_client_with_200_new_ids_creates_at_most_the_limit_and_another_client_gets_in(factory):
+    study = make_study(factory)
+    arrivals = [join(factory, study.entry_key, {"PROLIFIC_PID": f"f{i}"}, client="198.51.100.7") for i in range(200)]
+    assert sum(a.created for a in arrivals) == entry_guard.DEFAULT_RATE_LIMIT
+    refused = [a for a in arrivals if not a.created]
+    assert {a.kind for a in refused} == {"busy"} and all(0 < a.retry_after <= 600 for a in refused)
+    assert join(factory, study.entry_key, {"PROLIFIC_PID": "real"}, client="203.0.113.9").created
+    assert len(rows(factory, study.id)) == entry_guard.DEFAULT_RATE_LIMIT + 1
+
+
+def test_the_rate_is_per_study_configurable_and_frees_up_after_its_window(factory):
+    study = make_study(factory, entry_rate_limit="3")
+    assert [join(factory, study.entry_key, {}, client="a").created for _ in range(4)] == [True] * 3 + [False]
+    from app.db.models import EntryCreation
+
+    with factory() as db, db.begin():
+        db.execute(update(EntryCreation).values(created_at=utc_now() - timedelta(seconds=601)))
+    assert join(factory, study.entry_key, {}, client="a").created
+    unlimited = make_study(factory, name="lab room", entry_rate_limit="none")
+    assert all(join(factory, unlimited.entry_key, {}, client="a").created for _ in range(30))
+
+
+def test_a_study_can_require_a_recruitment_id(factory):
+    study = make_study(factory, require_recruitment_id="on")
+    assert join(factory, study.entry_key, {}).kind == "no_id"
+    assert join(factory, study.entry_key, {"STUDY_ID": "only"}).kind == "no_id"
+    assert join(factory, study.entry_key, {"participant": "1"}).created
+    assert rows(factory, study.id)[0].platform_id == "1" and len(rows(factory, study.id)) == 1
+
+
+def age(factory, study_id: int, minutes: int) -> None:
+    with factory() as db, db.begin():
+        db.execute(
+            update(ParticipantSession)
+            .where(ParticipantSession.study_id == study_id)
+            .values(created_at=utc_now() - timedelta(minutes=minutes))
+        )
+
+
+def test_a_session_not_started_by_the_deadline_stops_counting_toward_the_quota(factory, manager):
+    study = make_study(factory, max_participants="2", start_deadline_min="5", protocol=CONSENT_PROTOCOL)
+    unused = join(factory, study.entry_key, {})
+    consented = join(factory, study.entry_key, {})
+    protocol_steps.give_consent(factory, consented.token, "agreed")
+    assert join(factory, study.entry_key, {}).reason == "full"
+    age(factory, study.id, 4)
+    assert join(factory, study.entry_key, {}).reason == "full"  # not yet
+    age(factory, study.id, 6)
+    late = join(factory, study.entry_key, {})
+    assert late.created  # the unused arrival's place; the consented one still counts
+    assert join(factory, study.entry_key, {}).reason == "full"
+    assert manager.state(unused.token)["status"] == "created"  # it still works if its participant comes
+
+
+# ---- every protocol page resumes where the session is (issue 26) --------------------------------
+
+
+def test_a_re_arrival_lands_on_each_protocol_page_and_completed_only_after_the_questionnaire(factory, manager):
+    study = make_study(factory, protocol=CONSENT_PROTOCOL, algorithms=["jpal"])
+    first = join(factory, study.entry_key, PROLIFIC)
+
+    def arrive_again() -> str:
+        for cookie in (first.token, None):  # the same browser, and a new one with SESSION_ID
+            again = join(factory, study.entry_key, PROLIFIC, cookie_token=cookie)
+            assert again.kind == "session", again
+        return protocol_steps.protocol_state(factory, again.token)["step"]
+
+    assert arrive_again() == "consent"
+    protocol_steps.give_consent(factory, first.token, "agreed")
+    assert arrive_again() == "instructions"
+    protocol_steps.record_visit(factory, first.token, "instructions", "left")
+    assert arrive_again() == "practice"
+    protocol_steps.record_visit(factory, first.token, "practice", "left")
+    assert arrive_again() == "training"
+    answer_gate(manager, first.token)
+    assert arrive_again() == "training"
+    with factory() as db, db.begin():
+        db.execute(update(ParticipantSession).values(status="finished"))
+    assert arrive_again() == "questionnaire"  # not "already completed": the questionnaire is due
+    protocol_steps.submit_questionnaire(factory, first.token, {"ease": 4})
+    done = join(factory, study.entry_key, PROLIFIC)
+    assert done.kind == "completed" and done.completion_code == session_of(factory, first.token).completion_code
 
 
 # ---- quota and state --------------------------------------------------------------------------

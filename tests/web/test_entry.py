@@ -86,7 +86,8 @@ def test_pause_close_and_reopen_from_the_study_page(client, csrf):
 
 def test_the_hostile_id_is_shown_escaped_in_the_monitor_and_the_completed_page(client, csrf, manager):
     study_id, key = new_study(client, csrf, completion_code_mode="fixed", fixed_completion_code="FIXED-1")
-    client.get(f"/join/{key}", params={"PROLIFIC_PID": HOSTILE}, follow_redirects=False)
+    arrival = {"PROLIFIC_PID": HOSTILE, "SESSION_ID": "s-1"}
+    client.get(f"/join/{key}", params=arrival, follow_redirects=False)
     page = client.get(f"/dashboard/studies/{study_id}").text
     assert HOSTILE not in page and "&lt;script&gt;alert(&#34;x&#34;)&lt;/script&gt; (prolific)" in page
     monitor = client.get(f"/dashboard/api/studies/{study_id}/monitor").json()["sessions"]
@@ -94,8 +95,10 @@ def test_the_hostile_id_is_shown_escaped_in_the_monitor_and_the_completed_page(c
     with manager.session_factory() as db, db.begin():
         db.execute(update(ParticipantSession).values(status="finished"))
     client.cookies.clear()
-    done = client.get(f"/join/{key}", params={"PROLIFIC_PID": HOSTILE})
+    done = client.get(f"/join/{key}", params=arrival)  # a new browser with the matching SESSION_ID
     assert "You have already completed this study" in done.text and "FIXED-1" in done.text
+    stranger = client.get(f"/join/{key}", params={"PROLIFIC_PID": HOSTILE})
+    assert stranger.status_code == 403 and "FIXED-1" not in stranger.text
 
 
 def test_bad_entry_fields_give_the_form_again_with_the_reasons(client, csrf):
@@ -146,3 +149,78 @@ def test_jpal_link_entry_prints_the_studys_entry_link(tmp_path, data_dir_databas
 
     with make_session_factory(make_engine(data_dir_database))() as db:
         assert db.query(Study.entry_key).filter_by(name="sheet").scalar() == url.path.rsplit("/", 1)[1]
+
+
+# ---- issue 26: who can resume, bounded creation, the viewer ---------------------------------------
+
+
+def test_a_stranger_with_only_the_pid_gets_a_page_that_says_where_to_continue(client, csrf):
+    _, key = new_study(client, csrf)
+    victim = client.get(f"/join/{key}", params={"PROLIFIC_PID": "victim", "SESSION_ID": "v"}, follow_redirects=False)
+    assert victim.status_code == 303
+    client.cookies.clear()
+    stranger = client.get(f"/join/{key}", params={"PROLIFIC_PID": "victim"}, follow_redirects=False)
+    assert stranger.status_code == 403 and "set-cookie" not in stranger.headers and "/s/" not in stranger.text
+    assert 'data-entry="elsewhere"' in stranger.text and "contact the researcher" in stranger.text
+
+
+def test_too_many_new_sessions_from_one_client_get_429_with_retry_after(client, csrf):
+    _, key = new_study(client, csrf, entry_rate_limit="2")
+    for number in range(2):
+        client.cookies.clear()
+        assert (
+            client.get(f"/join/{key}", params={"participant": str(number)}, follow_redirects=False).status_code == 303
+        )
+    client.cookies.clear()
+    refused = client.get(f"/join/{key}", params={"participant": "2"}, follow_redirects=False)
+    assert refused.status_code == 429 and 0 < int(refused.headers["retry-after"]) <= 600
+    assert 'data-entry="busy"' in refused.text
+
+
+def test_a_study_that_requires_an_id_refuses_an_arrival_without_one(client, csrf):
+    _, key = new_study(client, csrf, require_recruitment_id="on")
+    refused = client.get(f"/join/{key}", follow_redirects=False)
+    assert refused.status_code == 400 and 'data-entry="no_id"' in refused.text
+    assert client.get(f"/join/{key}", params={"participant": "1"}, follow_redirects=False).status_code == 303
+
+
+@pytest.mark.parametrize(
+    ("fields", "label"),
+    [
+        ({"resume_policy": "anyone"}, "Resuming in a new browser"),
+        ({"entry_rate_limit": "-1"}, "New sessions per address"),
+        ({"start_deadline_min": "x"}, "Start deadline"),
+    ],
+)
+def test_bad_guard_fields_give_the_form_again_with_the_reason(client, csrf, fields, label):
+    data = {"name": "bad", "algorithms": ["jpal"], "links": "0", "csrf_token": csrf, **fields}
+    response = client.post("/dashboard/studies/new", data=data)
+    assert response.status_code == 422 and f"<li>{label}:" in response.text
+
+
+def test_the_viewer_sees_no_entry_link_and_cannot_issue_an_access_link(client, csrf, manager):
+    study_id, key = new_study(client, csrf)
+    client.get(f"/join/{key}", params={"participant": "7"}, follow_redirects=False)
+    session_id = client.get(f"/dashboard/api/studies/{study_id}/monitor").json()["sessions"][0]["id"]
+    issued = client.post(f"/dashboard/sessions/{session_id}/access-link", data={"csrf_token": csrf})
+    assert issued.status_code == 200 and issued.headers["cache-control"] == "no-store"
+    link = re.search(r'id="access-link" class="mono" readonly value="http://testserver/s/([^"]+)"', issued.text)
+    assert client.get(f"/api/sessions/{link.group(1)}").json()["status"] == "created"
+    from app.services.access import share
+
+    viewer_csrf = log_in_as(client, "viewer", role="viewer")
+    share(manager.session_factory, study_id, "viewer")
+    page = client.get(f"/dashboard/studies/{study_id}")
+    assert page.status_code == 200 and key not in page.text and 'id="entry-link-hidden"' in page.text
+    refused = client.post(f"/dashboard/sessions/{session_id}/access-link", data={"csrf_token": viewer_csrf})
+    assert refused.status_code == 403
+
+
+def test_the_state_says_when_an_open_page_should_look_again_for_a_timeout(client, csrf, manager):
+    _, key = new_study(client, csrf, idle_limit_min="1")
+    token = client.get(f"/join/{key}", follow_redirects=False).headers["location"].rsplit("/", 1)[1]
+    assert 55 <= client.get(f"/api/sessions/{token}").json()["idle_timeout_in"] <= 60
+    with manager.session_factory() as db, db.begin():
+        db.execute(update(ParticipantSession).values(last_activity_at=utc_now() - timedelta(seconds=61)))
+    state = client.get(f"/api/sessions/{token}").json()
+    assert (state["status"], state["idle_timeout_in"]) == ("timed_out", None)

@@ -3,11 +3,13 @@
 
 from __future__ import annotations
 
+import math
+from datetime import UTC
 from typing import Any
 
 from app.core.agent import Agent
 from app.core.queries import EpisodeGate
-from app.db.models import ParticipantSession
+from app.db.models import ParticipantSession, utc_now
 from app.services.participant.events import final_counters
 from app.services.wire import grid_json, position_json, query_json
 
@@ -35,4 +37,15 @@ def session_state(participant_session: ParticipantSession, agent: Agent) -> dict
         "agent": position_json(agent.grid.start if at_gate or pending is None else agent.env.position),
         "query": None if pending is None else query_json(pending, agent.answers_received),
         "counters": final_counters(agent) if finished else None,
+        "idle_timeout_in": idle_timeout_in(participant_session),
     }
+
+
+def idle_timeout_in(participant_session: ParticipantSession) -> int | None:
+    """Whole seconds until the session times out without an answer (None: it cannot), so that
+    an open page can look again then and say so without waiting for a key press."""
+    last, limit = participant_session.last_activity_at, participant_session.idle_limit_s
+    if participant_session.status not in ("created", "running") or last is None or limit is None:
+        return None
+    last = last if last.tzinfo else last.replace(tzinfo=UTC)  # SQLite: naive UTC
+    return max(0, math.ceil(limit - (utc_now() - last).total_seconds()))
