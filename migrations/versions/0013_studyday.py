@@ -23,13 +23,16 @@ depends_on: str | Sequence[str] | None = None
 
 
 def upgrade() -> None:
-    with op.batch_alter_table("studies") as batch:
-        batch.add_column(sa.Column("resume_policy", sa.String(length=16), server_default="verified", nullable=False))
-        batch.add_column(sa.Column("entry_rate_limit", sa.Integer(), server_default="10", nullable=False))
-        batch.add_column(
-            sa.Column("require_recruitment_id", sa.Boolean(), server_default=sa.false(), nullable=False)
-        )
-        batch.add_column(sa.Column("start_deadline_min", sa.Integer(), server_default="5", nullable=False))
+    # plain ADD COLUMN (as 0006): a batch rebuild of studies on SQLite would drop and re-create
+    # the table, and its ON DELETE CASCADE would take every session with it
+    op.add_column(
+        "studies", sa.Column("resume_policy", sa.String(length=16), nullable=False, server_default="verified")
+    )
+    op.add_column("studies", sa.Column("entry_rate_limit", sa.Integer(), nullable=False, server_default="10"))
+    op.add_column(
+        "studies", sa.Column("require_recruitment_id", sa.Boolean(), nullable=False, server_default=sa.false())
+    )
+    op.add_column("studies", sa.Column("start_deadline_min", sa.Integer(), nullable=False, server_default="5"))
     op.create_table(
         "entry_creations",
         sa.Column("id", sa.Integer(), nullable=False),
@@ -47,8 +50,5 @@ def downgrade() -> None:
     op.drop_index("ix_entry_creations_client_hash", table_name="entry_creations")
     op.drop_index("ix_entry_creations_study_id", table_name="entry_creations")
     op.drop_table("entry_creations")
-    with op.batch_alter_table("studies") as batch:
-        batch.drop_column("start_deadline_min")
-        batch.drop_column("require_recruitment_id")
-        batch.drop_column("entry_rate_limit")
-        batch.drop_column("resume_policy")
+    for column in ("start_deadline_min", "require_recruitment_id", "entry_rate_limit", "resume_policy"):
+        op.drop_column("studies", column)  # plain ALTER TABLE (SQLite >= 3.35), as in upgrade
