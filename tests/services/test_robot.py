@@ -203,7 +203,7 @@ def test_a_participant_back_through_the_entry_link_waits_for_the_robot_too(manag
     robot.new_robot_key(manager.session_factory, session_id)
     robot.heartbeat(manager.session_factory, session_id)
     with manager.session_factory() as db, db.begin():
-        entry.add_access_token(db, session_id, hash_token("came-back"), keep=5)
+        entry.add_access_token(db, session_id, hash_token("came-back"))
     answer_until_moves(manager, token)
     state = view(manager, "came-back")
     assert state["robot_pending"] and state["robot_status"] == "moving" and state["query"] is None

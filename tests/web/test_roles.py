@@ -36,6 +36,7 @@ POLICY = {
     ("POST", "/dashboard/sessions/{session_id}/abandon"): "session-change",
     ("GET", "/dashboard/sessions/{session_id}/replay"): "session-read",
     ("POST", "/dashboard/sessions/{session_id}/robot-key"): "session-change",
+    ("POST", "/dashboard/sessions/{session_id}/access-link"): "session-change",
     ("POST", "/dashboard/sessions/{session_id}/show-me"): "session-change",
     ("GET", "/dashboard/studies/{study_id}/export/bundle.zip"): "study-read",
     ("GET", "/dashboard/export/bundle.zip"): "admin",
