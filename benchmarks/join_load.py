@@ -103,7 +103,7 @@ def create_entry_study(database_url: str, name: str, quota: int | None = None) -
 
 
 def flood(base_url: str, key: str, pids: Sequence[str], concurrency: int) -> Flood:
-    """GET /join/KEY?PROLIFIC_PID=pid for each pid, ``concurrency`` at a time (no redirects followed)."""
+    """GET /join/KEY?PROLIFIC_PID=pid&SESSION_ID=... for each pid, ``concurrency`` at a time (no redirects followed)."""
     limits = httpx.Limits(max_connections=concurrency, max_keepalive_connections=concurrency)
     # One connection pool, but a client (a cookie jar) per arrival: each is another browser.
     transport = httpx.HTTPTransport(limits=limits)
@@ -112,7 +112,9 @@ def flood(base_url: str, key: str, pids: Sequence[str], concurrency: int) -> Flo
         client = httpx.Client(base_url=base_url, timeout=60.0, transport=transport)  # not closed: that closes the pool
         started = time.perf_counter()
         try:
-            response = client.get(f"/join/{key}", params={"PROLIFIC_PID": pid, "STUDY_ID": "bench"})
+            # SESSION_ID as Prolific sends it (one per submission): the same pid again resumes its session
+            params = {"PROLIFIC_PID": pid, "STUDY_ID": "bench", "SESSION_ID": f"submission-{pid}"}
+            response = client.get(f"/join/{key}", params=params)
             status = response.status_code
         except httpx.HTTPError:
             status = 0  # no answer at all
