@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 from typer.exceptions import Abort, TyperException
 
-from app.cli import admin, analysis, participants, robot, seeds, serving, simulations
+from app.cli import admin, analysis, participants, robot, seeds, serving, simulations, studies
 from app.cli.database import database_error
 
 app = typer.Typer(
@@ -48,6 +48,7 @@ app.command("robot")(robot.robot_command)
 app.command("export")(participants.export_csv)
 app.command("replay")(participants.replay_session)
 app.add_typer(admin.admin_app, name="admin")
+app.add_typer(studies.study_app, name="study")
 
 
 def main() -> None:

@@ -110,25 +110,30 @@ def demo_links(factory: sessionmaker[Session], base_url: str) -> list[NewLink]:
 
 
 def _study_row(design: StudyDesign) -> Study:
-    return Study(
-        name=design.name,
-        description=design.description,
-        algorithms=list(design.algorithms),
-        setting=design.setting,
-        p_btfq=design.p_btfq,
-        p_rec=design.p_rec,
-        p_atfq=design.p_atfq,
-        map_art=None if design.grid is None else "\n".join(design.grid.art),
-        answer_check=design.answer_check,
-        completion_redirect_url=design.completion_redirect_url,
-        robot_wait=design.robot_wait,
-        robot_timeout_s=design.robot_timeout_s,
-        robot_shows_position=design.robot_shows_position,
-        atfq_state=design.atfq_state,
-        language=design.language,
+    return Study(**study_row_columns(design))
+
+
+def study_row_columns(design: StudyDesign) -> dict[str, Any]:
+    """The ``Study`` columns a design fills (a new study's, or an updated one's)."""
+    return {
+        "name": design.name,
+        "description": design.description,
+        "algorithms": list(design.algorithms),
+        "setting": design.setting,
+        "p_btfq": design.p_btfq,
+        "p_rec": design.p_rec,
+        "p_atfq": design.p_atfq,
+        "map_art": None if design.grid is None else "\n".join(design.grid.art),
+        "answer_check": design.answer_check,
+        "completion_redirect_url": design.completion_redirect_url,
+        "robot_wait": design.robot_wait,
+        "robot_timeout_s": design.robot_timeout_s,
+        "robot_shows_position": design.robot_shows_position,
+        "atfq_state": design.atfq_state,
+        "language": design.language,
         **design.entry.columns(),
-        protocol=design.protocol,
-    )
+        "protocol": design.protocol,
+    }
 
 
 def balanced_assignment(algorithms: Sequence[str], counts: Mapping[str, int], count: int) -> list[str]:
