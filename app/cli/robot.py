@@ -27,11 +27,17 @@ def robot_command(
     from app.services import robot_controller as rc
 
     settings = rc.Calibration.load(calibration)
-    if calibration is not None and not calibration.exists():
-        settings.save(calibration)
+
+    def keep_calibration() -> None:
+        """A missing calibration file is written with the values used, once a Thymio has been
+        reached (not before a failure: a missing tdmclient left a default file behind)."""
+        if calibration is not None and not calibration.exists():
+            settings.save(calibration)
+
     if calibrate:
         with rc.thymio_session() as (node, run, sleep):
             rc.calibration_drive(rc.ThymioDriver(node, run, sleep, settings))
+            keep_calibration()
         return
     if url is None or not url.startswith(("ws://", "wss://")):
         raise typer.BadParameter("give the channel's ws:// or wss:// URL (the dashboard shows it)", param_hint="URL")
@@ -42,4 +48,5 @@ def robot_command(
         rc.Controller(url, key, rc.PrintDriver(lambda line: typer.echo(line)), done, stop_after_walk=not stay).run()
         return
     with rc.thymio_session() as (node, run, sleep):
+        keep_calibration()
         rc.Controller(url, key, rc.ThymioDriver(node, run, sleep, settings), done, stop_after_walk=not stay).run()

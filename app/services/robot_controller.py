@@ -4,7 +4,7 @@ The controller connects to a session's channel with its robot key, drives each c
 receives with a driver, and acknowledges it with the time driving took. It remembers the last
 command it finished and says so when it reconnects, so that a dropped connection loses nothing
 and repeats nothing. Drivers: ``print`` (logs each command; no hardware) and ``thymio`` (a
-Thymio II through its Python client ``tdmclient``, the ``.[thymio]`` extra).
+Thymio II through its Python client ``tdmclient``: ``pip install 'jpal-ha-lab[thymio]'``).
 """
 
 from __future__ import annotations
@@ -214,7 +214,10 @@ def thymio_session() -> Iterator[tuple[Any, Callable[[Any], Any], Callable[[floa
     try:
         from tdmclient import ClientAsync, aw
     except ImportError as error:
-        raise ControllerError("the thymio driver needs tdmclient: pip install '.[thymio]'") from error
+        raise ControllerError(
+            "the thymio driver needs tdmclient: pip install 'jpal-ha-lab[thymio]'"
+            " (in a source checkout: pip install '.[thymio]')"
+        ) from error
     with ClientAsync() as client:
         node = aw(client.wait_for_node())
         aw(node.lock())
