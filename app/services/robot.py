@@ -39,6 +39,10 @@ class RobotError(AppError):
     """A domain error of the robot channel."""
 
 
+class RobotKeyInUse(RobotError, Conflict):
+    """Another controller is connected with this key: one robot per session (docs/robot.md)."""
+
+
 class RobotKeyInvalid(RobotError, Forbidden):
     """No session has this robot key."""
 
@@ -200,6 +204,12 @@ def connect(factory: Factory, key: str, done: int) -> RobotConnection:
             raise RobotKeyInvalid("this robot key is not valid (ask the experimenter for the session's robot key)")
         participant_session = stored_sessions.session_by_id(db, link.session_id, lock=True)
         assert participant_session is not None
+        if _online(link.connected, link.seen_at, utc_now()):
+            raise RobotKeyInUse(
+                "another controller is connected with this robot key; stop it first (a controller whose "
+                "connection broke is let go once the server has not heard from it for "
+                f"{OFFLINE_AFTER_S:g} s)"
+            )
         acked = db_robot.last_acked(db, link.session_id)
         if done > acked:
             stream = {c["seq"]: c for c in command_stream_in(db, participant_session)}
@@ -292,10 +302,12 @@ def _state_of(db: Session, setup: db_robot.RobotSetup, now: datetime | None = No
         return NO_ROBOT
     shows, session_id = setup.shows_position, setup.session_id
     acked = db_robot.last_acked(db, session_id)
-    if acked >= db_robot.waited_command_count(db, session_id):
-        return RobotState("idle", False, None, shows)
     now = now or utc_now()
-    if not _online(setup.connected, setup.seen_at, now):
+    online = _online(setup.connected, setup.seen_at, now)
+    if acked >= db_robot.waited_command_count(db, session_id):
+        # nothing to wait for: the session goes on, but the monitor sees a robot not (yet) there
+        return RobotState("idle" if online else "offline", False, None, shows)
+    if not online:
         return RobotState("offline", True, OFFLINE_MESSAGE, shows)
     issued = db_robot.waited_command_time(db, session_id, acked)
     if issued is not None and now - _aware(issued) > timedelta(seconds=setup.timeout_s):

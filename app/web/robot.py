@@ -30,6 +30,7 @@ HELLO_TIMEOUT_S = 10.0
 MAX_REPORTED_MS = 24 * 3600 * 1000
 CLOSE_BAD_KEY = 4403
 CLOSE_PROTOCOL = 4400
+CLOSE_KEY_IN_USE = 4409  # another controller is connected with the key
 
 
 @router.post("/dashboard/sessions/{session_id}/robot-key", response_class=HTMLResponse, dependencies=[CsrfChecked])
@@ -69,6 +70,9 @@ async def robot_channel(websocket: WebSocket) -> None:
         connection = await run_in_threadpool(robot.connect, factory, key, done)
     except robot.RobotKeyInvalid as error:
         await _refuse(websocket, CLOSE_BAD_KEY, str(error))
+        return
+    except robot.RobotKeyInUse as error:
+        await _refuse(websocket, CLOSE_KEY_IN_USE, str(error))
         return
     except (ValueError, TimeoutError, json.JSONDecodeError) as error:
         await _refuse(websocket, CLOSE_PROTOCOL, str(error) or "expected a hello message first")

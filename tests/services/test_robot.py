@@ -70,6 +70,7 @@ def test_the_next_question_waits_for_the_acknowledgement_of_its_moves(manager):
         answer(manager, token, check=robot.AnswerShown(seq))
     assert manager.state(token)["questions_answered"] == answered  # refused before anything was stored
     stream = ack_all(manager, session_id)
+    robot.heartbeat(manager.session_factory, session_id)  # still connected (a busy machine took long)
     moves = [c for c in stream if c["command"] == "move"]
     assert [(m["from"], m["to"]) for m in moves[-len(reply["moves"]) :]] == [
         (m["from"], m["to"]) for m in reply["moves"]
@@ -89,6 +90,26 @@ def test_a_disconnected_robot_makes_the_session_say_so(manager):
     answer_until_moves(manager, token)
     state = view(manager, token)
     assert state["robot_status"] == "offline" and "not connected" in state["robot_message"]
+
+
+def test_a_robot_that_never_connected_reads_offline_without_holding_the_session(manager):
+    token, session_id = manager.create_session(seed=3)
+    set_study(manager, session_id, robot_wait=True)
+    robot.new_robot_key(manager.session_factory, session_id)
+    state = view(manager, token)  # before the first move: nothing to wait for, but no robot either
+    assert state["robot_status"] == "offline" and not state["robot_pending"] and state["query"] is not None
+    robot.heartbeat(manager.session_factory, session_id)
+    assert view(manager, token)["robot_status"] == "idle"
+
+
+def test_a_second_controller_on_a_key_is_refused_until_the_first_has_gone(manager):
+    _token, session_id = manager.create_session(seed=3)
+    key = robot.new_robot_key(manager.session_factory, session_id)
+    robot.connect(manager.session_factory, key, 0)
+    with pytest.raises(robot.RobotKeyInUse, match="another controller"):
+        robot.connect(manager.session_factory, key, 0)
+    robot.heartbeat(manager.session_factory, session_id, connected=False)  # the first one's channel closed
+    assert robot.connect(manager.session_factory, key, 0).session_id == session_id
 
 
 def test_acknowledgements_come_in_order_and_repeats_are_ignored(manager):
@@ -116,7 +137,9 @@ def test_a_reconnecting_controller_resumes_after_what_it_says_it_has_done(manage
     with manager.session_factory() as db:
         acks = db.scalars(select(RobotAck).where(RobotAck.session_id == session_id).order_by(RobotAck.seq)).all()
     assert [(a.seq, a.robot_ms is None) for a in acks] == [(1, False), (2, True), (3, True)]
-    # a controller that says less than the server knows resumes after the server's count
+    # a controller that says less than the server knows resumes after the server's count (once the
+    # first channel has closed: one controller per key)
+    robot.heartbeat(manager.session_factory, session_id, connected=False)
     assert robot.connect(manager.session_factory, key, done=0).resume_after == 3
 
 
