@@ -140,7 +140,9 @@ window.JpalProtocol = (function () {
   async function beforeCompletion() {
     if (!protocol) await load();
     if (!protocol || protocol.step !== "questionnaire" || !window.JpalPages.questionnaire) {
-      if (protocol && protocol.step === "training") await load(); // just finished: ask again
+      // just finished: ask again (the step read before the training may be instructions or
+      // practice still: without a practice page nothing moved it on, and the questionnaire was skipped)
+      if (protocol && ["instructions", "practice", "training"].includes(protocol.step)) await load();
       if (!protocol || protocol.step !== "questionnaire" || !window.JpalPages.questionnaire) return;
     }
     show("questionnaire");

@@ -54,8 +54,12 @@ window.JpalPages.questionnaire = (function () {
     error.hidden = !text;
   }
 
-  /** TLX sliders count as answered once touched, clicked or moved with the keys (a tap on the
-   * middle keeps 50, which is an answer too). */
+  const SLIDER_KEYS = ["ArrowLeft", "ArrowRight", "ArrowUp", "ArrowDown", "Home", "End", "PageUp", "PageDown"];
+
+  /** A TLX slider shows no value (and no thumb) until the participant sets one; then any value
+   * counts, the midpoint too: a click or tap anywhere on the track sets the value under it, and
+   * the first arrow key shows the thumb where it starts (the midpoint) without moving it, so that
+   * 50 is one key press away as every other value is. */
   function wireSliders(form) {
     for (const input of form.querySelectorAll("input[type=range]")) {
       const output = input.parentNode.querySelector("output");
@@ -68,7 +72,10 @@ window.JpalPages.questionnaire = (function () {
       input.addEventListener("change", touched);
       input.addEventListener("pointerup", touched);
       input.addEventListener("keydown", (e) => {
-        if (e.key.startsWith("Arrow") || e.key === "Home" || e.key === "End") setTimeout(touched, 0);
+        if (!SLIDER_KEYS.includes(e.key)) return;
+        if (input.dataset.untouched === "1") e.preventDefault(); // set where it is: the midpoint
+        // after the browser has moved it; the change event also clears the item's error
+        setTimeout(() => input.dispatchEvent(new Event("change", { bubbles: true })), 0);
       });
     }
   }

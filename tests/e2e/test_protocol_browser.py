@@ -151,7 +151,8 @@ def walk_the_protocol(server, page, touch: bool, shots, name: str) -> None:
         assert [a.correct for a in practice] == [False, True, True, True]
         answers = db.scalars(select(QuestionnaireAnswer).where(QuestionnaireAnswer.session_id == session.id)).all()
         by_item = {a.item_id: a for a in answers}
-        assert by_item["tlx_mental"].value_number == (50 if touch else 55) and by_item["understood"].value_number == 6
+        # a tap on the middle, or the first arrow key (it sets the slider where it stands): the midpoint
+        assert by_item["tlx_mental"].value_number == 50 and by_item["understood"].value_number == 6
         assert by_item["comments"].value_text == "<b>fine</b>"
         visits = db.scalars(select(PageVisit).where(PageVisit.session_id == session.id)).all()
         pages = {v.page: v for v in visits}
