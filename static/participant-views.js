@@ -74,14 +74,14 @@ window.JpalParticipantViews = (function () {
   /** The completion view's code, and the study's completion redirect when it has one. */
   function fillCompletion(state) {
     el.completionCode.textContent = state && state.completion_code ? String(state.completion_code) : "—";
-    // The study's completion redirect (code appended as cc=), when it has one.
-    if (state && state.completion_url && !$("completion-link")) {
-      const link = document.createElement("a");
-      link.id = "completion-link";
-      link.className = "btn";
+    // The study's completion redirect (code appended as cc=), when it has one: the primary action,
+    // above the code (on Prolific, closing the page instead skips the automatic completion).
+    const link = $("completion-link");
+    if (state && state.completion_url && link) {
       link.href = String(state.completion_url);
-      link.textContent = t("Continue to the study platform");
-      el.copyFeedback.parentNode.after(link);
+      $("completion-continue").hidden = false;
+      const hint = $("completion-code-hint");
+      if (hint && hint.dataset.withRedirect) hint.textContent = hint.dataset.withRedirect;
     }
   }
 
