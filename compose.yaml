@@ -26,6 +26,7 @@ services:
         PIP_EXTRA_INDEX_URL: ${PIP_EXTRA_INDEX_URL:-}
     # several server processes share the port; any of them serves any session (docs/deployment.md)
     command: ["serve", "--host", "0.0.0.0", "--port", "8000", "--workers", "${JPAL_WORKERS:-2}"]
+    stop_grace_period: 40s # jpal serve's 30 s for the answers in flight, before Docker's SIGKILL
     environment:
       JPAL_DATABASE_URL: postgresql+psycopg://jpal:${JPAL_DB_PASSWORD:-jpal}@db:5432/jpal
       JPAL_BASE_URL: ${JPAL_BASE_URL:-http://127.0.0.1:8000}

@@ -16,10 +16,12 @@ if TYPE_CHECKING:
     from app.services.participant import SessionManager
 
 MAX_SERVE_WORKERS = 16  # each worker holds its own torch and agent cache (a few hundred MB)
-# On SIGTERM uvicorn stops accepting and waits for the requests in flight; an open monitor stream
-# (SSE) never ends by itself, so after this long the remaining ones are cancelled. An answer whose
-# training is still running then is not committed (its client sees the connection close, not an ack).
-GRACEFUL_SHUTDOWN_SECONDS = 3
+# On SIGTERM uvicorn stops accepting and waits for the requests in flight, then cancels the rest.
+# A cancelled answer may still be committed by its thread while its client gets a 500; the grace
+# covers the slowest answer on a busy machine (training takes seconds there). Open monitor streams
+# end at once (app.web.draining), so an idle server still stops within a second or two.
+GRACEFUL_SHUTDOWN_SECONDS = 30
+MAX_GRACEFUL_SHUTDOWN_SECONDS = 3600
 
 
 class LogLevel(StrEnum):
@@ -60,6 +62,15 @@ def serve(
     log_format: Annotated[
         LogFormatChoice, typer.Option(case_sensitive=False, help="text, or json: one JSON object per line.")
     ] = LogFormatChoice.text,
+    graceful_shutdown_s: Annotated[
+        int,
+        typer.Option(
+            "--graceful-shutdown-s",
+            min=1,
+            max=MAX_GRACEFUL_SHUTDOWN_SECONDS,
+            help="On SIGTERM, seconds the requests in flight (answers being trained) get to finish.",
+        ),
+    ] = GRACEFUL_SHUTDOWN_SECONDS,
 ) -> None:
     """Migrate the database to the newest schema and serve the web app (uvicorn)."""
     import torch
@@ -82,7 +93,7 @@ def serve(
     # Links point at the configured address, else at the one we serve on: never at a Host header.
     settings = settings.model_copy(update={"base_url": base_url})
     os.environ["JPAL_BASE_URL"] = base_url  # for the worker processes' own settings
-    proxy = proxy_options(forwarded_allow_ips)
+    options = _uvicorn_options(proxy_options(forwarded_allow_ips), graceful_shutdown_s)
     if demo:
         from app.services.accounts import DEMO_USERNAME, reset_demo_experimenter
         from app.services.studies import DEMO_STUDY, demo_links
@@ -100,9 +111,9 @@ def serve(
     processes = f", {workers} worker processes" if workers > 1 else ""
     typer.echo(f"Serving on http://{host}:{port} (database: {safe_url(settings.sqlalchemy_url())}{processes})")
     if workers == 1:
-        uvicorn.run(create_app(settings, manager), host=host, port=port, **_uvicorn_options(proxy))
+        uvicorn.run(create_app(settings, manager), host=host, port=port, **options)
         return
-    _serve_workers(settings, manager, host, port, workers, proxy)
+    _serve_workers(settings, manager, host, port, workers, options)
 
 
 def proxy_options(forwarded_allow_ips: str) -> list[str]:
@@ -112,20 +123,20 @@ def proxy_options(forwarded_allow_ips: str) -> list[str]:
     return [part.strip() for part in forwarded_allow_ips.split(",") if part.strip()]
 
 
-def _uvicorn_options(proxy: list[str]) -> dict[str, Any]:
+def _uvicorn_options(proxy: list[str], graceful_shutdown_s: int = GRACEFUL_SHUTDOWN_SECONDS) -> dict[str, Any]:
     """What one process and several share: our own logging (app.logs, app.web.access_log), the
     bounded graceful shutdown, and forwarded headers only from the named proxies."""
     return {
         "log_config": None,
         "access_log": False,
-        "timeout_graceful_shutdown": GRACEFUL_SHUTDOWN_SECONDS,
+        "timeout_graceful_shutdown": graceful_shutdown_s,
         "proxy_headers": bool(proxy),
         "forwarded_allow_ips": proxy,
     }
 
 
 def _serve_workers(
-    settings: Settings, manager: SessionManager, host: str, port: int, workers: int, proxy: list[str]
+    settings: Settings, manager: SessionManager, host: str, port: int, workers: int, options: dict[str, Any]
 ) -> None:
     """uvicorn's supervisor: ``workers`` processes share the socket, each builds its app from the
     environment (``app_from_environment``); this process only migrates (done) and supervises."""
@@ -143,5 +154,5 @@ def _serve_workers(
             workers=workers,
             host=host,
             port=port,
-            **_uvicorn_options(proxy),
+            **options,
         )

@@ -46,6 +46,7 @@ from app.web import (
 from app.web.access_log import AccessLog
 from app.web.api_errors import app_error_response
 from app.web.auth import LoginRequired
+from app.web.draining import lifespan
 from app.web.limits import BodySizeLimit
 from app.web.schemas import Health
 
@@ -189,7 +190,9 @@ def create_app(settings: Settings | None = None, manager: SessionManager | None 
     settings = settings or get_settings()
     if manager is None:
         manager = SessionManager(make_session_factory(make_engine(settings.sqlalchemy_url())))
-    app = _App(title="JPAL-HA Lab", version=version(), redirect_slashes=False, docs_url=None, redoc_url=None)
+    app = _App(
+        title="JPAL-HA Lab", version=version(), redirect_slashes=False, docs_url=None, redoc_url=None, lifespan=lifespan
+    )
     app.state.worker = secrets.token_hex(4)
     app.state.settings = settings
     manager.rate_limit = RateLimitedAnswers(settings.answer_rate, settings.answer_burst)

@@ -32,6 +32,7 @@ from app.web.access import check_session, check_study, check_writer
 from app.web.api_errors import error_responses
 from app.web.auth import csrf_token
 from app.web.deps import CsrfChecked, CurrentExperimenter, DbFactory, session_factory
+from app.web.draining import shutting_down
 from app.web.schemas import MonitorSnapshot, SessionBrief
 from app.web.templates import TEMPLATES
 
@@ -325,8 +326,8 @@ async def _snapshots(request: Request, study_id: int, first: dict[str, Any]) -> 
     deadline = time.monotonic() + STREAM_MAX_SECONDS
     while time.monotonic() < deadline:
         await asyncio.sleep(STREAM_INTERVAL_SECONDS)
-        if await request.is_disconnected():
-            return
+        if shutting_down.is_set() or await request.is_disconnected():
+            return  # shutting down: the browser's EventSource reconnects to the next server
         data = await run_in_threadpool(monitor.snapshot, session_factory(request), study_id)
         yield f"data: {json.dumps(data)}\n\n"
 
