@@ -42,6 +42,20 @@
     tr.appendChild(td);
   }
 
+  /** The participant's id: shortened with an ellipsis in a column of its own width; the whole
+   * value on hover (title) and, for the keyboard, on focus (the cell wraps it then). */
+  function participantCell(tr, id) {
+    const td = document.createElement("td");
+    td.className = "participant-cell";
+    const span = document.createElement("span");
+    span.className = "participant-id";
+    span.tabIndex = 0;
+    span.title = id;
+    span.textContent = id;
+    td.appendChild(span);
+    tr.appendChild(td);
+  }
+
   function actionForm(row, action, label) {
     const form = document.createElement("form");
     form.method = "post";
@@ -80,7 +94,7 @@
     tr.dataset.session = String(row.id);
     tr.className = "status-" + row.status + (row.idle ? " idle" : "") + (row.excluded ? " excluded" : "") +
       (ROBOT_STUCK.includes(row.robot) ? " robot-stuck" : "");
-    cell(tr, row.participant);
+    participantCell(tr, row.participant);
     cell(tr, row.algorithm);
     cell(tr, row.status);
     cell(tr, String(row.episode), true);
