@@ -53,6 +53,9 @@ class Server:
         return done.stdout
 
 
+STARTUP_S = 120  # each worker imports torch and builds its app: over a minute on a shared 2-core machine
+
+
 def start_server(
     data_dir: Path, database_url: str, port: int | None = None, workers: int = 1, extra_args: tuple[str, ...] = ()
 ) -> Server:
@@ -80,7 +83,7 @@ def start_server(
         stderr=subprocess.STDOUT,
     )
     base_url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + STARTUP_S
     answered: set[str] = set()  # the workers seen (X-Jpal-Worker); each request a new connection
     while time.monotonic() < deadline:
         if process.poll() is not None:
@@ -95,7 +98,7 @@ def start_server(
         except httpx.HTTPError:
             time.sleep(0.2)
     process.kill()
-    raise RuntimeError("jpal serve did not become healthy within 60 s")
+    raise RuntimeError(f"jpal serve did not become healthy within {STARTUP_S} s")
 
 
 @pytest.fixture

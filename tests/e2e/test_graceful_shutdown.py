@@ -12,16 +12,20 @@ import subprocess
 import sys
 import threading
 import time
+from collections import Counter
 
 import httpx
+import pytest
 from sqlalchemy import create_engine, select
 from sqlalchemy.orm import Session
 
+from app.db.engine import make_session_factory
 from app.db.models import ParticipantSession, SessionAnswer, Study
 from app.services.bot import play
+from app.services.participant import SessionManager, hash_token
 
 PASSWORD = "shutdown test password 1"
-STOPPED_WITHIN_SECONDS = 15  # uvicorn's graceful timeout is 3 s; the rest is a loaded machine's slack
+STOPPED_WITHIN_SECONDS = 15  # the monitor stream ends at once (app.web.draining); the rest is slack
 
 
 def _logged_in_client(server) -> httpx.Client:
@@ -100,3 +104,70 @@ def test_sigterm_with_a_stream_open_and_an_answer_in_flight(server) -> None:
     engine.dispose()
     assert sorted(stored) == list(range(session.answers_count))  # no hole, no half-stored answer
     assert acked and max(acked) <= session.answers_count <= max(acked) + 1
+
+
+IN_FLIGHT = 20
+
+
+@pytest.mark.parametrize("server", [2], indirect=True)
+def test_sigterm_under_two_workers_with_twenty_answers_in_flight_replies_no_5xx(server) -> None:
+    """20 participants answering at once on `jpal serve --workers 2`, SIGTERM to the master: every
+    answer the server replied to got a 2xx or 4xx (none lost to a cancelled training after its
+    commit, which was a 500 under the 3-second grace), and every acknowledged answer is stored."""
+    factory_engine = create_engine(server.database_url)
+    manager = SessionManager(make_session_factory(factory_engine))
+    links = [
+        f"{server.base_url}/s/{manager.create_session(study_name='shutdown2', algorithm='jpal-ha', seed=100 + i)[0]}"
+        for i in range(IN_FLIGHT)
+    ]
+    factory_engine.dispose()
+    codes: Counter[int] = Counter()
+    acked: dict[str, int] = {}
+    lock = threading.Lock()
+    all_answering = threading.Barrier(IN_FLIGHT + 1)
+
+    def player(link: str) -> None:
+        token = link.rsplit("/", 1)[1]
+        answered = 0
+
+        def on_response(response: httpx.Response) -> None:
+            nonlocal answered
+            if response.request.method != "POST" or not response.request.url.path.endswith("/answers"):
+                return
+            with lock:
+                codes[response.status_code] += 1
+            if response.status_code == 200:
+                response.read()
+                if response.json()["accepted"]:
+                    acked[token] = max(acked.get(token, 0), int(json.loads(response.request.content)["seq"]) + 1)
+                    answered += 1
+                    if answered == 2:
+                        with contextlib.suppress(threading.BrokenBarrierError):
+                            all_answering.wait(120)
+
+        client = httpx.Client(base_url=server.base_url, timeout=120, event_hooks={"response": [on_response]})
+        with contextlib.suppress(Exception):  # the server stops mid-session, as intended
+            play(link, seed=1, client=client)
+
+    threads = [threading.Thread(target=player, args=(link,), daemon=True) for link in links]
+    for thread in threads:
+        thread.start()
+    all_answering.wait(300)  # every participant has two answers stored: the next ones are in flight
+    signalled = time.monotonic()
+    server.process.send_signal(signal.SIGTERM)
+    server.process.wait(timeout=120)
+    stopped_after = time.monotonic() - signalled
+    for thread in threads:
+        thread.join(60)
+    print(f"answer replies by status: {dict(sorted(codes.items()))}; stopped after {stopped_after:.1f} s")
+    assert not [code for code in codes if code >= 500], codes
+
+    by_hash = {hash_token(link.rsplit("/", 1)[1]): link.rsplit("/", 1)[1] for link in links}
+    engine = create_engine(server.database_url)
+    with Session(engine) as db:
+        for session in db.scalars(select(ParticipantSession)).all():
+            stored = db.scalars(select(SessionAnswer.query_index).where(SessionAnswer.session_id == session.id)).all()
+            assert sorted(stored) == list(range(session.answers_count))  # no hole, no half-stored answer
+            done = acked.get(by_hash[session.token_hash], 0)
+            assert done <= session.answers_count <= done + 1  # at most the one whose reply never left
+    engine.dispose()
