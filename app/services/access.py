@@ -31,6 +31,11 @@ class AccessError(LookupError):
     """A share that cannot be made as asked (unknown account or study)."""
 
 
+class UnknownAccount(AccessError):
+    """No account has the name: said to the operator (`jpal admin share-study`), never on the
+    dashboard's form, whose answer must not tell a study owner which accounts exist."""
+
+
 def is_admin(experimenter: Experimenter) -> bool:
     return experimenter.role == "admin"
 
@@ -79,7 +84,7 @@ def share(factory: sessionmaker[Session], study_id: int, username: str, shared: 
     with factory() as db, db.begin():
         account = account_queries.experimenter_by_username(db, username)
         if account is None:
-            raise AccessError(f"no account named {username!r}")
+            raise UnknownAccount(f"no account named {username!r}")
         if queries.owner_and_shared(db, study_id, account.id) is None:
             raise AccessError(f"no study has id {study_id}")
         if shared:

@@ -7,6 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from app.services.form_numbers import whole_number
 from app.services.seeds import SeedPolicy
 
 MAX_QUOTA = 100_000
@@ -18,7 +19,7 @@ def parse_quota(value: str) -> int | None:
     if not text:
         return None
     try:
-        quota = int(text)
+        quota = whole_number(text)
     except ValueError:
         raise ValueError(f"the maximum number of participants is a whole number from 1 to {MAX_QUOTA}") from None
     if not 1 <= quota <= MAX_QUOTA:

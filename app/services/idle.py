@@ -18,6 +18,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from app.db import entry as db_entry
 from app.db.models import ParticipantSession, utc_now
+from app.services.form_numbers import whole_number
 from app.services.participant.transactions import transaction
 
 DEFAULT_IDLE_LIMIT_MIN = 30
@@ -28,7 +29,7 @@ def parse_idle_limit(value: str) -> int:
     """Minutes without an answer before a session times out: 1 to 1440 (empty: 30)."""
     low, high = IDLE_LIMIT_MIN
     try:
-        minutes = int(value.strip() or str(DEFAULT_IDLE_LIMIT_MIN))
+        minutes = whole_number(value.strip() or str(DEFAULT_IDLE_LIMIT_MIN))
     except ValueError:
         raise ValueError(f"the inactivity limit is a whole number of minutes from {low} to {high}") from None
     if not low <= minutes <= high:

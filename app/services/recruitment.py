@@ -52,10 +52,16 @@ class Recruitment:
     params: dict[str, str] = field(default_factory=dict)
 
 
+def without_other_characters(value: str) -> str:
+    """``value`` without Unicode's "other" characters (control, format: NUL, newlines, bidi
+    overrides, zero-width ones; surrogate, private-use, unassigned): what ids and names shown on
+    pages and in exports are cleaned of."""
+    return "".join(c for c in value if not unicodedata.category(c).startswith("C"))
+
+
 def clean_value(value: str) -> str:
     """A recruitment value as stored: "other" characters removed, stripped, cut to length."""
-    kept = "".join(c for c in value if not unicodedata.category(c).startswith("C"))
-    return kept.strip()[:MAX_PLATFORM_ID]
+    return without_other_characters(value).strip()[:MAX_PLATFORM_ID]
 
 
 def recruitment_of(query: Mapping[str, str]) -> Recruitment:

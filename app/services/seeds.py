@@ -27,6 +27,7 @@ from app.core.numerics import FAST
 from app.core.trial import TrialResult, run_trial
 from app.db import MAX_SEED
 from app.errors import Invalid, TooSoon
+from app.services.form_numbers import whole_number
 
 SEED_POLICIES = ("random", "fixed", "list")
 MAX_SEED_LIST = 1000
@@ -75,7 +76,7 @@ def parse_seed_policy(policy: str, seeds_text: str) -> SeedPolicy:
 
 def _seed(word: str) -> int:
     try:
-        seed = int(word)
+        seed = whole_number(word)
     except ValueError:
         raise ValueError(f"{word[:20]!r} is not a whole number") from None
     if not 0 <= seed <= MAX_SEED:

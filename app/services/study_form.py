@@ -21,8 +21,10 @@ from app.errors import Invalid
 from app.languages import SOURCE_LANGUAGE, shipped_languages
 from app.services.completion import parse_code, parse_code_mode, parse_redirect_template
 from app.services.entry_terms import EntryTerms, parse_quota
+from app.services.form_numbers import decimal_number, whole_number
 from app.services.idle import parse_idle_limit
 from app.services.protocol.spec import parse_protocol_text, protocol_json
+from app.services.recruitment import without_other_characters
 from app.services.seeds import parse_seed_policy
 
 ALGORITHMS = tuple(a.value for a in Algorithm)
@@ -155,7 +157,7 @@ def validate_study(form: StudyForm) -> tuple[StudyDesign, int]:
 
 
 def _name(value: str) -> str:
-    name = value.strip()
+    name = without_other_characters(value).strip()  # cleaned as recruitment ids: no NUL, no bidi override
     if not 1 <= len(name) <= MAX_STUDY_NAME:
         raise ValueError(f"a study name has 1 to {MAX_STUDY_NAME} characters")
     return name
@@ -213,7 +215,7 @@ def parse_probability(value: str) -> float | None:
     if not text:
         return None
     try:
-        number = float(text)
+        number = decimal_number(text)
     except ValueError:
         raise ValueError(f"{text[:20]!r} is not a number") from None
     if not math.isfinite(number) or not 0.0 <= number <= 1.0:
@@ -260,7 +262,7 @@ def parse_robot_timeout(value: str) -> int:
     """Seconds the robot may take to acknowledge before it is reported: 1 to 3600."""
     low, high = ROBOT_TIMEOUT_S
     try:
-        seconds = int(value.strip() or "30")
+        seconds = whole_number(value.strip() or "30")
     except ValueError:
         raise ValueError(f"the robot timeout is a whole number of seconds from {low} to {high}") from None
     if not low <= seconds <= high:
@@ -273,7 +275,7 @@ def parse_link_count(value: str | int, minimum: int = 1) -> int:
     none, its entry link makes the sessions) to 1000."""
     message = f"the number of links is a whole number from {minimum} to {MAX_LINKS}"
     try:
-        count = int(str(value).strip())
+        count = value if isinstance(value, int) else whole_number(value.strip())
     except ValueError:
         raise ValueError(message) from None
     if not minimum <= count <= MAX_LINKS:

@@ -58,8 +58,21 @@ def session_failed(session_id: int) -> None:
     _event("session_failed", "session %d failed", session_id, level=logging.ERROR, session_id=session_id)
 
 
-def answer_refused(session_id: int, index: int) -> None:
+def answer_refused(session_id: int, index: int, *, logged: bool = True, cap_reached: bool = False) -> None:
+    """Every refusal is counted; only those the event log keeps get a line, and the one that
+    reaches the study's refusal cap says so (the later ones for that question are silent)."""
     ANSWERS_REFUSED.inc()
+    if not logged:
+        return
+    if cap_reached:
+        _event(
+            "refusal_cap_reached",
+            "session %d: answer %d refused; refusal cap reached, further refusals of this question are counted only",
+            session_id,
+            index,
+            session_id=session_id,
+        )
+        return
     _event("answer_refused", "session %d: answer %d refused", session_id, index, session_id=session_id)
 
 

@@ -35,6 +35,7 @@ from app.web import (
     entry,
     entry_dashboard,
     export,
+    front,
     login,
     metrics,
     participant,
@@ -65,6 +66,7 @@ SECURITY_HEADERS = {
 
 WORKER_HEADER = "X-Jpal-Worker"
 ROUTERS = (
+    front.router,
     participant.router,
     entry.router,
     entry_dashboard.router,

@@ -244,7 +244,8 @@ def share_study(
     username: Annotated[str, Form(max_length=100)] = "",
     action: Annotated[str, Form(max_length=16)] = "share",
 ) -> Response:
-    """Share the study with an account, or stop (its owner or an admin only)."""
+    """Share the study with an account, or stop (its owner or an admin only). An unknown name
+    gets the same 303 as a known one; the study page lists the accounts it is shared with."""
     check_study(request, experimenter, study_id, change=True)
     factory = session_factory(request)
     study = studies.get_study(factory, study_id)
@@ -252,6 +253,8 @@ def share_study(
         raise HTTPException(status_code=403, detail="only the study's owner or an admin can share it")
     try:
         access.share(factory, study_id, username.strip(), shared=action != "remove")
+    except access.UnknownAccount:
+        pass  # answered as a share that worked: the form does not tell which accounts exist
     except access.AccessError as error:
         return _study_page(request, experimenter, study, status_code=422, share_error=str(error))
     return RedirectResponse(f"/dashboard/studies/{study_id}", status_code=303)

@@ -37,7 +37,9 @@ def make_robot_key(request: Request, experimenter: CurrentExperimenter, session_
     """A new robot key for the session, shown once (an older one stops working)."""
     check_session(request, experimenter, session_id, change=True)
     key = robot.new_robot_key(session_factory(request), session_id)
-    channel = str(request.base_url).replace("http", "ws", 1).rstrip("/") + "/api/robot"
+    # From the configured base URL, never the request's Host header (a forged Host would print a
+    # command that hands the key to another server).
+    channel = request.app.state.settings.base_url.replace("http", "ws", 1).rstrip("/") + "/api/robot"
     context = {"experimenter": experimenter, "csrf": csrf_token(request)}
     response = TEMPLATES.TemplateResponse(
         request, "dashboard/robot_key.html", {**context, "session_id": session_id, "key": key, "channel": channel}

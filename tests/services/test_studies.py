@@ -82,7 +82,12 @@ def test_an_unplayable_map_is_refused_with_its_reason(map_art, reason):
     [
         ({"p_btfq": "1.5"}, "p_btfq", "within [0, 1]"),
         ({"p_rec": "-0.1"}, "p_rec", "within [0, 1]"),
-        ({"p_atfq": "nan"}, "p_atfq", "within [0, 1]"),
+        ({"p_atfq": "nan"}, "p_atfq", "not a number"),
+        ({"p_atfq": "٠.٥"}, "p_atfq", "not a number"),  # Arabic-Indic digits: ASCII only
+        ({"max_participants": "١٢"}, "max_participants", "whole number"),
+        ({"links": "５"}, "links", "0 to 1000"),  # fullwidth
+        ({"idle_limit_min": "٣٠"}, "idle_limit_min", "whole number"),
+        ({"robot_timeout_s": "３"}, "robot_timeout_s", "whole number"),
         ({"p_atfq": "lots"}, "p_atfq", "not a number"),
         ({"name": "   "}, "name", "1 to 200"),
         ({"algorithms": []}, "algorithms", "at least one"),
@@ -105,6 +110,14 @@ def test_bad_fields_are_refused_with_their_reason(fields, field, reason):
     with pytest.raises(StudyValidationError) as error:
         design(**fields)
     assert reason in error.value.errors[field]
+
+
+def test_study_names_are_cleaned_of_control_and_bidi_characters():
+    cleaned, _links = design(name="pi\x00lot \u202egnp.exe\u200b ")
+    assert cleaned.name == "pilot gnp.exe"
+    with pytest.raises(StudyValidationError) as error:
+        design(name="\x00\u202e")
+    assert "1 to 200" in error.value.errors["name"]
 
 
 def test_every_problem_is_reported_at_once():

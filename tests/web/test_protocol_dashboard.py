@@ -33,3 +33,18 @@ def test_a_study_with_the_example_protocol_asks_consent_and_summarises_its_quest
     assert 'id="questionnaire-summary"' in page and "tlx_mental" in page and "understood" in page
     assert "45.0 ± 0.0" in page  # the raw TLX: the mean of 20, 30, ..., 70
     assert "Time to complete training" in page
+
+
+def test_a_deeply_nested_protocol_is_a_422_naming_the_field(client, csrf):  # noqa: F811
+    nested = '{"a":' * 1200 + "1" + "}" * 1200
+    response = new_study(client, csrf, name="nested protocol", protocol=nested)
+    text = html.unescape(response.text)
+    assert response.status_code == 422 and "16 levels deep" in text
+    assert "nested protocol" not in client.get("/dashboard").text
+
+
+def test_brackets_inside_strings_do_not_count_as_nesting():
+    from app.services.protocol.spec import nesting_depth
+
+    assert nesting_depth('{"consent_text": "[[[[{{{{\\"]]"}') == 1
+    assert nesting_depth('[[{"a": [1]}]]') == 4

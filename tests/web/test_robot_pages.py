@@ -37,6 +37,17 @@ def test_the_robot_key_button_shows_a_working_key_once(client, manager):
     assert missing.status_code == 404 and "no session has id 99999" in missing.text
 
 
+def test_the_robot_key_page_builds_its_address_from_the_base_url_not_the_host_header(client, manager):
+    csrf = log_in_as(client)
+    _, session_id = manager.create_session(study_name="robots", seed=3)
+    page = client.post(
+        f"/dashboard/sessions/{session_id}/robot-key", data={"csrf_token": csrf}, headers={"Host": "evil.example"}
+    )
+    assert page.status_code == 200
+    assert "evil.example" not in page.text
+    assert "ws://testserver/api/robot" in page.text  # the client fixture's JPAL_BASE_URL, http://testserver
+
+
 def test_the_replays_show_me_returns_the_walk_and_logs_it_for_the_robot(client, manager):
     from app.services.bot import play
 

@@ -199,7 +199,10 @@ def test_the_owner_shares_a_study_on_its_page_and_the_share_takes_effect(client,
     form = {"csrf_token": csrf, "username": "other-viewer", "action": "share"}
     assert client.post(f"/dashboard/studies/{study_id}/shares", data=form, follow_redirects=False).status_code == 303
     assert "other-viewer" in client.get(f"/dashboard/studies/{study_id}").text
-    unknown = client.post(f"/dashboard/studies/{study_id}/shares", data={**form, "username": "nobody"})
-    assert unknown.status_code == 422 and "no account named" in unknown.text
+    unknown = client.post(
+        f"/dashboard/studies/{study_id}/shares", data={**form, "username": "nobody"}, follow_redirects=False
+    )
+    assert unknown.status_code == 303 and "account" not in unknown.text  # as for a known name: no account list
+    assert "nobody" not in client.get(f"/dashboard/studies/{study_id}").text
     client.get("/__test_login", params={"experimenter_id": ids["other-viewer"]})
     assert client.get(f"/dashboard/api/studies/{study_id}/monitor").status_code == 200

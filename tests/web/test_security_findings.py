@@ -207,6 +207,19 @@ def test_refusals_past_the_cap_are_counted_but_store_no_more_rows(client, manage
     assert "experimenter" not in replies[0].json()["message"]
 
 
+def test_refusals_past_the_cap_write_one_log_line_then_none(client, manager, caplog):
+    token, _session_id = manager.create_session(algorithm="jpal-ha", seed=7, answer_check="retry")
+    with manager.session_factory() as db, db.begin():
+        db.execute(update(Study).values(max_refusals_per_question=3))
+    manager.rate_limit = RateLimitedAnswers(per_second=1000, burst=1000)
+    with caplog.at_level(logging.INFO, logger="jpal.events"):
+        for _ in range(8):
+            client.post(f"/api/sessions/{token}/answers", json=wrong_answer(client, token))
+    kinds = [getattr(record, "event", None) for record in caplog.records if record.name == "jpal.events"]
+    refusals = [kind for kind in kinds if kind in ("answer_refused", "refusal_cap_reached")]
+    assert refusals == ["answer_refused", "answer_refused", "refusal_cap_reached"]
+
+
 def test_the_default_cap_is_20_per_question(manager):
     manager.create_session(study_name="capped", seed=1)
     with manager.session_factory() as db:

@@ -307,13 +307,16 @@ class SessionManager:
                 stored_sessions.touch(stored)
                 # Past the study's cap a refusal is only counted (misses), not logged row by row.
                 cap = stored_sessions.refusal_cap(db, stored.study_id)
-                capped = stored_sessions.refusals_at(db, stored.id, index) >= cap
+                logged_before = stored_sessions.refusals_at(db, stored.id, index)
+                capped = logged_before >= cap
                 if not capped:
                     stored_sessions.append_events(db, stored, [refused])
                 db.flush()
         except IntegrityError as error:  # the unique (session, seq) of the log: another writer came first
             raise _AnsweredMeanwhile from error
-        telemetry.answer_refused(participant_session.id, index)
+        # One log line per refusal up to the cap, one more saying the cap is reached, then none
+        # (the metric still counts every one): a script hammering one question cannot fill the log.
+        telemetry.answer_refused(participant_session.id, index, logged=not capped, cap_reached=logged_before + 1 == cap)
         message = CAPPED_MESSAGE if capped else RETRY_MESSAGE
         return {"accepted": False, "message": message, "moves": [], "state": state.session_state(stored, agent)}
 

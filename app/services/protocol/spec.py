@@ -34,6 +34,9 @@ MAX_OPTIONS = 12
 MAX_FREE_TEXT = 2000
 DEFAULT_FREE_TEXT = 500
 MAX_SPEC_LENGTH = 50_000
+# A protocol is at most a few levels deep (questionnaire → item → options); anything deeper is
+# refused before the JSON parser recurses (json.loads raises RecursionError near 1000 levels).
+MAX_SPEC_DEPTH = 16
 ITEM_ID = re.compile(r"^[a-z][a-z0-9_]{0,39}$")
 
 # The six subscales of the NASA Task Load Index (Hart & Staveland 1988), raw (unweighted):
@@ -168,11 +171,35 @@ def parse_protocol_text(text: str) -> ProtocolSpec | None:
         return None
     if len(stripped) > MAX_SPEC_LENGTH:
         raise ProtocolSpecError([f"the protocol has at most {MAX_SPEC_LENGTH} characters"])
+    if nesting_depth(stripped) > MAX_SPEC_DEPTH:
+        raise ProtocolSpecError([f"the protocol nests objects and lists at most {MAX_SPEC_DEPTH} levels deep"])
     try:
         data = json.loads(stripped)
     except json.JSONDecodeError as error:
         raise ProtocolSpecError([f"not valid JSON: {error.msg} at line {error.lineno}, column {error.colno}"]) from None
     return parse_protocol(data)
+
+
+def nesting_depth(text: str) -> int:
+    """How deep ``{`` and ``[`` nest in JSON text, brackets inside strings not counted."""
+    depth = deepest = 0
+    in_string = escaped = False
+    for character in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif character == "\\":
+                escaped = True
+            elif character == '"':
+                in_string = False
+        elif character == '"':
+            in_string = True
+        elif character in "{[":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif character in "}]":
+            depth -= 1
+    return deepest
 
 
 def parse_protocol(data: Any) -> ProtocolSpec:
