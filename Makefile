@@ -14,8 +14,19 @@ $(BIN)/python:
 	@$(PYTHON) -m venv $(VENV)
 	@$(PIP) install --upgrade pip
 
+# The server's dependencies at the versions of requirements.lock, checked against its hashes (as the
+# Dockerfile installs them), then the app itself without resolving again. The lock is made on
+# Python 3.11 (its torch hash is the cp311 wheel's): another Python gets the same versions from the
+# lock without the hashes (pip constraints), as close as that Python allows.
 install: $(BIN)/python
-	@$(PIP) install -e .
+	@if $(BIN)/python -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))'; then \
+		$(PIP) install --require-hashes -r requirements.lock; \
+	else \
+		sed -e '/^ *--hash/d' -e '/^ *#/d' -e 's/ *\\$$//' requirements.lock | grep '==' > $(VENV)/locked-versions.txt && \
+		$(PIP) install -c $(VENV)/locked-versions.txt -r $(VENV)/locked-versions.txt; \
+	fi
+	@$(PIP) install --no-deps --no-build-isolation -e .
+	@$(BIN)/pip check >/dev/null || $(BIN)/pip check
 
 install-dev: $(BIN)/python
 	@$(PIP) install -e '.[dev,ray]'
@@ -24,9 +35,11 @@ HOST ?= 127.0.0.1
 PORT ?= 8000
 
 # The main job: migrate the embedded SQLite database (data/jpal.sqlite3), create a demo session of
-# each algorithm, print their links, and serve the app.
+# each algorithm, print their links, and serve the app; its last lines name the front page.
+# JPAL_DATA_DIR is made absolute (this checkout's data/), so the server never depends on the folder
+# it is started from; one set in the environment wins.
 run: install
-	$(BIN)/jpal serve --host $(HOST) --port $(PORT) --demo
+	JPAL_DATA_DIR="$${JPAL_DATA_DIR:-$(CURDIR)/data}" $(BIN)/jpal serve --host $(HOST) --port $(PORT) --demo
 
 lint:
 	$(BIN)/ruff format --check app tests benchmarks

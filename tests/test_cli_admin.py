@@ -85,3 +85,12 @@ def test_jpal_export_writes_owner_only_files(data_dir, tmp_path):
     out = tmp_path / "export"
     assert data_dir.jpal("export", "--out", str(out)).returncode == 0
     assert {stat.S_IMODE(path.stat().st_mode) for path in out.iterdir()} == {0o600}
+
+
+def test_jpal_export_writes_an_owner_only_bundle_and_preferences_file(data_dir, tmp_path):
+    assert data_dir.jpal("link").returncode == 0
+    bundle, preferences = tmp_path / "study.zip", tmp_path / "out" / "preferences.jsonl"
+    exported = data_dir.jpal("export", "--bundle", str(bundle), "--preferences", str(preferences))
+    assert exported.returncode == 0, exported.stderr
+    assert stat.S_IMODE(bundle.stat().st_mode) == 0o600
+    assert stat.S_IMODE(preferences.stat().st_mode) == 0o600

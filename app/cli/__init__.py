@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 from typer.exceptions import Abort, TyperException
 
-from app.cli import admin, analysis, participants, robot, seeds, serving, simulations
+from app.cli import admin, analysis, configuration, participants, robot, seeds, serving, simulations
 from app.cli.database import database_error
 
 app = typer.Typer(
@@ -42,6 +42,7 @@ app.command()(simulations.sweep)
 app.command()(analysis.analyse)
 app.command()(seeds.seeds)
 app.command()(serving.serve)
+app.command("config")(configuration.config_command)
 app.command()(participants.link)
 app.command()(participants.bot)
 app.command("robot")(robot.robot_command)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import os
 import tempfile
 from enum import StrEnum
@@ -66,7 +67,7 @@ def serve(
     import uvicorn
 
     from app import logs
-    from app.config import get_settings
+    from app.config import config_warnings, get_settings
     from app.web.app import create_app
 
     logs.configure(log_level.value, log_format.value)
@@ -77,6 +78,7 @@ def serve(
     torch.set_num_threads(1)
 
     settings = get_settings()
+    risky = config_warnings(settings, host)  # before base_url is filled in below: an unset one is a risk
     manager = migrated_manager(settings)
     base_url = settings.base_url if "base_url" in settings.model_fields_set else f"http://{host}:{port}"
     # Links point at the configured address, else at the one we serve on: never at a Host header.
@@ -84,25 +86,45 @@ def serve(
     os.environ["JPAL_BASE_URL"] = base_url  # for the worker processes' own settings
     proxy = proxy_options(forwarded_allow_ips)
     if demo:
-        from app.services.accounts import DEMO_USERNAME, reset_demo_experimenter
-        from app.services.studies import DEMO_STUDY, demo_links
-
-        typer.echo(f"Demo participant links (study {DEMO_STUDY!r}):")
-        for new_link in demo_links(manager.session_factory, base_url):
-            typer.echo(f"  {new_link.algorithm:10} {new_link.url}")
-        from app.services.study_entry import entry_link_of
-
-        entry_link = entry_link_of(manager.session_factory, DEMO_STUDY, base_url)
-        typer.echo(f"Demo entry link (one URL for every participant): {entry_link}")
-
-        password = reset_demo_experimenter(manager.session_factory)
-        typer.echo(f"Dashboard: {base_url.rstrip('/')}/dashboard  user {DEMO_USERNAME}  password {password}")
+        _print_demo(manager, base_url)
+    for warning in risky:
+        logging.getLogger("jpal.serve").warning("%s", warning, extra={"event": "risky_setting"})
     processes = f", {workers} worker processes" if workers > 1 else ""
-    typer.echo(f"Serving on http://{host}:{port} (database: {safe_url(settings.sqlalchemy_url())}{processes})")
+    database = safe_url(settings.sqlalchemy_url())
+    logs.announce(
+        f"Serving on http://{host}:{port} (database: {database}{processes})",
+        log_format.value,
+        event="serving",
+        address=f"http://{host}:{port}",
+        database=database,
+        workers=workers,
+    )
+    logs.announce(
+        f"Front page: {base_url.rstrip('/')}/ (login, API docs, health check)",
+        log_format.value,
+        event="front_page",
+        url=f"{base_url.rstrip('/')}/",
+    )
     if workers == 1:
         uvicorn.run(create_app(settings, manager), host=host, port=port, **_uvicorn_options(proxy))
         return
     _serve_workers(settings, manager, host, port, workers, proxy)
+
+
+def _print_demo(manager: SessionManager, base_url: str) -> None:
+    """The demo's participant links and dashboard password, on the terminal (stdout) only: they
+    are secrets, so they are never log records (a collector keeps those), in any format."""
+    from app.services.accounts import DEMO_USERNAME, reset_demo_experimenter
+    from app.services.studies import DEMO_STUDY, demo_links
+    from app.services.study_entry import entry_link_of
+
+    typer.echo(f"Demo participant links (study {DEMO_STUDY!r}):")
+    for new_link in demo_links(manager.session_factory, base_url):
+        typer.echo(f"  {new_link.algorithm:10} {new_link.url}")
+    entry_link = entry_link_of(manager.session_factory, DEMO_STUDY, base_url)
+    typer.echo(f"Demo entry link (one URL for every participant): {entry_link}")
+    password = reset_demo_experimenter(manager.session_factory)
+    typer.echo(f"Dashboard: {base_url.rstrip('/')}/dashboard  user {DEMO_USERNAME}  password {password}")
 
 
 def proxy_options(forwarded_allow_ips: str) -> list[str]:

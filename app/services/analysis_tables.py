@@ -53,6 +53,11 @@ PAIR_COLUMNS = (
     Column("cliffs_delta_ci95_low", "number", "Lower end of its 95 % BCa bootstrap interval (docs/data.md)."),
     Column("cliffs_delta_ci95_high", "number", "Upper end of its 95 % BCa bootstrap interval."),
     Column("magnitude", "string", "negligible, small, medium or large (Romano et al. 2006)."),
+    Column(
+        "note",
+        "string",
+        "Why the interval is missing (a group with one value throughout) or may disagree with the Holm p beside it.",
+    ),
 )
 TRAINING_TIME_COLUMNS = (
     Column("algorithm", "string", "Algorithm."),

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from datetime import datetime
+from datetime import UTC, datetime
 from typing import Any
 
 from sqlalchemy.orm import Session, sessionmaker
@@ -62,7 +62,17 @@ ANSWER_COLUMNS: tuple[Column, ...] = (
     Column("step", "integer", "Moves already executed in that episode when the question was served."),
     Column("position_row", "integer", "Row of the state the question is about."),
     Column("position_col", "integer", "Column of the state the question is about."),
-    Column("board", "string", "The board as the participant saw it, ASCII rows joined with '/'."),
+    Column(
+        "board",
+        "string",
+        "The board as the participant saw it, ASCII rows joined with '/' (without the agent A where board_hidden).",
+    ),
+    Column(
+        "board_hidden",
+        "boolean",
+        "The page hid the agent on the board: the robot on the floor showed the position (study options "
+        "robot_wait and robot_shows_position, a robot key, a question about the current state).",
+    ),
     Column("first", "integer", "First proposed move (pair, justified_pair, extra_preference)."),
     Column("second", "integer", "Second proposed move (pair, justified_pair, extra_preference)."),
     Column("action", "integer", "The move asked about (hypothetical)."),
@@ -83,6 +93,11 @@ ANSWER_COLUMNS: tuple[Column, ...] = (
     Column("server_ms", "integer", "Server clock: served_at to received_at of the accepted answer.", unit="ms"),
     Column("human_preference", "string", "The simulated human's preference for this question.", values=PREFERENCES),
     Column("human_warning", "boolean", "The simulated human's warning for this question."),
+    Column(
+        "simulated",
+        "boolean",
+        "An answer to this question came from a simulated participant (`jpal bot`), not a person.",
+    ),
 )
 
 
@@ -113,24 +128,32 @@ def answer_records(factory: Factory, study_id: int | None = None) -> Iterator[Re
     while True:
         with factory() as db:
             sessions = db_answers.session_batch(db, study_id, after, SESSIONS_PER_BATCH)
-            events = db_answers.question_events(db, [s.id for s in sessions]) if sessions else []
-            records = list(_records(sessions, events))
+            ids = [s.id for s in sessions]
+            events = db_answers.question_events(db, ids) if sessions else []
+            hidden_since = db_answers.board_hidden_since(db, ids) if sessions else {}
+            records = list(_records(sessions, events, hidden_since))
         yield from records
         if len(sessions) < SESSIONS_PER_BATCH:
             return
         after = sessions[-1].id
 
 
-def _records(sessions: Sequence[ParticipantSession], events: Sequence[SessionEvent]) -> Iterator[Record]:
+def _records(
+    sessions: Sequence[ParticipantSession], events: Sequence[SessionEvent], hidden_since: Mapping[int, datetime]
+) -> Iterator[Record]:
     by_session: dict[int, list[SessionEvent]] = {s.id: [] for s in sessions}
     for event in events:
         by_session[event.session_id].append(event)
     for participant_session in sessions:
-        yield from session_answer_records(participant_session, by_session[participant_session.id])
+        events_of = by_session[participant_session.id]
+        yield from session_answer_records(participant_session, events_of, hidden_since.get(participant_session.id))
 
 
-def session_answer_records(participant_session: ParticipantSession, events: Sequence[SessionEvent]) -> Iterator[Record]:
-    """The rows of one session from its log events (in seq order)."""
+def session_answer_records(
+    participant_session: ParticipantSession, events: Sequence[SessionEvent], board_hidden_since: datetime | None = None
+) -> Iterator[Record]:
+    """The rows of one session from its log events (in seq order). ``board_hidden_since``: when
+    the page started hiding the agent (app.services.robot.with_robot), None if it never did."""
     base = _session_columns(participant_session)
     human = simulated_human_for(GridMap.from_ascii(participant_session.map_art.split("\n")))
     where = _Episode()
@@ -140,6 +163,7 @@ def session_answer_records(participant_session: ParticipantSession, events: Sequ
             if question is not None:
                 yield _finish(question)
             question = _Question(_served_row(base, event, where, human))
+            _hide_agent_if_hidden(question.row, board_hidden_since)
         elif event.event_type in ("answer", "answer_refused") and question is not None:
             question.attempts.append({"accepted": event.event_type == "answer", **event.payload})
         else:
@@ -188,6 +212,19 @@ def _served_row(base: Record, event: SessionEvent, where: _Episode, human: Simul
     return row
 
 
+def _hide_agent_if_hidden(row: Record, hidden_since: datetime | None) -> None:
+    """Mark (and show as shown) a board the page hid the agent on: as ``with_robot`` decides, a
+    question about the current state, served once the session had its robot key."""
+    served = row.get("served_at")
+    if served is not None and served.tzinfo is None:
+        served = served.replace(tzinfo=UTC)
+    about_now = row["is_question"] and not row.get("after_the_fact")
+    hidden = hidden_since is not None and about_now and served is not None and served >= hidden_since
+    row["board_hidden"] = hidden
+    if hidden and isinstance(row.get("board"), str):
+        row["board"] = row["board"].replace("A", ".")  # the agent stands on free road; the page drew that
+
+
 def _finish(question: _Question) -> Record:
     row, attempts = question.row, question.attempts
     accepted = next((a for a in attempts if a["accepted"]), None)
@@ -196,6 +233,7 @@ def _finish(question: _Question) -> Record:
     row["first_attempt_agreed"] = attempts[0].get("agreed") if attempts else None
     row["total_response_ms"] = sum(int(a.get("response_ms") or 0) for a in attempts) if attempts else None
     row["answered"] = accepted is not None
+    row["simulated"] = any(a.get("simulated") for a in attempts)
     if accepted is not None:
         row.update({key: accepted.get(key) for key in ("agreed", "response_ms", "preference_ms")})
         kind = row["kind"]  # as stored in session_answers: only the parts this kind of question has

@@ -13,7 +13,7 @@ import httpx
 
 from app.core.gridworld import GridMap
 from app.core.oracle import SimulatedHuman
-from app.services.wire import PAIR_CHOICES, THREE_WAY_CHOICES, answer_to_wire, query_from_json
+from app.services.wire import PAIR_CHOICES, SIMULATED_HEADER, THREE_WAY_CHOICES, answer_to_wire, query_from_json
 
 
 class BotError(RuntimeError):
@@ -74,8 +74,11 @@ def play(
     seed: int | None = None,
     client: httpx.Client | None = None,
     max_answers: int | None = None,
+    simulated: bool = True,
 ) -> BotResult:
-    """Answer every question of the session at ``url`` until it finishes (or ``max_answers``)."""
+    """Answer every question of the session at ``url`` until it finishes (or ``max_answers``).
+    ``simulated``: mark the answers as a simulated participant's (``X-Jpal-Simulated: bot``), as
+    `jpal bot` does; tests that let the bot stand in for a person's answers leave it out."""
     base, token = split_session_url(url)
     rng = random.Random(seed)  # nosec B311 # the bot's think times and mistakes, not secrets
     own_client = client is None
@@ -93,7 +96,7 @@ def play(
             if think_ms:
                 time.sleep(think_ms / 1000 * rng.uniform(0.5, 1.5))
             submission["response_ms"] = max(1, think_ms)
-            reply = _checked(_post_answer(http, token, submission))
+            reply = _checked(_post_answer(http, token, submission, simulated))
             answers += int(reply["accepted"])
             refused += int(not reply["accepted"])
             state = _after_the_robot(http, token, reply["state"])
@@ -114,11 +117,13 @@ def _agree_if_asked(http: httpx.Client, token: str) -> None:
         _checked(http.post(f"/api/sessions/{token}/consent", json={"choice": "agreed"}))
 
 
-def _post_answer(http: httpx.Client, token: str, submission: dict[str, Any]) -> httpx.Response:
+def _post_answer(http: httpx.Client, token: str, submission: dict[str, Any], simulated: bool = True) -> httpx.Response:
     """Post the answer; when the server says the session answers too fast (429), wait as its
     Retry-After says and send it again (the refused request changed nothing)."""
     for _ in range(MAX_RATE_LIMITED_RETRIES):
-        response = http.post(f"/api/sessions/{token}/answers", json=submission)
+        # marked as simulated: the exports say so and the quality table does not flag a bot as careless
+        headers = {SIMULATED_HEADER: "bot"} if simulated else {}
+        response = http.post(f"/api/sessions/{token}/answers", json=submission, headers=headers)
         if response.status_code != 429:
             return response
         time.sleep(float(response.headers.get("retry-after", "1")))

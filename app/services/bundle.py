@@ -14,6 +14,7 @@ import tempfile
 import time
 import zipfile
 from collections.abc import Iterator, Mapping, Sequence
+from datetime import datetime
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
@@ -65,9 +66,32 @@ def field_schema(column: Column) -> dict[str, Any]:
     return field
 
 
-def table_schema(columns: Sequence[Column]) -> dict[str, Any]:
-    """The Table Schema of one CSV file: its fields in header order; an empty cell is missing."""
-    return {"fields": [field_schema(c) for c in columns], "missingValues": [""]}
+# What identifies a row of each table, and which tables refer to a session of sessions.csv
+# (frictionless checks both: a doubled row or a dangling session id fails validation).
+PRIMARY_KEYS: dict[str, tuple[str, ...]] = {
+    "sessions.csv": ("session_id",),
+    "events.csv": ("session_id", "seq"),
+    "answers.csv": ("session_id", "query_index"),
+    "quality.csv": ("session_id",),
+    "robot_moves.csv": ("session_id", "seq"),
+    "questionnaire.csv": ("session_id", "item_id"),
+    "codebook.csv": ("file", "column"),
+}
+SESSION_TABLE = "sessions.csv"
+
+
+def table_schema(columns: Sequence[Column], file: str | None = None) -> dict[str, Any]:
+    """The Table Schema of one CSV file: its fields in header order; an empty cell is missing;
+    with ``file``, its primary key and its foreign key to sessions.csv (Table Schema's keys)."""
+    schema: dict[str, Any] = {"fields": [field_schema(c) for c in columns], "missingValues": [""]}
+    if file in PRIMARY_KEYS:
+        key = PRIMARY_KEYS[file]
+        schema["primaryKey"] = list(key) if len(key) > 1 else key[0]
+    names = {c.name for c in columns}
+    if file is not None and file != SESSION_TABLE and "session_id" in names:
+        reference = {"resource": SESSION_TABLE.removesuffix(".csv"), "fields": "session_id"}
+        schema["foreignKeys"] = [{"fields": "session_id", "reference": reference}]
+    return schema
 
 
 def data_package(name: str, files: Mapping[str, Sequence[Column]]) -> dict[str, Any]:
@@ -80,7 +104,7 @@ def data_package(name: str, files: Mapping[str, Sequence[Column]]) -> dict[str, 
             "format": "csv",
             "mediatype": "text/csv",
             "encoding": "utf-8",
-            "schema": table_schema(columns),
+            "schema": table_schema(columns, file),
         }
         for file, columns in files.items()
     ]
@@ -117,21 +141,31 @@ def study_configurations(factory: Factory, study_id: int | None) -> list[dict[st
         return [_configuration(study) for study in studies]
 
 
+# Study columns study.json leaves out: the entry key opens the study to anyone who has it, and
+# the owner is an account id of this server. The completion and screen-out codes are secrets a
+# participant types into the recruiting platform: study.json says whether one is set, not which.
+NOT_EXPORTED = frozenset({"entry_key", "owner_id"})
+WITHHELD = frozenset({"fixed_completion_code", "screenout_code"})
+WITHHELD_VALUE = "(withheld)"
+
+
 def _configuration(study: Study) -> dict[str, Any]:
-    return {
-        "id": study.id,
-        "name": study.name,
-        "description": study.description,
-        "algorithms": list(study.algorithms),
-        "setting": study.setting,
-        "p_btfq": study.p_btfq,
-        "p_rec": study.p_rec,
-        "p_atfq": study.p_atfq,
-        "answer_check": study.answer_check,
-        "map": study.map_art.split("\n") if study.map_art else None,
-        "completion_redirect_url": study.completion_redirect_url,
-        "created_at": export.iso_utc(study.created_at),
-    }
+    """Every option of the study as stored (each column of ``studies`` but ``NOT_EXPORTED``, so a
+    new option is exported without a change here); the map as its rows."""
+    configuration: dict[str, Any] = {}
+    for column in Study.__table__.columns:
+        name = column.key
+        if name in NOT_EXPORTED:
+            continue
+        value = getattr(study, name)
+        if name in WITHHELD and value is not None:
+            value = WITHHELD_VALUE
+        elif isinstance(value, datetime):
+            value = export.iso_utc(value)
+        elif name == "map_art":
+            name, value = "map", value.split("\n") if value else None
+        configuration[name] = value
+    return configuration
 
 
 def write_bundle(
@@ -166,7 +200,7 @@ def write_bundle_file(
     path.parent.mkdir(parents=True, exist_ok=True)
     partial = path.with_name(path.name + ".partial")
     try:
-        with partial.open("wb") as handle:
+        with export.open_private_binary(partial) as handle:  # participant data: owner-only, as the CSVs
             counts = write_bundle(factory, handle, study_id, quality_overrides)
         partial.replace(path)
     finally:

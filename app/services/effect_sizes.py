@@ -12,6 +12,12 @@ resampled on its own, as the groups are independent samples), seeded by
 ``app.core.randomness.resampling_generator`` from the effect size, the metric and the pair, so the
 dashboard and ``jpal analyse`` give the same interval for the same data. No interval when a group
 has fewer than ``MIN_GROUP_FOR_INTERVAL`` values or the bootstrap distribution is degenerate.
+
+A Dunn pair's row says in ``note`` why its interval is missing or seems to disagree with the
+test beside it: a group whose values are all the same (deaths, where a method never drowns) has
+no bootstrap variation of its own, so no interval of delta is given (its resamples would only
+show the other group's spread and exclude 0 where Dunn's test finds nothing); and the interval is
+not adjusted for the number of pairs while Holm's p is, so the two can differ at 5 %.
 """
 
 from __future__ import annotations
@@ -210,6 +216,7 @@ class PairRow:
     cliffs_delta_ci95_low: float | None
     cliffs_delta_ci95_high: float | None
     magnitude: str
+    note: str | None = None
 
 
 def kruskal_rows(groups: Groups, comparisons: Sequence[MetricComparison]) -> list[KruskalRow]:
@@ -229,6 +236,27 @@ def kruskal_rows(groups: Groups, comparisons: Sequence[MetricComparison]) -> lis
     return rows
 
 
+def interval_note(
+    samples: dict[str, list[float]], constant: str | None, interval: Interval | None, p_holm: float
+) -> str | None:
+    """Why a pair's interval is missing, or why it may disagree with Holm's p (None: it agrees)."""
+    if constant is not None:
+        value = samples[constant][0]
+        return (
+            f"no interval: every value of {constant} is {value:g}, so a bootstrap cannot show that "
+            "group's sampling variation; read Dunn's p"
+        )
+    if interval is None:
+        return None
+    excludes_zero = interval[0] > 0 or interval[1] < 0
+    if excludes_zero != (p_holm < 1 - CONFIDENCE_LEVEL):
+        return (
+            "the interval is not adjusted for the number of pairs while Holm's p is, and it comes from "
+            "a bootstrap, not Dunn's ranks: the two can differ near 5 %"
+        )
+    return None
+
+
 def pair_rows(groups: Groups, comparisons: Sequence[MetricComparison]) -> list[PairRow]:
     """One row per metric and Dunn pair: raw and Holm p, group sizes and Cliff's delta (a vs b)."""
     rows = []
@@ -238,7 +266,11 @@ def pair_rows(groups: Groups, comparisons: Sequence[MetricComparison]) -> list[P
         samples = samples_of(groups, comparison.metric)
         for a, b, p_raw, p_holm in comparison.dunn.pairs():
             delta = cliffs_delta(samples[a], samples[b])
-            low, high = cliffs_delta_interval(samples[a], samples[b], comparison.metric, a, b) or (None, None)
+            constant = next((g for g in (a, b) if len(samples[g]) > 1 and len(set(samples[g])) == 1), None)
+            interval = None
+            if constant is None:
+                interval = cliffs_delta_interval(samples[a], samples[b], comparison.metric, a, b)
+            low, high = interval or (None, None)
             rows.append(
                 PairRow(
                     comparison.metric,
@@ -253,6 +285,7 @@ def pair_rows(groups: Groups, comparisons: Sequence[MetricComparison]) -> list[P
                     low,
                     high,
                     magnitude(delta),
+                    interval_note(samples, constant, interval, p_holm),
                 )
             )
     return rows

@@ -21,7 +21,7 @@ from collections import defaultdict
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, BinaryIO, TextIO
 
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -340,12 +340,21 @@ def export_files(
     }
 
 
-def open_private(path: Path) -> TextIO:
-    """``path`` opened for writing text (CSV), created or truncated, with mode 0600 whatever the
-    umask (an existing file is narrowed to it as well)."""
+def open_private(path: Path, newline: str = "") -> TextIO:
+    """``path`` opened for writing text (CSV, JSONL), created or truncated, with mode 0600
+    whatever the umask (an existing file is narrowed to it as well)."""
+    return os.fdopen(_private_descriptor(path), "w", newline=newline, encoding="utf-8")
+
+
+def open_private_binary(path: Path) -> BinaryIO:
+    """``path`` opened for writing bytes (a bundle's zip), mode 0600 as ``open_private``."""
+    return os.fdopen(_private_descriptor(path), "wb")
+
+
+def _private_descriptor(path: Path) -> int:
     descriptor = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
     os.fchmod(descriptor, 0o600)
-    return os.fdopen(descriptor, "w", newline="", encoding="utf-8")
+    return descriptor
 
 
 def export_to_directory(
@@ -380,10 +389,12 @@ def codebook_markdown() -> str:
         "session), `events.csv` (one row per event of a session's log), `answers.csv` (one row per",
         "question served, with its answer), `quality.csv` (one row per session: agreement with the",
         "simulated human, very fast answers, the quality flag and the time to train, with the study's",
-        "thresholds), `questionnaire.csv` (one row per questionnaire item answer, docs/study-protocol.md)",
-        "and `codebook.csv` (this table, with the columns file, column, type, description).",
-        "`jpal export --bundle` zips them with a `datapackage.json` (Frictionless Table Schema) made",
-        "from the same column definitions; see docs/data.md.",
+        "thresholds; simulated sessions are marked and never flagged), `robot_moves.csv` (one row per",
+        "robot command acknowledged, docs/robot.md), `questionnaire.csv` (one row per questionnaire",
+        "item answer, docs/study-protocol.md) and `codebook.csv` (this table, with the columns file,",
+        "column, type, description). `jpal export --bundle` zips them with `study.json` (every option",
+        "of the study) and a `datapackage.json` (Frictionless Table Schemas with each table's primary",
+        "key and its foreign key to sessions.csv) made from the same column definitions; see docs/data.md.",
         "",
         "## Conventions",
         "",

@@ -56,7 +56,8 @@ def summary_table(groups: Groups, metrics: Sequence[str] = TABLE1_METRICS) -> Su
     cells = {}
     for metric in metrics:
         for name, values in samples_of(groups, metric).items():
-            cells[(metric, name)] = summarize(values)
+            # every metric of the tables is a count or a duration: none is below 0
+            cells[(metric, name)] = summarize(values, lowest=0.0)
     return SummaryTable(groups=tuple(groups), metrics=tuple(metrics), cells=cells)
 
 

@@ -11,7 +11,7 @@ it is what was trained on, not a re-derivation. See docs/data.md for the format 
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -22,6 +22,7 @@ from app.core.memory import MemoryEntry
 from app.db import answers_table as db_answers
 from app.db import sessions as stored_sessions
 from app.db.models import ParticipantSession, SessionAnswer
+from app.services import export
 from app.services.export import iso_utc
 from app.services.participant import new_agent
 from app.services.wire import answer_from_wire, position_json, query_json
@@ -41,17 +42,22 @@ def preference_records(factory: Factory, study_id: int | None = None) -> Iterato
         with factory() as db:
             sessions = db_answers.session_batch(db, study_id, after, SESSIONS_PER_BATCH)
             answers = {s.id: list(stored_sessions.answers_of(db, s.id)) for s in sessions}
+            refused = db_answers.refused_counts(db, [s.id for s in sessions]) if sessions else {}
             for participant_session in sessions:
                 db.expunge(participant_session)
         for participant_session in sessions:
-            yield from session_preference_records(participant_session, answers[participant_session.id])
+            refused_of = {index: n for (sid, index), n in refused.items() if sid == participant_session.id}
+            yield from session_preference_records(participant_session, answers[participant_session.id], refused_of)
         if len(sessions) < SESSIONS_PER_BATCH:
             return
         after = sessions[-1].id
 
 
-def session_preference_records(participant_session: ParticipantSession, rows: list[SessionAnswer]) -> Iterator[Record]:
-    """Replay the session's stored answers on a fresh agent; a record for each preference answer."""
+def session_preference_records(
+    participant_session: ParticipantSession, rows: list[SessionAnswer], refused: Mapping[int, int] | None = None
+) -> Iterator[Record]:
+    """Replay the session's stored answers on a fresh agent; a record for each preference answer.
+    ``refused``: the refused answers logged before each question's accepted one (by query index)."""
     agent = new_agent(participant_session)
     for row in rows:
         query = agent.pending
@@ -62,7 +68,9 @@ def session_preference_records(participant_session: ParticipantSession, rows: li
         agent.answer(answer_from_wire(query, row.kind, row.preference, row.warning))
         agent.drain_events()
         if row.kind in PREFERENCE_KINDS:
-            yield _record(participant_session, agent, row, body, _changed(agent, before))
+            record = _record(participant_session, agent, row, body, _changed(agent, before))
+            record["refused_attempts"] = (refused or {}).get(row.query_index, 0)
+            yield record
 
 
 def _memory_snapshot(agent: Agent) -> dict[int, tuple[float, bool | None]]:
@@ -152,5 +160,5 @@ def jsonl_chunks(records: Iterator[Record], per_chunk: int = 100) -> Iterator[st
 
 def write_preferences_file(factory: Factory, path: Path, study_id: int | None = None) -> int:
     path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", encoding="utf-8", newline="\n") as handle:
+    with export.open_private(path, newline="\n") as handle:  # participant data: owner-only, as the CSVs
         return write_jsonl(handle, preference_records(factory, study_id))

@@ -26,6 +26,7 @@ from app.db import sessions as stored_sessions
 from app.errors import Invalid
 from app.services.answers_table import ALGORITHMS, answer_records
 from app.services.columns import Column
+from app.services.form_numbers import decimal_number
 from app.services.wire import QUERY_KINDS
 
 QUESTION_KINDS: tuple[str, ...] = tuple(kind for kind in QUERY_KINDS.values() if kind != "episode_gate")
@@ -91,7 +92,7 @@ def parse_thresholds(form: Mapping[str, str]) -> Thresholds:
     for name in THRESHOLD_RANGES:
         text = (form.get(name) or "").strip()
         try:
-            values[name] = float(text)
+            values[name] = decimal_number(text)
         except ValueError:
             raise ThresholdsInvalid(f"{name}: {text[:40]!r} is not a number") from None
     return Thresholds(**values)  # type: ignore[arg-type]  # whole ms are checked there
@@ -138,6 +139,11 @@ QUALITY_COLUMNS: tuple[Column, ...] = (
     Column("median_response_ms", "integer", "Median browser response time of the accepted answers.", unit="ms"),
     Column("fast_answers", "integer", "Accepted answers under fast_ms."),
     Column("fast_ms", "integer", "The very-fast threshold used (set by the experimenter).", unit="ms"),
+    Column(
+        "simulated",
+        "boolean",
+        "The session was played by a simulated participant (`jpal bot`): never flagged, it is no person.",
+    ),
     Column("flagged", "boolean", "Low agreement or too many very fast answers (see flag_reasons)."),
     Column("flag_reasons", "string", "Why the session is flagged, '; '-separated (empty if not)."),
     Column("train_wall_ms", "integer", "First to last accepted answer, server clock.", unit="ms"),
@@ -172,7 +178,10 @@ def session_quality(
     }
     for kind in QUESTION_KINDS:
         record[f"agreement_{kind}"] = _agreement([r for r in questions if r["kind"] == kind])
-    reasons = _flag_reasons(record["agreement"], fast, len(times), thresholds)
+    # A bot answers in a millisecond by design: its session is marked, and kept out of the flags
+    # that are there to find careless people.
+    record["simulated"] = any(r.get("simulated") for r in rows)
+    reasons = [] if record["simulated"] else _flag_reasons(record["agreement"], fast, len(times), thresholds)
     record["flagged"], record["flag_reasons"] = bool(reasons), "; ".join(reasons) or None
     record["train_wall_ms"], record["train_active_ms"] = training_time(answered, thresholds.pause_ms)
     return record

@@ -28,7 +28,10 @@ class Summary:
         return {"mean": self.mean, "sd": self.sd, "ci95": list(self.ci95) if self.ci95 else None, "n": self.n}
 
 
-def summarize(values: Sequence[float]) -> Summary:
+def summarize(values: Sequence[float], lowest: float | None = None) -> Summary:
+    """Mean, population s.d., the 95 % t-interval of the mean and N. ``lowest``: the least value
+    the quantity can take (0 for a count): the interval is cut there, as no mean lies below it
+    (a t-interval of rare deaths would otherwise reach below 0 deaths)."""
     data = np.asarray(values, dtype=np.float64)
     n = len(data)
     if n == 0:
@@ -41,9 +44,10 @@ def summarize(values: Sequence[float]) -> Summary:
     from scipy.special import stdtrit
 
     half = float(stdtrit(n - 1, 0.975) * data.std(ddof=1) / math.sqrt(n))
-    return Summary(mean, float(data.std(ddof=0)), (mean - half, mean + half), n)
+    low = mean - half if lowest is None else max(lowest, mean - half)
+    return Summary(mean, float(data.std(ddof=0)), (low, mean + half), n)
 
 
 def summarize_counters(results: Iterable[TrialResult], names: Sequence[str] = COUNTER_NAMES) -> dict[str, Summary]:
     rows = [r.counters.as_dict() for r in results]
-    return {name: summarize([row[name] for row in rows]) for name in names}
+    return {name: summarize([row[name] for row in rows], lowest=0.0) for name in names}  # counts

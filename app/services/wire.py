@@ -32,6 +32,8 @@ QUERY_KINDS: dict[type, str] = {
     HypotheticalQuery: "hypothetical",
     ExtraPreferenceQuery: "extra_preference",
 }
+# The request header a simulated participant (`jpal bot`) sends with its answers, value "bot".
+SIMULATED_HEADER = "X-Jpal-Simulated"
 PAIR_CHOICES = {
     "first": Preference.FIRST,
     "second": Preference.SECOND,

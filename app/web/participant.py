@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter, Header, Request
 from fastapi import Path as PathParam
 from fastapi.responses import HTMLResponse
 from markupsafe import Markup
@@ -14,6 +14,7 @@ from app.services import robot
 from app.services.participant import MAX_RESPONSE_MS, AnswerSubmission, SessionManager, hash_token
 from app.services.protocol import steps as protocol_steps
 from app.services.studies import completion_url, record_url_params, screenout_url
+from app.services.wire import SIMULATED_HEADER
 from app.web.api_errors import error_responses
 from app.web.deps import Manager
 from app.web.messages import page_messages
@@ -58,9 +59,22 @@ def session_state(token: Token, manager: Manager) -> dict[str, Any]:
     response_model_exclude_unset=True,
     responses=error_responses(404, 409, 413, 422, 429, 503),
 )
-def submit_answer(token: Token, body: AnswerBody, manager: Manager) -> dict[str, Any]:
+def submit_answer(
+    token: Token,
+    body: AnswerBody,
+    manager: Manager,
+    simulated: Annotated[
+        str | None,
+        Header(
+            alias=SIMULATED_HEADER,
+            max_length=16,
+            description="`bot` from a simulated participant (`jpal bot`): its answers are marked simulated.",
+        ),
+    ] = None,
+) -> dict[str, Any]:
     shown = robot.AnswerShown(body.seq)  # 409 while the robot moves: the question is not shown yet
-    reply = manager.submit(token, AnswerSubmission(**body.model_dump()), check=shown)
+    submission = AnswerSubmission(**body.model_dump(), simulated=simulated == "bot")
+    reply = manager.submit(token, submission, check=shown)
     _with_robot(manager, token, _with_completion_url(manager, token, reply["state"]), shown.state)
     return reply
 

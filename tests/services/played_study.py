@@ -23,8 +23,10 @@ class PlayedStudy:
     path: Path
 
     def play(self, algorithm: str, seed: int, mistakes: float, **options: object) -> int:
-        """Create a session in study "demo" and let the bot play it; its id."""
+        """Create a session in study "demo" and let the bot play it, its answers unmarked as a
+        person's would be (``simulated=True``: marked as `jpal bot` marks them); its id."""
         answer_check = options.pop("answer_check", None)
+        options.setdefault("simulated", False)  # the bot stands in for a person's answers here
         token, session_id = self.manager.create_session(algorithm=algorithm, seed=seed, answer_check=answer_check)
         play(f"http://testserver/s/{token}", client=self.client, mistakes=mistakes, seed=seed, **options)  # type: ignore[arg-type]
         return session_id

@@ -52,6 +52,28 @@ def test_frictionless_validates_the_bundle(bundle_path, tmp_path):
     assert report.valid, report.flatten(["rowNumber", "fieldName", "type", "note"])[:10]
 
 
+def test_the_package_declares_primary_and_foreign_keys_and_frictionless_checks_them(bundle_path, tmp_path):
+    from frictionless import validate
+
+    with zipfile.ZipFile(bundle_path) as archive:
+        package = json.loads(archive.read("datapackage.json"))
+        archive.extractall(tmp_path)
+    schemas = {resource["path"]: resource["schema"] for resource in package["resources"]}
+    assert set(schemas) == set(bundle.PRIMARY_KEYS)
+    assert schemas["sessions.csv"]["primaryKey"] == "session_id" and "foreignKeys" not in schemas["sessions.csv"]
+    assert schemas["answers.csv"]["primaryKey"] == ["session_id", "query_index"]
+    for file in ("events.csv", "answers.csv", "quality.csv", "robot_moves.csv", "questionnaire.csv"):
+        [key] = schemas[file]["foreignKeys"]
+        assert key == {"fields": "session_id", "reference": {"resource": "sessions", "fields": "session_id"}}
+    path = tmp_path / "answers.csv"
+    rows = list(csv.reader(path.open(encoding="utf-8", newline="")))
+    rows.append(rows[1])  # the same (session, question) twice
+    with path.open("w", encoding="utf-8", newline="") as handle:
+        csv.writer(handle).writerows(rows)
+    report = validate(str(tmp_path / "datapackage.json"))
+    assert not report.valid and "primary-key" in {e[0] for e in report.flatten(["type"])}
+
+
 def test_frictionless_catches_a_value_outside_the_schema(bundle_path, tmp_path):
     from frictionless import validate
 
@@ -142,3 +164,64 @@ def test_parquet_tables_have_the_bundles_schema_and_round_trip_through_pandas(st
     for name, frame in from_csv.items():
         pd.testing.assert_frame_equal(from_parquet[name], frame, obj=name)
     assert from_parquet["sessions"]["label"].iloc[0] == '=HYPERLINK("x")'  # stored as is: no spreadsheet here
+
+
+def test_study_json_round_trips_every_option_of_the_study_form(manager, tmp_path):
+    """Every option set away from its default comes back from study.json; the entry key (it opens
+    the study) is left out and the completion codes are withheld (they are typed into a platform)."""
+    from app.db.models import Study
+    from app.services import studies
+    from app.services.protocol.spec import EXAMPLE_PROTOCOL
+    from app.services.study_form import StudyForm, validate_study
+
+    form = StudyForm(
+        name="every option",
+        description="all set",
+        algorithms=["jpal", "parenting"],
+        setting="relaxed",
+        p_btfq="0.5",
+        p_rec="0.25",
+        p_atfq="0.75",
+        answer_check="accept",
+        completion_redirect_url="https://example.org/done?cc={code}",
+        links="0",
+        robot_wait="on",
+        robot_timeout_s="45",
+        robot_shows_position="on",
+        atfq_state="current",
+        language="de",
+        max_participants="12",
+        count_inactive="",
+        completion_code_mode="fixed",
+        fixed_completion_code="C0DE1234",
+        screenout_redirect_url="https://example.org/out",
+        screenout_code="OUT12345",
+        seed_policy="list",
+        seeds="3, 5, 8",
+        idle_limit_min="12",
+        protocol=json.dumps(EXAMPLE_PROTOCOL),
+    )
+    design, links = validate_study(form)
+    study_id, _ = studies.create_study(manager.session_factory, design, links, "http://testserver")
+    path = tmp_path / "study.zip"
+    bundle.write_bundle_file(manager.session_factory, path, study_id)
+    with zipfile.ZipFile(path) as archive:
+        [config] = json.loads(archive.read("study.json"))["studies"]
+    with manager.session_factory() as db:
+        stored = db.get(Study, study_id)
+        columns = {column.key for column in Study.__table__.columns}
+        assert set(config) == (columns - {"entry_key", "owner_id", "map_art"}) | {"map"}
+        for name in columns - {
+            "entry_key",
+            "owner_id",
+            "map_art",
+            "created_at",
+            "fixed_completion_code",
+            "screenout_code",
+        }:
+            assert config[name] == getattr(stored, name), name
+    assert stored.entry_key not in json.dumps(config)
+    assert config["fixed_completion_code"] == config["screenout_code"] == "(withheld)"
+    assert config["atfq_state"] == "current" and config["language"] == "de" and config["robot_shows_position"]
+    assert config["seed_policy"] == "list" and config["seed_list"] == [3, 5, 8] and config["idle_limit_min"] == 12
+    assert config["protocol"] == stored.protocol and config["robot_timeout_s"] == 45

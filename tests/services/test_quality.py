@@ -125,7 +125,8 @@ def test_the_studys_own_thresholds_flag_in_the_monitor_and_the_export_and_flags_
     [
         ({"fast_ms": "-1"}, "fast_ms: -1.0 is outside 0 to 60000"),
         ({"fast_ms": "1.5"}, "fast_ms: 1.5 is not a whole number of ms"),
-        ({"pause_ms": "nan"}, "pause_ms: nan is not a number"),
+        ({"pause_ms": "nan"}, "pause_ms: 'nan' is not a number"),
+        ({"fast_ms": "٣٠٠"}, "fast_ms: '٣٠٠' is not a number"),  # ASCII digits only
         ({"min_agreement": ""}, "min_agreement: '' is not a number"),
         ({"max_fast_share": "1.01"}, "max_fast_share: 1.01 is outside 0.0 to 1.0"),
     ],
@@ -138,3 +139,17 @@ def test_thresholds_outside_their_ranges_are_refused_with_the_reason(form, messa
     with pytest.raises(ThresholdsInvalid) as caught:
         parse_thresholds({**good, **form})
     assert str(caught.value) == message
+
+
+def test_a_simulated_session_is_marked_and_never_flagged(tmp_path, fresh_database):
+    with played_study(tmp_path, fresh_database) as played:
+        person = played.play("jpal-ha", seed=4, mistakes=0.3, max_answers=25)
+        bot = played.play("jpal-ha", seed=4, mistakes=0.3, max_answers=25, simulated=True)
+        factory = played.manager.session_factory
+        quality = {q["session_id"]: q for q in quality_records(factory, thresholds=Thresholds())}
+        rows = [r for r in answer_records(factory) if r["answered"]]
+    assert quality[person]["flagged"] and not quality[person]["simulated"]  # careless and 1 ms answers
+    assert quality[bot]["simulated"] and not quality[bot]["flagged"] and quality[bot]["flag_reasons"] is None
+    assert quality[bot]["fast_answers"] == quality[person]["fast_answers"] > 0  # the same answers otherwise
+    assert {r["simulated"] for r in rows if r["session_id"] == bot} == {True}
+    assert {r["simulated"] for r in rows if r["session_id"] == person} == {False}

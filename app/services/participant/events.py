@@ -57,6 +57,8 @@ def answer_event(query: Query, index: int, submission: AnswerSubmission, agreed:
         "agreed": agreed,
         "received_at": utc_now().isoformat(),
     }
+    if submission.simulated:  # only then: a person's answers keep the payload they always had
+        payload["simulated"] = True
     return LogEvent("answer" if accepted else "answer_refused", index, payload)
 
 

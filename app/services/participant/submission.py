@@ -17,6 +17,9 @@ class AnswerSubmission:
     warning: bool | None = None
     response_ms: int = 0
     preference_ms: int | None = None
+    # sent by a simulated participant (`jpal bot`, its X-Jpal-Simulated header): stored with the
+    # answer so that the exports mark the session and the quality table does not flag it as a person
+    simulated: bool = False
 
     def key(self, stored_kind: str) -> tuple[str, str | None, bool | None]:
         """What must equal a stored answer's (kind, preference, warning) for this to repeat it:
