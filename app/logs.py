@@ -108,6 +108,7 @@ def configure(level: str = "info", log_format: LogFormat = "text") -> None:
     handler.addFilter(RequestContext())
     root = logging.getLogger()
     root.handlers[:] = [handler]
+    logging.captureWarnings(True)  # a library's warning is a record too (JSON mode: nothing but records)
     root.setLevel(level.upper())
     for name in ("uvicorn", "uvicorn.error"):
         logging.getLogger(name).handlers.clear()

@@ -34,7 +34,7 @@ def test_text_and_json_lines_carry_the_same_fields(client, access_records):
     assert text.split(" ", 2)[1] == "INFO" and as_json["level"] == "info"
 
 
-@pytest.mark.parametrize("sent", ["x" * 65, "a b", "id\u202e", ""])
+@pytest.mark.parametrize("sent", ["x" * 65, "a b", "id;drop=1", ""])
 def test_a_malformed_request_id_is_replaced(client, sent):
     answered = client.get("/health", headers={"X-Request-ID": sent}).headers["x-request-id"]
     assert answered != sent and len(answered) == 16
