@@ -220,7 +220,8 @@ def test_a_study_analysis_uses_its_finished_sessions_and_leaves_excluded_ones_ou
 
 def test_the_experimenter_sets_the_studys_quality_thresholds_and_the_flag_follows(client, manager, csrf):
     token, session_id = manager.create_session(study_name="thresholds", algorithm="jpal", seed=3)
-    play(f"http://testserver/s/{token}", client=client, max_answers=8)  # the bot answers in about 1 ms
+    # the bot stands in for a person (unmarked) who answers in about 1 ms
+    play(f"http://testserver/s/{token}", client=client, max_answers=8, simulated=False)
     with manager.session_factory() as db:
         study_id = db.get(ParticipantSession, session_id).study_id
     monitor_url = f"/dashboard/api/studies/{study_id}/monitor"
