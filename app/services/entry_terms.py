@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from app.services.entry_guard import DEFAULT_RATE_LIMIT, DEFAULT_RESUME_POLICY, DEFAULT_START_DEADLINE_MIN
+from app.services.form_numbers import whole_number
 from app.services.seeds import SeedPolicy
 
 MAX_QUOTA = 100_000
@@ -21,7 +22,7 @@ def parse_quota(value: str) -> int | None:
     if not text:
         return None
     try:
-        quota = int(text)
+        quota = whole_number(text)
     except ValueError:
         raise ValueError(f"the maximum number of participants is a whole number from 1 to {MAX_QUOTA}") from None
     if not 1 <= quota <= MAX_QUOTA:
