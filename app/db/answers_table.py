@@ -14,9 +14,14 @@ from app.db.models import ParticipantSession, SessionEvent
 QUESTION_EVENT_TYPES = ("query_served", "answer", "answer_refused", "step", "episode_end")
 
 
-def session_batch(db: Session, study_id: int | None, after_id: int, limit: int) -> Sequence[ParticipantSession]:
-    """Up to ``limit`` sessions with id > ``after_id`` (of one study, or all), in id order."""
+def session_batch(
+    db: Session, study_id: int | None, after_id: int, limit: int, include_preview: bool = False
+) -> Sequence[ParticipantSession]:
+    """Up to ``limit`` sessions with id > ``after_id`` (of one study, or all), in id order;
+    preview sessions only if asked."""
     query = select(ParticipantSession).where(ParticipantSession.id > after_id)
+    if not include_preview:
+        query = query.where(ParticipantSession.preview.is_(False))
     if study_id is not None:
         query = query.where(ParticipantSession.study_id == study_id)
     return db.scalars(query.order_by(ParticipantSession.id).limit(limit)).all()

@@ -35,7 +35,9 @@ def session_by_platform_id(db: Session, study_id: int, platform: str, platform_i
 def counted_algorithm_counts(db: Session, study_id: int, count_inactive: bool) -> dict[str, int]:
     """{algorithm: the study's sessions that count}: all of them, or (``count_inactive`` False)
     those neither ended unfinished nor excluded."""
-    query = select(ParticipantSession.algorithm, func.count()).where(ParticipantSession.study_id == study_id)
+    query = select(ParticipantSession.algorithm, func.count()).where(
+        ParticipantSession.study_id == study_id, ParticipantSession.preview.is_(False)
+    )
     if not count_inactive:
         query = query.where(ParticipantSession.status.not_in(INACTIVE_STATUSES), ParticipantSession.excluded.is_(False))
     rows = db.execute(query.group_by(ParticipantSession.algorithm)).all()
@@ -48,7 +50,11 @@ def sessions_of_algorithm(db: Session, study_id: int, algorithm: str) -> int:
         db.scalar(
             select(func.count())
             .select_from(ParticipantSession)
-            .where(ParticipantSession.study_id == study_id, ParticipantSession.algorithm == algorithm)
+            .where(
+                ParticipantSession.study_id == study_id,
+                ParticipantSession.algorithm == algorithm,
+                ParticipantSession.preview.is_(False),
+            )
         )
         or 0
     )

@@ -15,10 +15,11 @@ from app.db.models import ParticipantSession, SessionAnswer, SessionEvent, Study
 
 
 def session_batch(
-    db: Session, study_id: int | None, after_id: int, limit: int
+    db: Session, study_id: int | None, after_id: int, limit: int, include_preview: bool = False
 ) -> Sequence[Row[ParticipantSession, str, SessionEvent | None]]:
     """Up to ``limit`` sessions with id > ``after_id`` (of one study, or all), in id order, each
-    with its study's name and its "finished" event (None while unfinished)."""
+    with its study's name and its "finished" event (None while unfinished); the experimenter's
+    preview sessions only if asked."""
     finished = aliased(SessionEvent)
     query = (
         select(ParticipantSession, Study.name, finished)
@@ -30,6 +31,8 @@ def session_batch(
     )
     if study_id is not None:
         query = query.where(ParticipantSession.study_id == study_id)
+    if not include_preview:
+        query = query.where(ParticipantSession.preview.is_(False))
     return db.execute(query).all()
 
 
@@ -43,15 +46,21 @@ def response_times(db: Session, session_ids: Sequence[int]) -> Sequence[Row[int,
     return db.execute(query).all()
 
 
-def event_batch(db: Session, study_id: int | None, after: tuple[int, int], limit: int) -> Sequence[SessionEvent]:
-    """Up to ``limit`` events after (session id, seq) ``after``, in (session id, seq) order."""
+def event_batch(
+    db: Session, study_id: int | None, after: tuple[int, int], limit: int, include_preview: bool = False
+) -> Sequence[SessionEvent]:
+    """Up to ``limit`` events after (session id, seq) ``after``, in (session id, seq) order
+    (of preview sessions only if asked)."""
     session_id, seq = after
     query = select(SessionEvent).where(tuple_(SessionEvent.session_id, SessionEvent.seq) > tuple_(session_id, seq))
-    if study_id is not None:  # a correlated EXISTS keeps the (session_id, seq) index order: no sort per batch
-        of_study = select(ParticipantSession.id).where(
-            ParticipantSession.id == SessionEvent.session_id, ParticipantSession.study_id == study_id
-        )
-        query = query.where(of_study.exists())
+    # a correlated EXISTS keeps the (session_id, seq) index order: no sort per batch
+    of_session = select(ParticipantSession.id).where(ParticipantSession.id == SessionEvent.session_id)
+    if study_id is not None:
+        of_session = of_session.where(ParticipantSession.study_id == study_id)
+    if not include_preview:
+        of_session = of_session.where(ParticipantSession.preview.is_(False))
+    if study_id is not None or not include_preview:
+        query = query.where(of_session.exists())
     return db.scalars(query.order_by(SessionEvent.session_id, SessionEvent.seq).limit(limit)).all()
 
 

@@ -88,6 +88,24 @@ class Study(Base):
     protocol: Mapped[dict[str, object] | None] = mapped_column(JSON, nullable=True)
 
 
+class StudyChange(Base):
+    """One option of a study changed after its creation: which, from what to what, by whom and
+    when (app.services.study_edit). ``old`` and ``new`` are the stored values as JSON text."""
+
+    __tablename__ = "study_changes"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    study_id: Mapped[int] = mapped_column(ForeignKey("studies.id", ondelete="CASCADE"), index=True)
+    changed_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
+    # the account, and its name then (kept even if the account is renamed or disabled)
+    experimenter_id: Mapped[int | None] = mapped_column(ForeignKey("experimenters.id"), nullable=True)
+    username: Mapped[str] = mapped_column(String(100), default="")
+    field: Mapped[str] = mapped_column(String(40))
+    old: Mapped[str] = mapped_column(Text, default="")
+    new: Mapped[str] = mapped_column(Text, default="")
+    launched: Mapped[bool] = mapped_column(Boolean, default=False)  # made after the first answer
+
+
 class Experimenter(Base):
     """A dashboard account. Only an argon2 hash of the password is stored. ``role`` is admin
     (accounts and every study), experimenter (own and shared studies) or viewer (read-only,
@@ -191,6 +209,9 @@ class ParticipantSession(Base):
     consent_choice: Mapped[str | None] = mapped_column(String(16), nullable=True)
     consent_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
     questionnaire_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    # The experimenter's own walk through the study ("Preview as participant"): never counted for
+    # the quota or the balance, left out of the monitor's totals, the exports and the analysis.
+    preview: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false(), index=True)
 
 
 class SessionAccessToken(Base):

@@ -83,6 +83,7 @@ def questionnaire_rows(
     )
     if study_id is not None:
         query = query.where(ParticipantSession.study_id == study_id)
+    query = query.where(ParticipantSession.preview.is_(False))  # the experimenter's previews are not data
     return [(answer, session) for answer, session in db.execute(query).all()]
 
 
@@ -109,6 +110,7 @@ def study_numeric_answers(db: Session, study_id: int) -> list[tuple[int, str, st
         .where(
             ParticipantSession.study_id == study_id,
             ParticipantSession.excluded.is_(False),
+            ParticipantSession.preview.is_(False),
             QuestionnaireAnswer.value_number.is_not(None),
         )
         .order_by(QuestionnaireAnswer.id)

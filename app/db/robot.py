@@ -150,10 +150,13 @@ def add_ack(db: Session, ack: RobotAck) -> None:
 
 
 def acks_of_study(db: Session, study_id: int | None) -> Sequence[RobotAck]:
-    """The acknowledgements of a study's sessions (of every study if None), by session and number."""
-    query = select(RobotAck)
+    """The acknowledgements of a study's sessions (of every study if None), by session and
+    number; the experimenter's preview sessions are left out."""
+    query = (
+        select(RobotAck)
+        .join(ParticipantSession, ParticipantSession.id == RobotAck.session_id)
+        .where(ParticipantSession.preview.is_(False))
+    )
     if study_id is not None:
-        query = query.join(ParticipantSession, ParticipantSession.id == RobotAck.session_id).where(
-            ParticipantSession.study_id == study_id
-        )
+        query = query.where(ParticipantSession.study_id == study_id)
     return db.scalars(query.order_by(RobotAck.session_id, RobotAck.seq)).all()

@@ -7,7 +7,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from datetime import datetime
 
-from sqlalchemy import func, insert, select
+from sqlalchemy import delete, func, insert, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -57,11 +57,12 @@ def session_for_update(db: Session, session_id: int) -> ParticipantSession | Non
     return session_by_id(db, session_id, lock=True)
 
 
-def sessions_of_study(db: Session, study_id: int) -> Sequence[ParticipantSession]:
-    """The study's sessions, oldest first."""
-    return db.scalars(
-        select(ParticipantSession).where(ParticipantSession.study_id == study_id).order_by(ParticipantSession.id)
-    ).all()
+def sessions_of_study(db: Session, study_id: int, *, include_preview: bool = False) -> Sequence[ParticipantSession]:
+    """The study's sessions, oldest first; the experimenter's preview sessions only if asked."""
+    query = select(ParticipantSession).where(ParticipantSession.study_id == study_id)
+    if not include_preview:
+        query = query.where(ParticipantSession.preview.is_(False))
+    return db.scalars(query.order_by(ParticipantSession.id)).all()
 
 
 def study_by_id(db: Session, study_id: int, *, lock: bool = False) -> Study | None:
@@ -117,6 +118,12 @@ def append_events(
         # counted first: the INSERT's autoflush then writes the session row once, with the count
         participant_session.events_count = first + len(rows)
         db.execute(insert(SessionEvent), rows)
+
+
+def delete_events(db: Session, participant_session: ParticipantSession) -> None:
+    """Empty the session's log (a session re-planned before its first answer starts it again)."""
+    db.execute(delete(SessionEvent).where(SessionEvent.session_id == participant_session.id))
+    participant_session.events_count = 0
 
 
 def events_of(db: Session, session_id: int, event_type: str | None = None) -> Sequence[SessionEvent]:

@@ -47,9 +47,9 @@ def all_studies(db: Session) -> Sequence[Study]:
 def status_counts(db: Session) -> dict[int, dict[str, int]]:
     """{study id: {session status: number of sessions}}."""
     rows = db.execute(
-        select(ParticipantSession.study_id, ParticipantSession.status, func.count()).group_by(
-            ParticipantSession.study_id, ParticipantSession.status
-        )
+        select(ParticipantSession.study_id, ParticipantSession.status, func.count())
+        .where(ParticipantSession.preview.is_(False))
+        .group_by(ParticipantSession.study_id, ParticipantSession.status)
     ).all()
     counts: dict[int, dict[str, int]] = defaultdict(dict)
     for study_id, status, number in rows:
@@ -61,7 +61,7 @@ def algorithm_counts(db: Session, study_id: int) -> dict[str, int]:
     """{algorithm: number of the study's sessions that run it}."""
     rows = db.execute(
         select(ParticipantSession.algorithm, func.count())
-        .where(ParticipantSession.study_id == study_id)
+        .where(ParticipantSession.study_id == study_id, ParticipantSession.preview.is_(False))
         .group_by(ParticipantSession.algorithm)
     ).all()
     return {algorithm: number for algorithm, number in rows}

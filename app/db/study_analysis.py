@@ -16,7 +16,11 @@ def answers_of_study(db: Session, study_id: int) -> Sequence[SessionAnswer]:
     return db.scalars(
         select(SessionAnswer)
         .join(ParticipantSession, SessionAnswer.session_id == ParticipantSession.id)
-        .where(ParticipantSession.study_id == study_id, ParticipantSession.excluded.is_(False))
+        .where(
+            ParticipantSession.study_id == study_id,
+            ParticipantSession.excluded.is_(False),
+            ParticipantSession.preview.is_(False),
+        )
         .order_by(SessionAnswer.session_id, SessionAnswer.query_index)
     ).all()
 
@@ -29,6 +33,7 @@ def events_of_study(db: Session, study_id: int, event_types: Collection[str]) ->
         .where(
             ParticipantSession.study_id == study_id,
             ParticipantSession.excluded.is_(False),
+            ParticipantSession.preview.is_(False),
             SessionEvent.event_type.in_(event_types),
         )
         .order_by(SessionEvent.session_id, SessionEvent.seq)

@@ -20,6 +20,7 @@ from typing import IO, TYPE_CHECKING, Any
 from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
+from app.db import study_changes
 from app.db.models import Study
 from app.services import export, export_columns
 from app.services.columns import Column
@@ -108,13 +109,29 @@ def bundle_files() -> dict[str, tuple[Column, ...]]:
 
 
 def study_configurations(factory: Factory, study_id: int | None) -> list[dict[str, Any]]:
-    """How the study (or every study) was configured, as stored."""
+    """How the study (or every study) was configured, as stored, with the changes made to it
+    since it was created (``changes``, oldest first: app.services.study_edit)."""
     with factory() as db:
         query = select(Study).order_by(Study.id)
         if study_id is not None:
             query = query.where(Study.id == study_id)
         studies = db.scalars(query).all()
-        return [_configuration(study) for study in studies]
+        return [{**_configuration(study), "changes": _changes(db, study.id)} for study in studies]
+
+
+def _changes(db: Session, study_id: int) -> list[dict[str, Any]]:
+    """Each logged change: when, by whom, which field, the stored values before and after."""
+    return [
+        {
+            "changed_at": export.iso_utc(change.changed_at),
+            "by": change.username,
+            "field": change.field,
+            "old": json.loads(change.old),
+            "new": json.loads(change.new),
+            "after_first_answer": change.launched,
+        }
+        for change in study_changes.changes_of_study(db, study_id)
+    ]
 
 
 def _configuration(study: Study) -> dict[str, Any]:

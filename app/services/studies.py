@@ -75,7 +75,7 @@ def create_study(
         with factory() as db, db.begin():
             if db_studies.study_by_name(db, design.name) is not None:
                 raise taken
-            row = _study_row(design)
+            row = study_row(design)
             row.owner_id = owner_id
             study = db_studies.add_study(db, row)
             return study.id, _add_links(db, study, link_count, base_url)
@@ -109,7 +109,8 @@ def demo_links(factory: sessionmaker[Session], base_url: str) -> list[NewLink]:
         return _add_links(db, study, len(algorithms), base_url)
 
 
-def _study_row(design: StudyDesign) -> Study:
+def study_row(design: StudyDesign) -> Study:
+    """A new, unsaved study row of the design."""
     return Study(
         name=design.name,
         description=design.description,

@@ -42,6 +42,7 @@ from app.web import (
     replay,
     robot,
     study_data,
+    study_setup,
 )
 from app.web.access_log import AccessLog
 from app.web.api_errors import app_error_response
@@ -74,6 +75,7 @@ ROUTERS = (
     study_data.router,
     replay.router,
     login.router,
+    study_setup.router,
     dashboard.router,
     metrics.router,
     robot.router,

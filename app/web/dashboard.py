@@ -15,7 +15,7 @@ import time
 from collections.abc import AsyncIterator
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Form, HTTPException, Request
+from fastapi import APIRouter, Depends, Form, HTTPException, Request
 from fastapi import Path as PathParam
 from fastapi.responses import HTMLResponse, JSONResponse, RedirectResponse, StreamingResponse
 from starlette.concurrency import run_in_threadpool
@@ -24,7 +24,17 @@ from starlette.responses import Response
 from app.db import MAX_ROW_ID
 from app.db.models import Study
 from app.languages import SOURCE_LANGUAGE, language_name, shipped_languages
-from app.services import access, monitor, seeds, studies, study_entry, study_form, study_sessions
+from app.services import (
+    access,
+    monitor,
+    seeds,
+    studies,
+    study_edit,
+    study_entry,
+    study_form,
+    study_preview,
+    study_sessions,
+)
 from app.services.protocol.spec import EXAMPLE_PROTOCOL
 from app.services.studies import NewLink
 from app.services.study_form import StudyForm, StudyValidationError
@@ -103,17 +113,27 @@ def index(request: Request, experimenter: CurrentExperimenter) -> Response:
 def new_study(request: Request, experimenter: CurrentExperimenter) -> Response:
     """The study form."""
     check_writer(experimenter)
-    return _study_form(request, experimenter, StudyForm(), {})
+    return study_form_page(request, experimenter, StudyForm(), {})
 
 
-def _study_form(
-    request: Request, experimenter: Any, form: StudyForm, errors: dict[str, str], status_code: int = 200
+def study_form_page(
+    request: Request,
+    experimenter: Any,
+    form: StudyForm,
+    errors: dict[str, str],
+    status_code: int = 200,
+    study: Study | None = None,
 ) -> HTMLResponse:
+    """The new-study form, or (``study`` given) the study's edit page."""
+    launched = study is not None and study_edit.is_launched(session_factory(request), study.id)
     return _page(
         request,
         "dashboard/study_new.html",
         experimenter,
         status_code,
+        study=study,
+        launched=launched,
+        locked_after_launch=study_edit.LOCKED_FORM_FIELDS if launched else frozenset(),
         form=form,
         errors=errors,
         field_labels=FIELD_LABELS,
@@ -128,10 +148,7 @@ def _study_form(
     )
 
 
-@router.post("/studies/new", response_class=HTMLResponse, dependencies=[CsrfChecked])
-def create_study(
-    request: Request,
-    experimenter: CurrentExperimenter,
+def posted_study_form(
     name: Text = "",
     description: Text = "",
     algorithms: Annotated[list[str] | None, Form()] = None,
@@ -158,11 +175,9 @@ def create_study(
     seeds: Text = "",
     idle_limit_min: Text = "30",
     protocol: Text = "",
-) -> Response:
-    """Create the study (owned by the account) and its first links; invalid input gives the form
-    again (422)."""
-    check_writer(experimenter)
-    form = StudyForm(
+) -> StudyForm:
+    """The study form as posted (the new-study and the edit page send the same fields)."""
+    return StudyForm(
         name=name,
         description=description,
         algorithms=algorithms or [],
@@ -190,13 +205,23 @@ def create_study(
         idle_limit_min=idle_limit_min,
         protocol=protocol,
     )
+
+
+PostedStudyForm = Annotated[StudyForm, Depends(posted_study_form)]
+
+
+@router.post("/studies/new", response_class=HTMLResponse, dependencies=[CsrfChecked])
+def create_study(request: Request, experimenter: CurrentExperimenter, form: PostedStudyForm) -> Response:
+    """Create the study (owned by the account) and its first links; invalid input gives the form
+    again (422)."""
+    check_writer(experimenter)
     try:
         design, count = study_form.validate_study(form)
         study_id, new_links = studies.create_study(
             session_factory(request), design, count, _base_url(request), owner_id=experimenter.id
         )
     except StudyValidationError as error:
-        return _study_form(request, experimenter, form, error.errors, status_code=422)
+        return study_form_page(request, experimenter, form, error.errors, status_code=422)
     study = studies.get_study(session_factory(request), study_id)
     return _links_page(request, experimenter, study, new_links, status_code=201)
 
@@ -233,6 +258,9 @@ def _study_page(
         may_share=access.may_share(experimenter, study),
         share_error=share_error,
         entry_url=study_entry.entry_url(_base_url(request), study.entry_key),
+        changes=study_edit.changes_of(session_factory(request), study.id),
+        launched=study_edit.is_launched(session_factory(request), study.id),
+        previews=study_preview.previews_of(session_factory(request), study.id),
     )
 
 

@@ -401,3 +401,14 @@ class Health(Shape):
 
     status: Literal["ok"]
     version: str
+
+
+class ProtocolCheck(Shape):
+    """A protocol's JSON text as the server reads it: ``errors`` one line per problem (what the
+    study form would say, ``message`` joined), and its Markdown texts as participants see them."""
+
+    valid: bool
+    errors: list[str]
+    message: str = Field(description="the errors as the study form shows them after 'Protocol: '")
+    consent_html: str = Field(description="the consent text rendered (safe HTML: raw HTML is shown as text)")
+    debrief_html: str = Field(description="the debrief text rendered likewise")

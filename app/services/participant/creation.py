@@ -73,6 +73,36 @@ def new_session(db: Session, study: Study, plan: SessionPlan, opening: LogEvent 
     return NewSession(token, row, opening)
 
 
+def replan_session(db: Session, participant_session: ParticipantSession, plan: SessionPlan) -> None:
+    """Give an unanswered session (locked by the caller) ``plan`` instead of the one it was made
+    with: its configuration, a seed, a code, its idle limit, and a fresh opening question in place
+    of its log (a session without answers has no other entry that the agent made)."""
+    if participant_session.answers_count or participant_session.misses:
+        raise ValueError(f"session {participant_session.id} has answers: its plan cannot change")
+    fresh = _session_row(participant_session.study_id, "", plan)
+    for name in PLAN_COLUMNS:
+        setattr(participant_session, name, getattr(fresh, name))
+    stored_sessions.delete_events(db, participant_session)
+    stored_sessions.append_events(db, participant_session, [opening_event(new_agent(participant_session)).copy()])
+
+
+# What a plan fills in a session row (the rest is the session's own: token, status, progress).
+PLAN_COLUMNS = (
+    "algorithm",
+    "setting",
+    "p_btfq",
+    "p_rec",
+    "p_atfq",
+    "atfq_state",
+    "map_art",
+    "seed",
+    "answer_check",
+    "completion_code",
+    "idle_limit_s",
+    "numerics",
+)
+
+
 def _session_row(study_id: int, token: str, plan: SessionPlan) -> ParticipantSession:
     config = plan.config
     return ParticipantSession(

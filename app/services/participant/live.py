@@ -69,6 +69,14 @@ def numerics_of(participant_session: ParticipantSession) -> Speedups:
     return numerics
 
 
+def plan_key(participant_session: ParticipantSession) -> tuple[object, ...]:
+    """What a session's agent is built from besides its answers. A study edited before its first
+    answer re-plans its unanswered sessions (app.services.study_edit): a cached agent of another
+    plan is not the session's any more, in whichever process it was cached."""
+    s = participant_session
+    return (s.algorithm, s.setting, s.p_btfq, s.p_rec, s.p_atfq, s.atfq_state, s.map_art, s.seed, s.numerics)
+
+
 def new_agent(participant_session: ParticipantSession) -> Agent:
     """The session's agent before any answer."""
     randomness = TrialRandomness.for_trial(participant_session.seed, 0)
@@ -110,6 +118,7 @@ class LiveAgents(Mapping[int, Agent]):
         self._factory = session_factory
         self.snapshots = Snapshots(session_factory)
         self._agents: OrderedDict[int, Agent] = OrderedDict()  # least recently used first
+        self._plans: dict[int, tuple[object, ...]] = {}  # session id -> plan_key of its cached agent
         self._locks: dict[int, threading.Lock] = {}
         self._guard = threading.Lock()
         self._session_ids: OrderedDict[str, int] = OrderedDict()  # by token hash, least recent first
@@ -166,7 +175,7 @@ class LiveAgents(Mapping[int, Agent]):
                 raise SessionNotFound("no session has this link")
             if check is not None:
                 check(db, participant_session)
-            cached = self._agents.get(participant_session.id)
+            cached = self._cached(participant_session)
             start = 0
             if cached is not None and cached.answers_received <= participant_session.answers_count:
                 start = cached.answers_received
@@ -178,7 +187,7 @@ class LiveAgents(Mapping[int, Agent]):
         """The cached agent if it has seen exactly the stored answers; else the cached agent moved
         forward by the answers it missed (stored by another process); else a replayed one."""
         session_id, count = participant_session.id, participant_session.answers_count
-        cached = self._agents.get(session_id)
+        cached = self._cached(participant_session)
         if cached is not None and cached.answers_received == count:
             self._agents.move_to_end(session_id)
             return cached
@@ -208,7 +217,16 @@ class LiveAgents(Mapping[int, Agent]):
             self.forget(session_id)  # likewise: never cache an agent stopped halfway
             raise
         self._remember(participant_session.id, agent)
+        self._plans[participant_session.id] = plan_key(participant_session)
         return agent
+
+    def _cached(self, participant_session: ParticipantSession) -> Agent | None:
+        """The cached agent of the session, if it was built from the session's current plan."""
+        cached = self._agents.get(participant_session.id)
+        if cached is not None and self._plans.get(participant_session.id) != plan_key(participant_session):
+            self.forget(participant_session.id)
+            return None
+        return cached
 
     def _rebuilt(
         self, participant_session: ParticipantSession, rows: list[SessionAnswer], snapshot: bytes | None
@@ -238,7 +256,8 @@ class LiveAgents(Mapping[int, Agent]):
         self._agents[session_id] = agent
         self._agents.move_to_end(session_id)
         while len(self._agents) > MAX_CACHED_AGENTS:
-            self._agents.popitem(last=False)
+            dropped, _ = self._agents.popitem(last=False)
+            self._plans.pop(dropped, None)
 
     def _mark_failed(self, session_id: int) -> None:
         with transaction(self._factory) as db:
@@ -250,10 +269,12 @@ class LiveAgents(Mapping[int, Agent]):
     def forget(self, session_id: int) -> None:
         """Drop the session's cached agent (it is ahead of the database, or damaged)."""
         self._agents.pop(session_id, None)
+        self._plans.pop(session_id, None)
 
     def forget_all(self) -> None:
         """Drop every cached agent (as a restart would)."""
         self._agents.clear()
+        self._plans.clear()
 
 
 def _answers_upto(db: Session, participant_session: ParticipantSession, start: int = 0) -> StoredAnswers:

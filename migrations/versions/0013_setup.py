@@ -1,0 +1,49 @@
+"""study_changes: every change of a study's options after its creation, with who and when;
+participant_sessions.preview: the experimenter's preview sessions, kept out of the data
+
+Revision ID: 0013_setup
+Revises: 0012_headroom
+Create Date: 2026-12-22 05:30:00.000000
+
+Existing sessions are participants' (preview false); existing studies have no changes logged.
+"""
+
+from collections.abc import Sequence
+
+import sqlalchemy as sa
+from alembic import op
+
+revision: str = "0013_setup"
+down_revision: str | None = "0012_headroom"
+branch_labels: str | Sequence[str] | None = None
+depends_on: str | Sequence[str] | None = None
+
+
+def upgrade() -> None:
+    op.create_table(
+        "study_changes",
+        sa.Column("id", sa.Integer(), nullable=False),
+        sa.Column("study_id", sa.Integer(), nullable=False),
+        sa.Column("changed_at", sa.DateTime(timezone=True), nullable=False),
+        sa.Column("experimenter_id", sa.Integer(), nullable=True),
+        sa.Column("username", sa.String(length=100), nullable=False),
+        sa.Column("field", sa.String(length=40), nullable=False),
+        sa.Column("old", sa.Text(), nullable=False),
+        sa.Column("new", sa.Text(), nullable=False),
+        sa.Column("launched", sa.Boolean(), nullable=False),
+        sa.ForeignKeyConstraint(["study_id"], ["studies.id"], ondelete="CASCADE"),
+        sa.ForeignKeyConstraint(["experimenter_id"], ["experimenters.id"]),
+        sa.PrimaryKeyConstraint("id"),
+    )
+    op.create_index("ix_study_changes_study_id", "study_changes", ["study_id"])
+    with op.batch_alter_table("participant_sessions") as batch:
+        batch.add_column(sa.Column("preview", sa.Boolean(), server_default=sa.false(), nullable=False))
+        batch.create_index("ix_participant_sessions_preview", ["preview"])
+
+
+def downgrade() -> None:
+    with op.batch_alter_table("participant_sessions") as batch:
+        batch.drop_index("ix_participant_sessions_preview")
+        batch.drop_column("preview")
+    op.drop_index("ix_study_changes_study_id", table_name="study_changes")
+    op.drop_table("study_changes")
