@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Form, Request
+from fastapi import APIRouter, Depends, Form, Request
 from fastapi import Path as PathParam
 from fastapi.responses import HTMLResponse, RedirectResponse
 from pydantic import BaseModel, ConfigDict, Field
@@ -51,7 +51,7 @@ def edit_study(request: Request, experimenter: CurrentExperimenter, study_id: Id
     return RedirectResponse(f"/dashboard/studies/{study_id}#changes", status_code=303)
 
 
-@router.post("/studies/{study_id}/preview", dependencies=[CsrfChecked], status_code=303)
+@router.post("/studies/{study_id}/preview", response_class=HTMLResponse, dependencies=[CsrfChecked], status_code=303)
 def preview(
     request: Request,
     experimenter: CurrentExperimenter,
@@ -64,7 +64,9 @@ def preview(
     return RedirectResponse(f"/s/{token}", status_code=303)
 
 
-@router.post("/studies/{study_id}/previews/delete", dependencies=[CsrfChecked], status_code=303)
+@router.post(
+    "/studies/{study_id}/previews/delete", response_class=HTMLResponse, dependencies=[CsrfChecked], status_code=303
+)
 def delete_previews(
     request: Request,
     experimenter: CurrentExperimenter,
@@ -77,6 +79,11 @@ def delete_previews(
     return RedirectResponse(f"/dashboard/studies/{study_id}#previews", status_code=303)
 
 
+def writer_only(experimenter: CurrentExperimenter) -> None:
+    """403 for a viewer, before the body is read."""
+    check_writer(experimenter)
+
+
 class ProtocolText(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True)
 
@@ -86,13 +93,12 @@ class ProtocolText(BaseModel):
 @router.post(
     "/api/protocol/check",
     response_model=ProtocolCheck,
-    dependencies=[CsrfChecked],
+    dependencies=[CsrfChecked, Depends(writer_only)],
     responses=error_responses(401, 403, 422),
 )
-def check_protocol(experimenter: CurrentExperimenter, body: ProtocolText) -> dict[str, Any]:
+def check_protocol(body: ProtocolText) -> dict[str, Any]:
     """The server's verdict on a protocol's JSON text, with the messages the study form would
     give, and its consent and debrief texts rendered as the participant pages render them."""
-    check_writer(experimenter)
     try:
         spec = parse_protocol_text(body.protocol)
     except ProtocolSpecError as error:

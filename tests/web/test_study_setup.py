@@ -179,7 +179,7 @@ def test_after_the_first_answer_what_changes_the_data_is_refused_naming_the_fiel
     assert response.status_code == 422
     errors = re.search(r'<div class="error" role="alert" id="form-errors">(.*?)</div>', response.text, re.S).group(1)
     for label in ("Algorithms", "Setting", "Map", "Seeds", "Protocol"):
-        assert f">{label}</a>: " in errors, label
+        assert f"<li>{label}: " in errors, label
     assert "cannot change once a participant has answered" in errors
     assert "Name" not in errors and "Instructions" not in errors
     study = studies.get_study(manager.session_factory, study_id)
@@ -233,8 +233,8 @@ def test_a_bad_edit_names_the_field_and_keeps_the_values(client, csrf, manager):
     form = edit_form(manager, study_id, csrf, idle_limit_min="0", protocol="{", name="")
     response = client.post(f"/dashboard/studies/{study_id}/edit", data=form)
     assert response.status_code == 422
-    assert ">Inactivity limit</a>: " in response.text and ">Protocol</a>: not valid JSON" in response.text
-    assert ">Name</a>: a study name has 1 to" in response.text
+    assert "<li>Inactivity limit: " in response.text and "<li>Protocol: not valid JSON" in response.text
+    assert "<li>Name: a study name has 1 to" in response.text
     assert (
         'aria-invalid="true"' in response.text and studies.get_study(manager.session_factory, study_id).name == "setup"
     )
@@ -348,7 +348,7 @@ def test_the_protocol_check_gives_the_forms_messages(client, csrf):
         data={"name": "p", "algorithms": ["jpal"], "links": "0", "protocol": bad, "csrf_token": csrf},
     )
     assert form.status_code == 422
-    shown = re.search(r">Protocol</a>: (.*?)</li>", form.text, re.S).group(1)
+    shown = re.search(r"<li>Protocol: (.*?)</li>", form.text, re.S).group(1)
     assert shown == verdict["message"].replace("'", "&#39;") and "points is 5 or 7" in verdict["message"]
     assert check(client, csrf, "{").json()["errors"] == [
         "not valid JSON: Expecting property name enclosed in double quotes at line 1, column 2"

@@ -166,6 +166,7 @@ class SessionManager:
                 "study_instructions": study.description,
                 "atfq_state": participant_session.atfq_state,
                 "language": study.language,
+                "preview": "preview" if participant_session.preview else "",  # the experimenter's own walk
             }
 
     # ---- answering ---------------------------------------------------------------------------
