@@ -138,7 +138,11 @@
     drawItems();
     const rows = itemsBox.querySelectorAll(".item-row");
     const last = rows[rows.length - 1];
-    if (last) (last.querySelector("input[type=text]") || last.querySelector("select")).focus();
+    const first = last && (last.querySelector("input[type=text]") || last.querySelector("select"));
+    if (first) {
+      first.focus();
+      if (first.select) first.select(); // the suggested id: typing replaces it
+    }
   });
 
   function drawItems() {

@@ -7,6 +7,7 @@ preview. Screenshots go to test-output/screenshots/setup-*.png."""
 from __future__ import annotations
 
 import json
+import re
 
 from axe_playwright_python.sync_playwright import Axe
 from sqlalchemy import create_engine, select
@@ -113,7 +114,7 @@ def test_an_experimenter_sets_a_study_up_by_keyboard(server, browser, screenshot
         wait_status(page, "The protocol is valid.")
         type_into(page, "#item-2-id", "Bad id")
         shown = wait_status(page, "Protocol:")
-        assert "questionnaire item 2: id is 1 to 40 characters" in shown
+        assert "questionnaire item 2 ('Bad id'): id is 1 to 40 characters" in shown
         type_into(page, "#item-2-id", "understood")
         wait_status(page, "The protocol is valid.")
         page.screenshot(path=str(screenshot_dir / "setup-form.png"), full_page=True)
@@ -136,7 +137,7 @@ def test_an_experimenter_sets_a_study_up_by_keyboard(server, browser, screenshot
         key_to(page, "button.primary[type=submit]", "Enter")
         page.wait_for_selector("#new-links")
         key_to(page, "text=Back to the study", "Enter")
-        page.wait_for_url("**/dashboard/studies/*")
+        page.wait_for_url(re.compile(r"/dashboard/studies/\d+$"))
         study_url = page.url
 
         # 3. the study page at 1280 px: no sideways scroll, the Actions column in view
@@ -159,7 +160,7 @@ def test_an_experimenter_sets_a_study_up_by_keyboard(server, browser, screenshot
         type_into(page, "#protocol-consent-text", "## Consent\n\nYou may stop at any time.")
         wait_status(page, "The protocol is valid.")
         key_to(page, "button.primary[type=submit]", "Enter")
-        page.wait_for_url("**/dashboard/studies/*")
+        page.wait_for_url(re.compile(r"/dashboard/studies/\d+#changes$"))
         log = page.inner_text("#change-log")
         assert "setting" in log and "protocol" in log and USERNAME in log
 
