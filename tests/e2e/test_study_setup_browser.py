@@ -13,6 +13,7 @@ from axe_playwright_python.sync_playwright import Axe
 from sqlalchemy import create_engine, select
 
 from app.db.models import ParticipantSession
+from app.services.bot import play
 from app.services.protocol.spec import EXAMPLE_PROTOCOL
 from tests.e2e.layout import assert_fits_width
 from tests.e2e.test_dashboard_browser import PASSWORD, USERNAME, create_user
@@ -136,6 +137,7 @@ def test_an_experimenter_sets_a_study_up_by_keyboard(server, browser, screenshot
         wait_status(page, "The protocol is valid.")
         key_to(page, "button.primary[type=submit]", "Enter")
         page.wait_for_selector("#new-links")
+        links = page.input_value("#new-links").split()
         key_to(page, "text=Back to the study", "Enter")
         page.wait_for_url(re.compile(r"/dashboard/studies/\d+$"))
         study_url = page.url
@@ -182,6 +184,27 @@ def test_an_experimenter_sets_a_study_up_by_keyboard(server, browser, screenshot
         key_to(page, "#delete-previews", "Enter")
         page.wait_for_url("**#previews")
         assert page.locator("#previews tr[data-preview]").count() == 0
+
+        # 6. after a participant's first answer: the design is refused with the field named
+        play(links[0], max_answers=2)
+        key_to(page, "#edit-study", "Enter")
+        page.wait_for_selector("#launched-note")
+        assert page.locator(".hint.locked").count() >= 8
+        axe_counts["edit page, launched"] = no_violations(page, "the edit page after the first answer")
+        key_to(page, "#setting", "Home")  # back to conservative: refused
+        type_into(page, "#description", "Teach the agent to cross the island safely.")
+        key_to(page, "button.primary[type=submit]", "Enter")
+        page.wait_for_selector("#form-errors")
+        assert page.locator("#form-errors li").all_inner_texts() == [
+            "Setting: cannot change once a participant has answered: it changes what the data mean"
+            " (make a new study for the new design; texts, redirects, codes, quota and inactivity stay editable)"
+        ]
+        page.screenshot(path=str(screenshot_dir / "setup-edit-refused.png"), full_page=False)
+        axe_counts["edit page, refused"] = no_violations(page, "the edit page with the refusal")
+        key_to(page, "#setting", "End")  # relaxed again: only the instructions change
+        key_to(page, "button.primary[type=submit]", "Enter")
+        page.wait_for_url(re.compile(r"/dashboard/studies/\d+#changes$"))
+        assert "safely" in page.inner_text("#study-settings")
     finally:
         (screenshot_dir / "setup-axe.json").write_text(json.dumps(axe_counts) + "\n")
         context.close()
