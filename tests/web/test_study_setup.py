@@ -82,6 +82,8 @@ def test_an_edit_before_the_first_answer_changes_everything_and_replans_the_link
     )
     study_id, links = 1, links_of(created.text)
     before = sessions(manager, study_id)
+    opened = client.get(f"/api/sessions/{token_of(links[0])}").json()  # its agent is cached now
+    assert opened["algorithm"] == "jpal-ha" and opened["grid"]["rows"] != 4
     form = edit_form(
         manager,
         study_id,
@@ -134,7 +136,9 @@ def test_an_edit_before_the_first_answer_changes_everything_and_replans_the_link
     assert json.loads(next(c for c in logged if c.field == "setting").old) == "conservative"
     page = client.get(f"/dashboard/studies/{study_id}").text
     assert 'id="change-log"' in page and "relaxed" in page
-    # the old link now plays the new design from its first question to the end
+    # the opened link now runs the new design (not its cached agent), and plays on
+    reopened = client.get(f"/api/sessions/{token_of(links[0])}").json()
+    assert reopened["algorithm"] == "parenting" and reopened["grid"]["rows"] == 4
     state = play(links[0], client=client, max_answers=3).state
     assert state["status"] == "running" and state["questions_answered"] >= 1
 
