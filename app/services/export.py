@@ -139,13 +139,16 @@ def study_label(factory: Factory, study_id: int) -> str:
     return name
 
 
-def session_records(factory: Factory, study_id: int | None = None, batch_size: int = BATCH_SIZE) -> Iterator[Record]:
-    """One record per participant session (of ``study_id``, or of all studies), in id order."""
+def session_records(
+    factory: Factory, study_id: int | None = None, batch_size: int = BATCH_SIZE, include_preview: bool = False
+) -> Iterator[Record]:
+    """One record per participant session (of ``study_id``, or of all studies), in id order; the
+    experimenter's preview sessions (label "preview") only if asked."""
     idle.expire_idle_of_study(factory, study_id)  # timed_out is a status: brought up to date on read
     after = 0
     while True:
         with factory() as db:
-            rows = exports.session_batch(db, study_id, after, batch_size)
+            rows = exports.session_batch(db, study_id, after, batch_size, include_preview)
             ids = [row[0].id for row in rows]
             times = _times_by_session(exports.response_times(db, ids)) if rows else {}
             protocol = protocol_fields(db, ids) if rows else {}
@@ -220,12 +223,15 @@ def timing_summary(kind: str, response_ms: Sequence[int]) -> dict[str, int | Non
     }
 
 
-def event_records(factory: Factory, study_id: int | None = None, batch_size: int = BATCH_SIZE) -> Iterator[Record]:
-    """One flattened record per logged event (of ``study_id``, or all), in (session, seq) order."""
+def event_records(
+    factory: Factory, study_id: int | None = None, batch_size: int = BATCH_SIZE, include_preview: bool = False
+) -> Iterator[Record]:
+    """One flattened record per logged event (of ``study_id``, or all), in (session, seq) order;
+    of the experimenter's preview sessions only if asked."""
     after = (0, -1)
     while True:
         with factory() as db:
-            events = exports.event_batch(db, study_id, after, batch_size)
+            events = exports.event_batch(db, study_id, after, batch_size, include_preview)
             records = [flatten_event(event) for event in events]
         yield from records
         if len(events) < batch_size:

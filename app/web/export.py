@@ -6,9 +6,9 @@ The body is streamed: rows are read from the database in batches and sent as the
 from __future__ import annotations
 
 from enum import StrEnum
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter, Query, Request
 from fastapi import Path as PathParam
 from fastapi.responses import StreamingResponse
 from sqlalchemy.orm import Session, sessionmaker
@@ -54,12 +54,34 @@ def csv_download(factory: sessionmaker[Session], name: ExportFile, study_id: int
     responses={**CSV_RESPONSE, **error_responses(404, 422)},
 )
 def study_export(
-    request: Request, factory: DbFactory, study_id: Id, name: ExportFile, experimenter: CurrentExperimenter
+    request: Request,
+    factory: DbFactory,
+    study_id: Id,
+    name: ExportFile,
+    experimenter: CurrentExperimenter,
+    preview: Annotated[Literal["include"] | None, Query(description="include: with the preview sessions")] = None,
 ) -> StreamingResponse:
-    """sessions.csv, events.csv or codebook.csv of one study (any role that may read it)."""
+    """sessions.csv, events.csv or codebook.csv of one study (any role that may read it);
+    ``?preview=include`` adds the experimenter's preview sessions (label "preview") to sessions.csv
+    and events.csv, which leave them out otherwise, as every other file does."""
     check_study(request, experimenter, study_id)
     export.study_label(factory, study_id)  # UnknownStudy (404) before the download starts
+    if preview and name in (ExportFile.sessions, ExportFile.events):
+        return _with_previews(factory, name, study_id)
     return csv_download(factory, name, study_id)
+
+
+def _with_previews(factory: sessionmaker[Session], name: ExportFile, study_id: int) -> StreamingResponse:
+    columns, _ = export.export_files(factory, study_id)[f"{name.value}.csv"]
+    records = export.session_records if name is ExportFile.sessions else export.event_records
+    return StreamingResponse(
+        export.csv_chunks(columns, records(factory, study_id, include_preview=True)),
+        media_type="text/csv; charset=utf-8",
+        headers={
+            "Content-Disposition": f'attachment; filename="study-{study_id}-{name.value}-with-previews.csv"',
+            "Cache-Control": "no-store",
+        },
+    )
 
 
 @router.get(

@@ -296,6 +296,9 @@ def test_a_preview_is_out_of_the_quota_balance_monitor_exports_and_analysis(clie
     for table in ("sessions.csv", "events.csv", "answers.csv"):
         text = client.get(f"/dashboard/studies/{study_id}/export/{table}").text
         assert len(text.strip().splitlines()) == 1, table  # the header only
+    asked = client.get(f"/dashboard/studies/{study_id}/export/sessions.csv?preview=include").text.splitlines()
+    assert len(asked) == 2 and ",preview," in asked[1]  # unless asked
+    assert len(client.get(f"/dashboard/studies/{study_id}/export/events.csv?preview=include").text.splitlines()) > 3
     assert client.get(f"/dashboard/studies/{study_id}/analysis").status_code == 200
     overview = study_analysis.overview(manager.session_factory, study_id)
     assert overview.sessions == 0 and study_analysis.finished_groups(manager.session_factory, study_id) == ({}, {})
