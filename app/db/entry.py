@@ -38,8 +38,10 @@ def counted_algorithm_counts(
 ) -> dict[str, int]:
     """{algorithm: the study's sessions that count}: all of them, or (``count_inactive`` False)
     those neither ended unfinished nor excluded; with ``not_started_before``, less those made
-    before it that have not started (``not_started``)."""
-    query = select(ParticipantSession.algorithm, func.count()).where(ParticipantSession.study_id == study_id)
+    before it that have not started (``not_started``). Preview sessions never count."""
+    query = select(ParticipantSession.algorithm, func.count()).where(
+        ParticipantSession.study_id == study_id, ParticipantSession.preview.is_(False)
+    )
     if not count_inactive:
         query = query.where(ParticipantSession.status.not_in(INACTIVE_STATUSES), ParticipantSession.excluded.is_(False))
     if not_started_before is not None:
@@ -66,7 +68,11 @@ def sessions_of_algorithm(db: Session, study_id: int, algorithm: str) -> int:
         db.scalar(
             select(func.count())
             .select_from(ParticipantSession)
-            .where(ParticipantSession.study_id == study_id, ParticipantSession.algorithm == algorithm)
+            .where(
+                ParticipantSession.study_id == study_id,
+                ParticipantSession.algorithm == algorithm,
+                ParticipantSession.preview.is_(False),
+            )
         )
         or 0
     )

@@ -77,6 +77,20 @@ def numerics_of(participant_session: ParticipantSession) -> Speedups:
     return numerics
 
 
+def plan_key(participant_session: ParticipantSession) -> tuple[object, ...]:
+    """What a session's agent is built from besides its answers. A study edited before its first
+    answer re-plans its unanswered sessions (app.services.study_edit): a cached agent of another
+    plan is not the session's any more, in whichever process it was cached."""
+    s = participant_session
+    return (s.algorithm, s.setting, s.p_btfq, s.p_rec, s.p_atfq, s.atfq_state, s.map_art, s.seed, s.numerics)
+
+
+def built_from(participant_session: ParticipantSession) -> tuple[object, ...]:
+    """What a session's live agent is built from besides its answers: its plan and the ranges of
+    answers its replay skips."""
+    return (*plan_key(participant_session), tuple(skips_of(participant_session)))
+
+
 def new_agent(participant_session: ParticipantSession) -> Agent:
     """The session's agent before any answer."""
     randomness = TrialRandomness.for_trial(participant_session.seed, 0)
@@ -129,7 +143,8 @@ class LiveAgents(Mapping[int, Agent]):
         self._factory = session_factory
         self.snapshots = Snapshots(session_factory)
         self._agents: OrderedDict[int, Agent] = OrderedDict()  # least recently used first
-        self._skips: dict[int, list[tuple[int, int]]] = {}  # the skipped ranges each cached agent was built with
+        # session id -> what its cached agent was built from besides the answers (built_from)
+        self._built_from: dict[int, tuple[object, ...]] = {}
         self._locks: dict[int, threading.Lock] = {}
         self._guard = threading.Lock()
         self._session_ids: OrderedDict[str, int] = OrderedDict()  # by token hash, least recent first
@@ -195,11 +210,13 @@ class LiveAgents(Mapping[int, Agent]):
         return participant_session, answers
 
     def _cached(self, participant_session: ParticipantSession) -> Agent | None:
-        """The cached agent of the session if it replays the answers the row says it does (the
-        same skipped ranges: a process that has not seen a divergence recorded by another one
-        holds an agent of another history)."""
+        """The cached agent of the session if it was built from what the row says now: the same
+        plan (a study edited before its first answer re-plans its sessions) and the same skipped
+        ranges (a process that has not seen a divergence recorded by another one holds an agent
+        of another history)."""
         cached = self._agents.get(participant_session.id)
-        if cached is None or self._skips.get(participant_session.id, []) != skips_of(participant_session):
+        if cached is not None and self._built_from.get(participant_session.id) != built_from(participant_session):
+            self.forget(participant_session.id)
             return None
         return cached
 
@@ -305,11 +322,11 @@ class LiveAgents(Mapping[int, Agent]):
         ones go first (a rebuild is exact)."""
         session_id = participant_session.id
         self._agents[session_id] = agent
-        self._skips[session_id] = skips_of(participant_session)
+        self._built_from[session_id] = built_from(participant_session)
         self._agents.move_to_end(session_id)
         while len(self._agents) > MAX_CACHED_AGENTS:
             dropped, _agent = self._agents.popitem(last=False)
-            self._skips.pop(dropped, None)
+            self._built_from.pop(dropped, None)
 
     def _mark_failed(self, session_id: int) -> None:
         with transaction(self._factory) as db:
@@ -321,12 +338,12 @@ class LiveAgents(Mapping[int, Agent]):
     def forget(self, session_id: int) -> None:
         """Drop the session's cached agent (it is ahead of the database, or damaged)."""
         self._agents.pop(session_id, None)
-        self._skips.pop(session_id, None)
+        self._built_from.pop(session_id, None)
 
     def forget_all(self) -> None:
         """Drop every cached agent (as a restart would)."""
         self._agents.clear()
-        self._skips.clear()
+        self._built_from.clear()
 
 
 def _answers_upto(db: Session, participant_session: ParticipantSession, start: int = 0) -> StoredAnswers:
