@@ -97,12 +97,26 @@ def serve(
 
         password = reset_demo_experimenter(manager.session_factory)
         typer.echo(f"Dashboard: {base_url.rstrip('/')}/dashboard  user {DEMO_USERNAME}  password {password}")
+    _compile_session_numerics()
     processes = f", {workers} worker processes" if workers > 1 else ""
     typer.echo(f"Serving on http://{host}:{port} (database: {safe_url(settings.sqlalchemy_url())}{processes})")
     if workers == 1:
         uvicorn.run(create_app(settings, manager), host=host, port=port, **_uvicorn_options(proxy))
         return
     _serve_workers(settings, manager, host, port, workers, proxy)
+
+
+def _compile_session_numerics() -> None:
+    """Compile (or load from the on-disk cache) the training epoch before the first participant
+    answers, when new sessions train with the compiled numerics; the worker processes of
+    --workers N then load the cached code instead of compiling it."""
+    from app.core.numerics import NUMERICS
+    from app.services.participant.creation import SESSION_NUMERICS
+
+    if NUMERICS[SESSION_NUMERICS].compiled_epoch:
+        from app.core.compiled_network import warm_up
+
+        typer.echo(f"Compiled the training epoch ({SESSION_NUMERICS} numerics) in {warm_up():.1f} s")
 
 
 def proxy_options(forwarded_allow_ips: str) -> list[str]:

@@ -54,6 +54,7 @@ class NumericsChoice(StrEnum):
     exact = "exact"
     lean = "lean"
     lean_ftz = "lean-ftz"
+    compiled = "compiled"
 
 
 class BackendChoice(StrEnum):
@@ -133,8 +134,9 @@ def simulate(
         typer.Option(
             "--numerics",
             case_sensitive=False,
-            help="How the network computes: fast (the default, results/table1), exact (as --exact) or lean "
-            "(fewer, allocation-free operations per epoch; other floating-point noise); see docs/simulating.md.",
+            help="How the network computes: fast (the default, results/table1), exact (as --exact), lean "
+            "(fewer, allocation-free operations per epoch; other floating-point noise) or compiled (the lean "
+            "epoch compiled by Numba, the compiled extra); see docs/simulating.md.",
         ),
     ] = None,
 ) -> None:
@@ -201,6 +203,11 @@ def _named_numerics(exact: bool, numerics: NumericsChoice | None, learner: str) 
         raise typer.BadParameter("is for the learning agents; Q-learning has no network", param_hint="'--numerics'")
     if exact and numerics is not NumericsChoice.exact:
         raise typer.BadParameter(f"--exact names the exact numerics, not {numerics.value}", param_hint="'--numerics'")
+    if numerics is NumericsChoice.compiled:
+        from app.core.compiled_network import EXTRA_HINT, available
+
+        if not available():
+            raise typer.BadParameter(EXTRA_HINT, param_hint="'--numerics'")
     return numerics.value
 
 

@@ -48,6 +48,11 @@ class Objective(Protocol):
         """``logit_gradient`` on a numpy array (the ``lean`` numerics' small steps run in numpy)."""
         ...
 
+    def pair_arrays(self, dtype: np.dtype) -> tuple[np.ndarray, np.ndarray]:
+        """(flat pair positions ``(2 * entries,)`` int64, targets ``(entries,)`` in ``dtype``):
+        eq. 1's batch as the ``compiled`` numerics' kernels take it."""
+        ...
+
 
 class DirectAdam:
     """``torch.optim.Adam(fused=True)``'s update (defaults: betas 0.9/0.999, eps 1e-8, no weight
@@ -119,6 +124,12 @@ class Computation:
         """One optimiser update from the gradients set."""
         self.optimizer.step()
 
+    def train_epochs(self, inputs: torch.Tensor, local: torch.Tensor, objective: Objective, epochs: int) -> None:
+        """``epochs`` epochs of ``set_gradients`` then ``step`` (the compiled numerics runs them in one call)."""
+        for _ in range(epochs):
+            self.set_gradients(inputs, local, objective)
+            self.step()
+
     def set_learning_rate(self, lr: float) -> None:
         if isinstance(self.optimizer, DirectAdam):
             self.optimizer.lr = lr
@@ -177,6 +188,39 @@ class LeanComputation(Computation):
         self.lean.gradients(inputs, local, objective.logit_gradient_array)
 
 
+class CompiledComputation(Computation):
+    """The ``compiled`` epoch (``app.core.compiled_network``): the lean layout, and a training
+    call's epochs (forward, gradient, backward, Adam) in one Numba-compiled call."""
+
+    def __init__(self, network: PlannedNetwork, learning_rate: float) -> None:
+        from app.core.compiled_network import CompiledNetwork  # imports Numba: only when chosen
+
+        self.flat = FlatParameters(network)
+        optimizer = DirectAdam([self.flat.values], learning_rate)  # its tensors hold Adam's state
+        self.compiled = CompiledNetwork(
+            network, self.flat, optimizer.exp_avgs[0], optimizer.exp_avg_sqs[0], optimizer.step_count
+        )
+        super().__init__(network, optimizer)
+
+    def network_input(self, boards: torch.Tensor) -> torch.Tensor:
+        return self.compiled.first_layer_input(boards)
+
+    def forward(self, inputs: torch.Tensor, local: torch.Tensor) -> torch.Tensor:
+        return torch.from_numpy(self.compiled.logits(inputs, local))
+
+    def set_gradients(self, inputs: torch.Tensor, local: torch.Tensor, objective: Objective) -> None:
+        self.compiled.gradients(inputs, local, objective.pair_arrays(self.compiled.params.dtype))
+
+    def step(self) -> None:
+        assert isinstance(self.optimizer, DirectAdam)
+        self.compiled.adam_step(self.optimizer.lr)
+
+    def train_epochs(self, inputs: torch.Tensor, local: torch.Tensor, objective: Objective, epochs: int) -> None:
+        assert isinstance(self.optimizer, DirectAdam)
+        pairs = objective.pair_arrays(self.compiled.params.dtype)
+        self.compiled.train(epochs, self.optimizer.lr, inputs, local, pairs)
+
+
 @dataclass(frozen=True)
 class Speedups:
     """A numerics, as the switches it is made of.
@@ -207,6 +251,7 @@ class Speedups:
     hand_gradients: bool = True
     lean_epoch: bool = False
     flush_subnormals: bool = False
+    compiled_epoch: bool = False
 
     def __post_init__(self) -> None:
         if self.direct_adam and not self.fused_adam:
@@ -215,6 +260,8 @@ class Speedups:
             raise ValueError("hand_gradients differentiates the matmul network, so it needs matmul_convolutions")
         if self.lean_epoch and not (self.hand_gradients and self.fused_adam):
             raise ValueError("lean_epoch writes the gradients by hand into a fused Adam's buffer")
+        if self.compiled_epoch and not self.lean_epoch:
+            raise ValueError("compiled_epoch compiles the lean epoch, so it needs lean_epoch")
 
     def computation(self, network: PlannedNetwork, learning_rate: float) -> Computation:
         """This numerics' ``Computation`` for ``network``, with a fresh Adam at ``learning_rate``.
@@ -222,6 +269,8 @@ class Speedups:
         Only the 7x9 network (fixed paddings) has a matmul layout; others keep the module's own
         forward pass and autograd.
         """
+        if self.compiled_epoch:  # the 7x9 board and the adaptive-pool variant alike
+            return CompiledComputation(network, learning_rate)
         if self.lean_epoch and network.fixed_padding:
             return LeanComputation(network, learning_rate, self.direct_adam)
         optimizer = self._adam(network.parameters(), learning_rate)
@@ -259,8 +308,11 @@ FAST = Speedups()
 EXACT = Speedups(matmul_convolutions=False, hand_gradients=False)
 LEAN = Speedups(lean_epoch=True)
 LEAN_FTZ = Speedups(lean_epoch=True, flush_subnormals=True)
+COMPILED = Speedups(lean_epoch=True, compiled_epoch=True)
 # The numerics a session or run can be stored with, by name (see the module's docstring).
-NUMERICS: dict[str, Speedups] = {"fast": FAST, "exact": EXACT, "lean": LEAN, "lean-ftz": LEAN_FTZ}
+NUMERICS: dict[str, Speedups] = {
+    "fast": FAST, "exact": EXACT, "lean": LEAN, "lean-ftz": LEAN_FTZ, "compiled": COMPILED,
+}  # fmt: skip
 # Simulation only: trials trained in lockstep, each row of a batched epoch its own network.
 BATCHED = "batched"
 SIMULATION_NUMERICS: tuple[str, ...] = (*NUMERICS, BATCHED)

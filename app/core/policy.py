@@ -202,6 +202,9 @@ class PreferenceObjective:
     def logit_gradient_array(self, logits: np.ndarray) -> np.ndarray:
         return preference_logit_gradient_array(logits, self._flat_pairs, self._mu.astype(logits.dtype, copy=False))
 
+    def pair_arrays(self, dtype: np.dtype) -> tuple[np.ndarray, np.ndarray]:
+        return np.ascontiguousarray(self._flat_pairs, dtype=np.int64), self._mu.astype(dtype, copy=False)
+
     @cached_property
     def _flat_pairs(self) -> np.ndarray:
         return self.batch.flat_pairs.numpy().ravel()
@@ -323,8 +326,6 @@ class PolicyLearner:
         trained, inputs = self._training_batch(batch)
         objective = PreferenceObjective(trained)
         with self.speedups.training_mode():
-            for _ in range(epochs):
-                self.computation.set_gradients(inputs, trained.local, objective)
-                self.computation.step()
+            self.computation.train_epochs(inputs, trained.local, objective, epochs)
         self.epochs_run += epochs
         return epochs
