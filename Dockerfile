@@ -43,7 +43,9 @@ RUN --mount=type=secret,id=ca \
     && rm -rf "$site/torch/include" \
     && cd / && rm -rf /srv/jpal /root/.cache \
     && useradd --create-home --uid 10001 jpal && mkdir -p /data && chown jpal /data
-ENV PATH=/opt/jpal/bin:$PATH PYTHONUNBUFFERED=1 JPAL_DATA_DIR=/data
+# JPAL_COMPILED_CACHE: the compiled numerics' code (Numba's cache) on the volume, so a restarted
+# container loads it instead of compiling again
+ENV PATH=/opt/jpal/bin:$PATH PYTHONUNBUFFERED=1 JPAL_DATA_DIR=/data JPAL_COMPILED_CACHE=/data/compiled-cache
 WORKDIR /data
 USER 10001
 # /data: the SQLite database (unless JPAL_DATABASE_URL names another) and the cookie-signing key

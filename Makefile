@@ -78,10 +78,11 @@ test-image: install-dev
 	scripts/test-image.sh
 
 # The server deployment's pinned dependencies with their hashes (what the Dockerfile installs); the
-# loose ranges stay in pyproject.toml for library use. Made with pip-tools on Python 3.11.
+# loose ranges stay in pyproject.toml for library use. Made with pip-tools on Python 3.11; with the
+# compiled extra (Numba), so that the image can run --numerics compiled.
 lock: install-dev
 	$(BIN)/pip install --quiet "pip-tools>=7.6"
-	$(BIN)/pip-compile --quiet --strip-extras --generate-hashes --allow-unsafe --no-emit-index-url \
+	$(BIN)/pip-compile --quiet --extra compiled --strip-extras --generate-hashes --allow-unsafe --no-emit-index-url \
 		--no-emit-find-links --output-file requirements.lock pyproject.toml
 
 # The participant pages' message catalogues (docs/translating.md): extract every _() of the

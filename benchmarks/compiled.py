@@ -36,21 +36,27 @@ from app.core.policy import PolicyLearner, PreferenceBatch, PreferenceObjective
 from app.core.trial import run_trial
 
 EPOCH_STATES = (5, 10, 17)
-WARM_UP = "from app.core.compiled_network import warm_up; print(warm_up())"
+# the wall seconds of warm_up(), then the process's CPU seconds in it (the wall time on a loaded
+# machine counts other processes' time too)
+WARM_UP = (
+    "import time; from app.core.compiled_network import warm_up; cpu = time.process_time(); "
+    "print(warm_up(), time.process_time() - cpu)"
+)
 
 
 def load() -> str:
     return "load average " + ", ".join(f"{value:.2f}" for value in os.getloadavg())
 
 
-def compile_seconds(cache: str) -> float:
-    """``warm_up()``'s seconds in a new process whose Numba cache is ``cache``."""
+def compile_seconds(cache: str) -> tuple[float, float]:
+    """``warm_up()``'s (wall, CPU) seconds in a new process whose Numba cache is ``cache``."""
     environment = {**os.environ, "JPAL_COMPILED_CACHE": cache}
     environment.pop("NUMBA_CACHE_DIR", None)
     completed = subprocess.run(
         [sys.executable, "-c", WARM_UP], capture_output=True, text=True, check=True, env=environment
     )
-    return float(completed.stdout.strip().splitlines()[-1])
+    wall, cpu = completed.stdout.strip().splitlines()[-1].split()
+    return float(wall), float(cpu)
 
 
 def print_compile_times() -> None:
@@ -58,8 +64,8 @@ def print_compile_times() -> None:
     with tempfile.TemporaryDirectory() as cache:
         cold = compile_seconds(cache)
         warm = compile_seconds(cache)
-    print(f"  cold start (empty cache): {cold:6.2f} s")
-    print(f"  warm start (cached):      {warm:6.2f} s\n", flush=True)
+    print(f"  cold start (empty cache): {cold[0]:6.2f} s wall, {cold[1]:6.2f} s CPU")
+    print(f"  warm start (cached):      {warm[0]:6.2f} s wall, {warm[1]:6.2f} s CPU\n", flush=True)
 
 
 def learner_and_batch(numerics: str, states: int, seed: int = 1):

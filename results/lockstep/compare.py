@@ -2,7 +2,8 @@
 
 Run from the repository root: .venv/bin/python results/lockstep/compare.py [RUN_DIR] [ALGORITHM ...]
 RUN_DIR holds the other run's per-trial CSVs (default results/lockstep, the batched numerics;
-results/lean for the lean ones).
+results/lean for the lean ones). AGAINST=results/lean sets it against that run instead of the
+default numerics' (results/table1).
 For each counter: the mean of each numerics over the trials that found the optimal policy, the
 standard error of the difference (independent samples: the numerics send trials down other paths,
 so the pairing by index is lost) and the difference in those standard errors; the paper's mean
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -37,12 +39,13 @@ def mean_and_se(data: list[float]) -> tuple[float, float]:
     return mean, math.sqrt(sum((x - mean) ** 2 for x in data) / (n - 1) / n)
 
 
-def compare(algorithm: str, run: Path = HERE) -> bool:
+def compare(algorithm: str, run: Path = HERE, against: Path = TABLE1) -> bool:
     name = "batched" if run.resolve() == HERE else run.name
-    fast_rows = optimal_rows(TABLE1 / f"{algorithm}-conservative.csv")
+    base = "fast" if against.resolve() == TABLE1 else against.name
+    fast_rows = optimal_rows(against / f"{algorithm}-conservative.csv")
     batched_rows = optimal_rows(run / f"{algorithm}-conservative.csv")
-    print(f"## {algorithm} conservative, seed 2024: fast {len(fast_rows)} vs {name} {len(batched_rows)} optimal trials")
-    print(f"{'counter':22} {'fast':>9} {name:>9} {'diff/SE':>8} {'paper':>7} {name + ' in 3 SE + 5 %':>22}")
+    print(f"## {algorithm} conservative, seed 2024: {base} {len(fast_rows)} vs {name} {len(batched_rows)} optimal trials")
+    print(f"{'counter':22} {base:>9} {name:>9} {'diff/SE':>8} {'paper':>7} {name + ' in 3 SE + 5 %':>22}")
     counters = [name for name in fast_rows[0] if name not in NOT_COUNTERS]
     agree = True
     for counter in counters:
@@ -57,7 +60,7 @@ def compare(algorithm: str, run: Path = HERE) -> bool:
             band = "yes" if abs(batched_mean - paper) <= 3 * batched_se + 0.05 * paper else "NO"
         paper_text = "" if paper is None else f"{paper:.2f}"
         print(f"{counter:22} {fast_mean:>9.3f} {batched_mean:>9.3f} {z:>8.2f} {paper_text:>7} {band:>22}")
-    print(f"every counter within 2 SE of fast: {'yes' if agree else 'no'}\n")
+    print(f"every counter within 2 SE of {base}: {'yes' if agree else 'no'}\n")
     return agree
 
 
@@ -67,4 +70,4 @@ if __name__ == "__main__":
     if arguments and Path(arguments[0]).is_dir():
         run_dir = Path(arguments.pop(0))
     for algorithm_name in arguments or ["jpal-ha"]:
-        compare(algorithm_name, run_dir)
+        compare(algorithm_name, run_dir, Path(os.environ.get("AGAINST", TABLE1)))

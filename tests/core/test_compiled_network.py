@@ -148,3 +148,14 @@ def test_without_numba_choosing_compiled_is_one_line_naming_the_extra():
     lines = completed.stderr.strip().splitlines()
     assert len(lines) == 1, completed.stderr
     assert EXTRA_HINT in lines[0]
+
+
+def test_serve_compiles_before_serving_only_when_sessions_train_compiled(monkeypatch, capsys):
+    from app.cli import serving
+    from app.services.participant import creation
+
+    serving._compile_session_numerics()  # new sessions' numerics (lean-ftz) is not compiled: nothing to do
+    assert capsys.readouterr().out == ""
+    monkeypatch.setattr(creation, "SESSION_NUMERICS", "compiled")
+    serving._compile_session_numerics()
+    assert capsys.readouterr().out.startswith("Compiled the training epoch (compiled numerics) in ")
