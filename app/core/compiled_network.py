@@ -16,7 +16,9 @@ server accepts participants.
 from __future__ import annotations
 
 import os
+import sys
 import time
+import warnings
 from pathlib import Path
 from types import ModuleType
 
@@ -62,6 +64,14 @@ def kernels() -> ModuleType:
     global _kernels
     if _kernels is None:
         os.environ.setdefault("NUMBA_CACHE_DIR", str(cache_directory()))
+        # The kernels' products call SciPy's OpenBLAS (Numba's np.dot), which otherwise starts a
+        # thread per core and hands each product of these sizes to two threads: on a busy
+        # machine each hand-off waited for the scheduler, and an epoch took 10-40 times longer
+        # (measured: 217 ms against 5.8 ms for the gradients at 5 states). One thread, as torch
+        # has; read when that OpenBLAS loads, which in a trial or server process is here.
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+        if "scipy.linalg" in sys.modules:
+            warnings.warn("SciPy's BLAS was loaded before the compiled numerics: its threads stay as set", stacklevel=2)
         try:
             import numba  # noqa: F401  (only to tell a missing Numba from another import error)
         except ImportError as missing:

@@ -11,7 +11,9 @@ Stored sessions and runs name their numerics (``NUMERICS``): ``"exact"`` reprodu
 release bit for bit, ``"fast"`` this release's Table 1 run, ``"lean"`` its own run of those
 trials (results/lean; the epoch of ``app.core.lean_network``), ``"lean-ftz"`` the lean epoch
 with subnormal numbers flushed to zero while training (results/lean-ftz; what new participant
-sessions use). A name must keep computing what it computed; a change to how one computes (even
+sessions use), ``"compiled"`` the lean epoch compiled by Numba, a whole training call's epochs
+in one call (``app.core.compiled_network``; the optional ``compiled`` extra, imported only when
+chosen). A name must keep computing what it computed; a change to how one computes (even
 another summation order) gets a new name, with the old one kept. tests/core/test_convolution.py
 pins all four against their stored runs.
 ``"batched"`` (``BATCHED``) is for simulated trials only: many trials train together in lockstep
@@ -242,6 +244,8 @@ class Speedups:
         trained for thousands of epochs, as a participant session's is, drifts into that range
         (tiny gradients, Adam's decaying second moments), where the CPU's arithmetic is many
         times slower. Bits change only where such a number arose: the ``lean-ftz`` numerics.
+    compiled_epoch: with lean_epoch, the epoch compiled by Numba (``CompiledComputation``), on
+        every board shape (the adaptive-pool variant too): the ``compiled`` numerics.
     """
 
     distinct_states: bool = True
