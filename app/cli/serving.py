@@ -100,6 +100,7 @@ def serve(
         _print_demo(manager, base_url)
     for warning in risky:
         logging.getLogger("jpal.serve").warning("%s", warning, extra={"event": "risky_setting"})
+    _compile_session_numerics()
     processes = f", {workers} worker processes" if workers > 1 else ""
     database = safe_url(settings.sqlalchemy_url())
     logs.announce(
@@ -136,6 +137,19 @@ def _print_demo(manager: SessionManager, base_url: str) -> None:
     typer.echo(f"Demo entry link (one URL for every participant): {entry_link}")
     password = reset_demo_experimenter(manager.session_factory)
     typer.echo(f"Dashboard: {base_url.rstrip('/')}/dashboard  user {DEMO_USERNAME}  password {password}")
+
+
+def _compile_session_numerics() -> None:
+    """Compile (or load from the on-disk cache) the training epoch before the first participant
+    answers, when new sessions train with the compiled numerics; the worker processes of
+    --workers N then load the cached code instead of compiling it."""
+    from app.core.numerics import NUMERICS
+    from app.services.participant.creation import SESSION_NUMERICS
+
+    if NUMERICS[SESSION_NUMERICS].compiled_epoch:
+        from app.core.compiled_network import warm_up
+
+        typer.echo(f"Compiled the training epoch ({SESSION_NUMERICS} numerics) in {warm_up():.1f} s")
 
 
 def proxy_options(forwarded_allow_ips: str) -> list[str]:
