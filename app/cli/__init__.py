@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 from typer.exceptions import Abort, TyperException
 
-from app.cli import admin, analysis, participants, robot, seeds, serving, simulations
+from app.cli import admin, analysis, participants, planning, robot, seeds, serving, simulations
 from app.cli.database import database_error
 
 app = typer.Typer(
@@ -39,6 +39,8 @@ def _root(
 
 app.command()(simulations.simulate)
 app.command()(simulations.sweep)
+app.command("fit-human")(planning.fit_human)
+app.command()(planning.plan)
 app.command()(analysis.analyse)
 app.command()(seeds.seeds)
 app.command()(serving.serve)

@@ -111,12 +111,28 @@ def bot(
     think: Annotated[int, typer.Option(min=0, max=600_000, help="Think time per answer, ms (±50%).")] = 0,
     mistakes: Annotated[float, typer.Option(min=0.0, max=1.0, help="Rate of wrong answers.")] = 0.0,
     seed: Annotated[int | None, typer.Option(min=0, help="Seed of the bot's own choices.")] = None,
+    human_model: Annotated[
+        Path | None,
+        typer.Option(
+            "--human-model",
+            dir_okay=False,
+            help="Answer as this human model (jpal fit-human) would: its departures and response times; "
+            "not with --mistakes. See docs/planning.md.",
+        ),
+    ] = None,
 ) -> None:
     """Play a session through the HTTP API as the simulated human; print its counters."""
     from app.services.bot import BotError, play
 
+    model = None
+    if human_model is not None:
+        if mistakes:
+            raise typer.BadParameter("give either --mistakes or --human-model", param_hint="'--human-model'")
+        from app.services.planning import load_model
+
+        model = load_model(human_model)
     try:
-        result = play(url, think_ms=think, mistakes=mistakes, seed=seed)
+        result = play(url, think_ms=think, mistakes=mistakes, seed=seed, human_model=model)
     except (BotError, OSError) as error:
         raise ValueError(str(error)) from error
     except Exception as error:  # httpx transport errors

@@ -29,6 +29,7 @@ from app.db import MAX_SEED
 # torch and scipy take seconds to import, pydantic (app.config) a tenth: commands import what they
 # need when they run, so that `jpal --help` and a usage error answer at once.
 if TYPE_CHECKING:
+    from app.core.fallible_human import DepartureRates
     from app.core.trial import TrialResult
     from app.services.simulation import SimulationPlan, TrialBackend
     from app.services.sweep import SweepConfig
@@ -88,6 +89,33 @@ LockstepOption = Annotated[
         "on K or on its batch, but differs from the default's by floating-point noise); see docs/simulating.md.",
     ),
 ]
+HumanModelOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--human-model",
+        dir_okay=False,
+        help="Answer with this human model's fallible human (jpal fit-human) instead of the perfect oracle; "
+        "trial i's answers still depend only on (seed, i). See docs/planning.md.",
+    ),
+]
+
+
+class AnswerCheckChoice(StrEnum):
+    """What the study does with an answer the oracle disagrees with (as a study's answer check)."""
+
+    accept = "accept"
+    retry = "retry"
+
+
+AnswerCheckOption = Annotated[
+    AnswerCheckChoice,
+    typer.Option(
+        "--answer-check",
+        case_sensitive=False,
+        help="With --human-model: accept its departing answers, or retry (refuse them and ask again, "
+        "as a study with answer check retry).",
+    ),
+]
 AtfqStateOption = Annotated[
     AtfqState,
     typer.Option(
@@ -137,9 +165,17 @@ def simulate(
             "(fewer, allocation-free operations per epoch; other floating-point noise); see docs/simulating.md.",
         ),
     ] = None,
+    human_model: HumanModelOption = None,
+    answer_check: AnswerCheckOption = AnswerCheckChoice.accept,
 ) -> None:
     """Run simulated-human trials and print Table 1's statistics."""
     learner = algorithm.value
+    human = _human_rates(human_model, answer_check, learner == Q_LEARNING, lockstep)
+    if human is not None and save:
+        # a stored run records no human model: its trials would pass for the oracle's
+        raise typer.BadParameter(
+            "cannot be stored with --save (a stored run is the oracle's)", param_hint="'--human-model'"
+        )
     probabilities = setting_probabilities(setting, p_btfq, p_rec, p_atfq)
     if exact and learner == Q_LEARNING:
         raise typer.BadParameter("is for the learning agents; Q-learning has no network", param_hint="'--exact'")
@@ -161,7 +197,15 @@ def simulate(
         from app.services.simulation import SimulationPlan
 
         numerics_name, slots = _numerics(numerics_name, lockstep)
-        plan = SimulationPlan(agent=agent, trials=trials, seed=seed, numerics=numerics_name, lockstep=slots)
+        plan = SimulationPlan(
+            agent=agent,
+            trials=trials,
+            seed=seed,
+            numerics=numerics_name,
+            lockstep=slots,
+            human=human,
+            retry=answer_check is AnswerCheckChoice.retry,
+        )
         started = time.perf_counter()
         run_id = None
         if save:
@@ -176,6 +220,9 @@ def simulate(
     stored_numerics = None if agent is None else plan.numerics
     report = reports.run_report(learner, setting.value, probabilities, seed, results, seconds, stored_numerics, run_id)
     report["atfq_state"] = None if agent is None else agent.atfq_state.value
+    if human_model is not None:
+        report["human_model"] = str(human_model)
+        report["answer_check"] = answer_check.value
     if output_format is OutputFormat.json:
         if run_id is not None:  # the numbers `jpal analyse --runs ID` and the dashboard give for the stored run
             report["analysis"] = _stored_analysis(run_id)
@@ -184,6 +231,25 @@ def simulate(
         typer.echo(reports.format_table(report))
         if run_id is not None:
             typer.echo(f"stored as simulation run {run_id}")
+
+
+def _human_rates(
+    path: Path | None, answer_check: AnswerCheckChoice, q_learning: bool, lockstep: int | None
+) -> DepartureRates | None:
+    """The departure rates of the --human-model file (None: the perfect oracle)."""
+    if path is None:
+        if answer_check is not AnswerCheckChoice.accept:
+            raise typer.BadParameter(
+                "needs --human-model (the perfect oracle is never refused)", param_hint="'--answer-check'"
+            )
+        return None
+    if q_learning:
+        raise typer.BadParameter("is for the learning agents; Q-learning asks nothing", param_hint="'--human-model'")
+    if lockstep is not None:
+        raise typer.BadParameter("runs with the per-trial numerics, not --lockstep", param_hint="'--human-model'")
+    from app.services.planning import load_model
+
+    return load_model(path).departure_rates()
 
 
 def _stored_analysis(run_id: int) -> dict[str, object]:
@@ -299,6 +365,8 @@ def sweep(
     progress: Annotated[bool, typer.Option(help="Progress bar on stderr.")] = True,
     atfq_state: AtfqStateOption = AtfqState.RECORDED,
     lockstep: LockstepOption = None,
+    human_model: HumanModelOption = None,
+    answer_check: AnswerCheckOption = AnswerCheckChoice.accept,
 ) -> None:
     """Run every combination of the listed algorithms and probabilities, each with the same seed
     (common random numbers); write one per-trial CSV per configuration and summary.csv to --out,
@@ -310,12 +378,14 @@ def sweep(
 
     configs = _sweep_grid(algorithm, p_btfq, p_rec, p_atfq, atfq_state)
     _check_lockstep(lockstep, "", backend)
+    human = _human_rates(human_model, answer_check, False, lockstep)
+    retry = answer_check is AnswerCheckChoice.retry
     rows: list[dict[str, object]] = []
     with _trial_backend(backend, address, batch_size, workers) as runner:
         out.mkdir(parents=True, exist_ok=True)
         with tqdm(total=len(configs) * trials, unit="trial", file=sys.stderr, disable=not progress) as bar:
             numerics, slots = _numerics(NumericsChoice.fast, lockstep)
-            runs = run_sweep(configs, trials, seed, runner, lambda _: bar.update(), numerics, slots)
+            runs = run_sweep(configs, trials, seed, runner, lambda _: bar.update(), numerics, slots, human, retry)
             for config, results, seconds in runs:
                 reports.write_trials_csv(out / config.file_name(), results)
                 report = reports.simulation_report(

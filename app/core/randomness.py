@@ -12,9 +12,12 @@ from __future__ import annotations
 import hashlib
 import random
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
+
+if TYPE_CHECKING:  # imported when a trial's generators are made: the participant bot needs no torch
+    import torch
 
 
 @dataclass
@@ -30,6 +33,8 @@ class TrialRandomness:
         """Independent generators for trial ``index`` of a run started with ``seed``."""
         if seed < 0 or index < 0:
             raise ValueError("seed and trial index must be non-negative")
+        import torch
+
         py_seed, np_seed, torch_seed = np.random.SeedSequence([seed, index]).generate_state(3, dtype=np.uint64)
         generator = torch.Generator().manual_seed(int(torch_seed) & 0x7FFF_FFFF_FFFF_FFFF)
         return cls(
@@ -49,3 +54,18 @@ def resampling_generator(*key: str) -> np.random.Generator:
     give the same interval wherever it is computed, on the dashboard or from the command line."""
     digest = hashlib.sha256("\x1f".join(("resampling", *key)).encode()).digest()
     return np.random.default_rng(np.random.SeedSequence(int.from_bytes(digest[:16], "big")))
+
+
+HUMAN_STREAM = 0x68756D616E  # "human": keeps the simulated human's draws apart from the agent's three
+
+
+def human_generator(seed: int | None, index: int = 0) -> np.random.Generator:
+    """The generator of a fallible simulated human's answers in trial or session ``index`` of a
+    run seeded ``seed`` (``app.core.fallible_human``): derived only from (seed, index), and apart
+    from the agent's generators, so a human model changes the answers, never the agent's own
+    draws for the same answers. ``seed`` None (a bot without a seed) draws fresh entropy."""
+    if seed is None:
+        return np.random.default_rng()
+    if seed < 0 or index < 0:
+        raise ValueError("seed and trial index must be non-negative")
+    return np.random.default_rng(np.random.SeedSequence([seed, index, HUMAN_STREAM]))

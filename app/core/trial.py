@@ -7,11 +7,12 @@ from dataclasses import dataclass
 
 from app.core.agent import Agent
 from app.core.algorithms import AgentConfig
+from app.core.fallible_human import DepartureRates, FallibleHuman
 from app.core.gridworld import DEFAULT_MAP, GridMap
 from app.core.metrics import Counters
 from app.core.numerics import FAST, Speedups
-from app.core.oracle import simulated_human_for
-from app.core.randomness import TrialRandomness
+from app.core.oracle import SimulatedHuman, simulated_human_for
+from app.core.randomness import TrialRandomness, human_generator
 
 
 @dataclass(frozen=True)
@@ -39,14 +40,24 @@ class TrialResult:
 
 
 def run_trial(
-    config: AgentConfig, seed: int, index: int, grid: GridMap = DEFAULT_MAP, speedups: Speedups = FAST
+    config: AgentConfig,
+    seed: int,
+    index: int,
+    grid: GridMap = DEFAULT_MAP,
+    speedups: Speedups = FAST,
+    human: DepartureRates | None = None,
+    retry: bool = False,
 ) -> TrialResult:
-    """Run trial ``index`` of a run seeded ``seed``; its randomness depends on (seed, index) only."""
+    """Run trial ``index`` of a run seeded ``seed``; its randomness depends on (seed, index) only.
+
+    ``human`` None is the perfect oracle (the published simulated human); rates make it a
+    ``FallibleHuman`` drawing from its own (seed, index) generator, refused and asked again on a
+    departure when ``retry`` (a study's answer check "retry")."""
     started = time.perf_counter()
     agent = Agent(config, TrialRandomness.for_trial(seed, index), grid, speedups=speedups)
-    human = simulated_human_for(grid)
+    answerer = trial_human(grid, seed, index, human, retry)
     while agent.pending is not None:
-        agent.answer(human.answer(agent.pending))
+        agent.answer(answerer.answer(agent.pending))
     return TrialResult(
         index=index,
         seed=seed,
@@ -56,3 +67,12 @@ def run_trial(
         answers=agent.answers_received,
         seconds=time.perf_counter() - started,
     )
+
+
+def trial_human(
+    grid: GridMap, seed: int, index: int, human: DepartureRates | None, retry: bool = False
+) -> SimulatedHuman | FallibleHuman:
+    """Who answers trial ``index``: the oracle, or a fallible human drawing from (seed, index)."""
+    if human is None:
+        return simulated_human_for(grid)
+    return FallibleHuman(human, human_generator(seed, index), grid, retry)

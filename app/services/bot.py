@@ -1,19 +1,25 @@
 """A participant bot: plays a session through the same HTTP API a browser uses, answering as the
-simulated human (optionally slowly, optionally sometimes wrong)."""
+simulated human (optionally slowly, optionally sometimes wrong, or as a human model of
+``app.services.planning`` would: its departures and its response times)."""
 
 from __future__ import annotations
 
 import random
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 from urllib.parse import urlsplit
 
 import httpx
 
+from app.core.fallible_human import FallibleHuman
 from app.core.gridworld import GridMap
 from app.core.oracle import SimulatedHuman
+from app.core.randomness import human_generator
 from app.services.wire import PAIR_CHOICES, THREE_WAY_CHOICES, answer_to_wire, query_from_json
+
+if TYPE_CHECKING:
+    from app.services.planning import HumanModel
 
 
 class BotError(RuntimeError):
@@ -74,8 +80,16 @@ def play(
     seed: int | None = None,
     client: httpx.Client | None = None,
     max_answers: int | None = None,
+    human_model: HumanModel | None = None,
 ) -> BotResult:
-    """Answer every question of the session at ``url`` until it finishes (or ``max_answers``)."""
+    """Answer every question of the session at ``url`` until it finishes (or ``max_answers``).
+
+    With ``human_model`` the answers are its fallible human's (drawn from the seed's generator of
+    ``app.core.randomness``) and each answer's response_ms is drawn from the model's response
+    times for its kind (sent, not waited: ``think_ms`` still sets the waiting); ``mistakes`` must
+    then be 0. A refused answer (a retry study) is asked again and answered with fresh draws."""
+    if human_model is not None and mistakes:
+        raise BotError("give either mistakes or a human model, not both")
     base, token = split_session_url(url)
     rng = random.Random(seed)  # nosec B311 # the bot's think times and mistakes, not secrets
     own_client = client is None
@@ -83,16 +97,23 @@ def play(
     try:
         state = _after_the_robot(http, token, _checked(http.get(f"/api/sessions/{token}")))
         _agree_if_asked(http, token)
-        human = SimulatedHuman(GridMap.from_ascii(state["grid"]["art"]))
+        grid = GridMap.from_ascii(state["grid"]["art"])
+        human = SimulatedHuman(grid)
+        modelled = (
+            None if human_model is None else FallibleHuman(human_model.departure_rates(), human_generator(seed), grid)
+        )
         answers = refused = 0
         while state["query"] is not None and (max_answers is None or answers < max_answers):
             body = state["query"]
-            preference, warning = answer_to_wire(human.answer(query_from_json(body)))
+            query = query_from_json(body)
+            preference, warning = answer_to_wire((modelled or human).answer(query))
             correct = {"seq": body["seq"], "kind": body["kind"], "preference": preference, "warning": warning}
             submission = _wrong_answer(body, correct, rng) if rng.random() < mistakes else correct
             if think_ms:
                 time.sleep(think_ms / 1000 * rng.uniform(0.5, 1.5))
             submission["response_ms"] = max(1, think_ms)
+            if modelled is not None and human_model is not None:
+                submission["response_ms"] = _modelled_ms(human_model, body["kind"], modelled, think_ms)
             reply = _checked(_post_answer(http, token, submission))
             answers += int(reply["accepted"])
             refused += int(not reply["accepted"])
@@ -103,6 +124,16 @@ def play(
             http.close()
 
 
+def _modelled_ms(model: HumanModel, kind: str, human: FallibleHuman, think_ms: int) -> int:
+    """A response time drawn from the model's distribution for ``kind`` (think_ms if it has none)."""
+    times = model.kinds.get(kind)
+    if times is None or times.response_ms is None:
+        return max(1, think_ms)
+    drawn = human.generator.lognormal(times.response_ms.mu, times.response_ms.sigma)
+    return int(min(max(1.0, round(drawn)), MAX_MODELLED_MS))
+
+
+MAX_MODELLED_MS = 3_600_000  # an hour: a heavy tail's draw must stay within what the server takes
 MAX_RATE_LIMITED_RETRIES = 30
 
 

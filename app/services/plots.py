@@ -128,3 +128,39 @@ def line_plot(
     if len(drawn) <= MAX_LEGEND_ENTRIES:
         axes.legend(fontsize=8)
     return _svg(figure)
+
+
+PowerSeries = Mapping[str, Sequence[tuple[float, float, float, float]]]  # name -> (size, power, low, high)
+
+
+def _power_figure(series: PowerSeries, target: float, title: str) -> Figure:
+    figure, axes = _figure()
+    axes.set_title(title)
+    drawn = {name: points for name, points in series.items() if points}
+    if not drawn:
+        _say_empty(axes)
+        return figure
+    for name, points in drawn.items():
+        sizes, power, low, high = zip(*sorted(points), strict=True)
+        (line,) = axes.plot(sizes, power, marker="o", markersize=3, linewidth=1.2, label=name)
+        axes.fill_between(sizes, low, high, color=line.get_color(), alpha=0.15, linewidth=0)
+    axes.axhline(target, color="#666666", linestyle="--", linewidth=0.8, label=f"target {target:.0%}")
+    axes.set_xscale("log", base=2)
+    axes.set_ylim(0, 1)
+    axes.set_xlabel("participants (trials) per arm")
+    axes.set_ylabel("power")
+    if len(drawn) <= MAX_LEGEND_ENTRIES:
+        axes.legend(fontsize=8)
+    return figure
+
+
+def power_plot(series: PowerSeries, target: float, title: str = "Power by simulation") -> str:
+    """Power against size per arm, one line per comparison with its interval shaded (SVG)."""
+    return _svg(_power_figure(series, target, title))
+
+
+def power_plot_png(series: PowerSeries, target: float, title: str = "Power by simulation") -> bytes:
+    """``power_plot`` as a PNG (for a file beside the plan's CSV)."""
+    buffer = io.BytesIO()
+    _power_figure(series, target, title).savefig(buffer, format="png", dpi=120, metadata={"Software": None})
+    return buffer.getvalue()

@@ -18,6 +18,7 @@ from typing import Protocol
 import torch
 
 from app.core.algorithms import AgentConfig
+from app.core.fallible_human import DepartureRates
 from app.core.gridworld import DEFAULT_MAP, GridMap
 from app.core.lockstep import DEFAULT_LOCKSTEP, run_lockstep_trials
 from app.core.numerics import BATCHED, NUMERICS, SIMULATION_NUMERICS
@@ -38,6 +39,8 @@ class SimulationPlan:
     q_learning: QLearningConfig = field(default_factory=QLearningConfig)
     numerics: str = "fast"  # app.core.numerics.SIMULATION_NUMERICS: "exact" reproduces the first release bit for bit
     lockstep: int = DEFAULT_LOCKSTEP  # trials trained together per worker ("batched" numerics only)
+    human: DepartureRates | None = None  # None: the perfect oracle; else a fallible human (app.core.fallible_human)
+    retry: bool = False  # a departing answer is refused and asked again (a study's answer check "retry")
 
     def __post_init__(self) -> None:
         if self.trials < 1:
@@ -48,6 +51,10 @@ class SimulationPlan:
             raise ValueError(f"numerics must be one of {', '.join(SIMULATION_NUMERICS)}")
         if self.lockstep < 1:
             raise ValueError("lockstep must be at least 1")
+        if self.human is not None and self.agent is None:
+            raise ValueError("a human model is for the learning agents; Q-learning asks nothing")
+        if self.human is not None and self.numerics == BATCHED:
+            raise ValueError("a human model runs with the per-trial numerics (not --lockstep)")
 
     @property
     def in_lockstep(self) -> bool:
@@ -60,7 +67,7 @@ def run_one(plan: SimulationPlan, index: int) -> TrialResult:
         return run_q_learning_trial(plan.seed, index, plan.grid, plan.q_learning)
     if plan.numerics == BATCHED:
         return next(run_lockstep_trials(plan.agent, plan.seed, [index], 1, plan.grid))
-    return run_trial(plan.agent, plan.seed, index, plan.grid, NUMERICS[plan.numerics])
+    return run_trial(plan.agent, plan.seed, index, plan.grid, NUMERICS[plan.numerics], plan.human, plan.retry)
 
 
 def run_chunk(plan: SimulationPlan, indices: list[int]) -> list[TrialResult]:

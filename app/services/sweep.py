@@ -21,6 +21,7 @@ from app.core.algorithms import Q_LEARNING, AgentConfig, Algorithm, AtfqState
 
 # torch loads only when the sweep runs, so that a bad list is answered at once
 if TYPE_CHECKING:
+    from app.core.fallible_human import DepartureRates
     from app.core.trial import TrialResult
     from app.services.simulation import OnTrialDone, TrialBackend
 
@@ -120,15 +121,21 @@ def run_sweep(
     on_trial_done: OnTrialDone | None = None,
     numerics: str = "fast",
     lockstep: int | None = None,
+    human: DepartureRates | None = None,
+    retry: bool = False,
 ) -> Iterator[tuple[SweepConfig, list[TrialResult], float]]:
     """Each configuration in turn (all of ``trials`` with the same ``seed``), spread over the
     backend; yields it with its trials, ordered by index, and its wall seconds. ``numerics``
-    "batched" trains ``lockstep`` trials per worker together (default: the measured default)."""
+    "batched" trains ``lockstep`` trials per worker together (default: the measured default).
+    ``human`` (departure rates of a human model) answers in place of the perfect oracle, refused
+    and asked again on a departure when ``retry``."""
     from app.services.simulation import SimulationPlan
 
     for config in configs:
         started = time.perf_counter()
-        plan = SimulationPlan(agent=config.agent(), trials=trials, seed=seed, numerics=numerics)
+        plan = SimulationPlan(
+            agent=config.agent(), trials=trials, seed=seed, numerics=numerics, human=human, retry=retry
+        )
         if lockstep is not None:
             plan = dataclasses.replace(plan, lockstep=lockstep)
         results = backend.run(plan, on_trial_done)
