@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fastapi.testclient import TestClient
+from sqlalchemy.orm import Session, sessionmaker
 
 from app.config import Settings
 from app.db.engine import make_engine, make_session_factory
@@ -21,6 +22,7 @@ class PlayedStudy:
     manager: SessionManager
     client: TestClient
     path: Path
+    factory: sessionmaker[Session]
 
     def play(self, algorithm: str, seed: int, mistakes: float, **options: object) -> int:
         """Create a session in study "demo" and let the bot play it; its id."""
@@ -35,10 +37,11 @@ def played_study(tmp_path: Path, fresh_database) -> Iterator[PlayedStudy]:
     with fresh_database(tmp_path / "study.sqlite3") as url:
         upgrade_to_head(url)
         engine = make_engine(url)
-        manager = SessionManager(make_session_factory(engine))
+        factory = make_session_factory(engine)
+        manager = SessionManager(factory)
         settings = Settings(data_dir=tmp_path, base_url="http://testserver")
         from app.web.app import create_app
 
         with TestClient(create_app(settings, manager)) as client:
-            yield PlayedStudy(manager, client, tmp_path)
+            yield PlayedStudy(manager, client, tmp_path, factory)
         engine.dispose()
