@@ -17,6 +17,7 @@ from app.db import MAX_ROW_ID
 from app.services import analysis_tables, plots, quality, robot, study_analysis
 from app.services import simulation_runs as runs_service
 from app.services.group_statistics import TABLE1_METRICS, compare_groups, metric_label, samples_of, summary_table
+from app.services.planning.fit import study_human_model
 from app.services.protocol.summary import questionnaire_summary
 from app.services.simulation_runs import RunError
 from app.web.access import check_study, check_writer
@@ -267,6 +268,8 @@ def _study_analysis(
         "threshold_labels": quality.THRESHOLD_LABELS,
         "threshold_error": threshold_error,
         "questionnaire": questionnaire_summary(factory, study_id),  # docs/study-protocol.md
+        "human_model": study_human_model(factory, summary.study.name),  # docs/planning.md
+        "human_model_link": f"/dashboard/studies/{study_id}/analysis/human-model.json",
     }
     return _page(request, experimenter, "analysis.html", context, status)
 

@@ -8,7 +8,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Request
 from fastapi import Path as PathParam
-from fastapi.responses import StreamingResponse
+from fastapi.responses import JSONResponse, StreamingResponse
 
 from app.db import MAX_ROW_ID
 from app.services import analysis_tables, bundle, export, preferences, study_analysis
@@ -83,6 +83,26 @@ def _table_csv(tables: dict[str, analysis_tables.Table], name: str, filename: st
         raise HTTPException(status_code=404, detail=f"no table {name!r}; tables: {', '.join(tables)}")
     columns, rows = tables[name]
     return attachment(export.csv_chunks(columns, rows), "text/csv; charset=utf-8", filename)
+
+
+@router.get(
+    "/studies/{study_id}/analysis/human-model.json",
+    response_class=JSONResponse,
+    responses=_download("application/json", "A human model file (docs/planning.md)", 404, 422),
+)
+def study_human_model_file(request: Request, study_id: Id, experimenter: CurrentExperimenter) -> JSONResponse:
+    """The human model fitted from the study's finished sessions, as `jpal fit-human` writes it."""
+    from app.resources import version
+    from app.services.planning.fit import study_human_model
+
+    check_study(request, experimenter, study_id)
+    factory = session_factory(request)
+    overview = study_analysis.overview(factory, study_id)  # StudyNotFound: 404
+    model = study_human_model(factory, overview.study.name, app_version=version())
+    if model is None:
+        raise HTTPException(404, "the study has no finished session to fit a human model from")
+    filename = f"study-{study_id}-human-model.json"
+    return JSONResponse(model.as_json(), headers={"Content-Disposition": f'attachment; filename="{filename}"'})
 
 
 @router.get("/studies/{study_id}/analysis/tables/{name}.csv", response_class=StreamingResponse, responses=CSV)

@@ -263,3 +263,19 @@ def test_a_runs_table_1_downloads_from_its_page(client, manager, csrf):
     rows = client.get(link).text.splitlines()
     assert rows[0].endswith(",n,not_optimal") and rows[1].startswith("deaths,jpal,")
     assert [r.split(",")[-2:] for r in rows[1:]] == [["1", "1"]] * (len(rows) - 1)
+
+
+def test_a_study_analysis_shows_its_human_model_and_downloads_it(client, manager, csrf):
+    from app.services.planning.model import model_from_json
+
+    token, _ = manager.create_session(study_name="modelled", algorithm="parenting", seed=3)
+    play(f"http://testserver/s/{token}", client=client, mistakes=0.2, seed=5)
+    with manager.session_factory() as db:
+        study_id = db.scalar(select(ParticipantSession.study_id))
+    page = client.get(f"/dashboard/studies/{study_id}/analysis").text
+    assert "Human model" in page and "other move" in page
+    download = client.get(f"/dashboard/studies/{study_id}/analysis/human-model.json")
+    assert download.status_code == 200 and download.headers["content-type"].startswith("application/json")
+    model = model_from_json(download.json())
+    assert model.source["study"] == "modelled" and model.kinds["pair"].answers
+    assert client.get("/dashboard/studies/999/analysis/human-model.json").status_code == 404

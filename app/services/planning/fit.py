@@ -25,7 +25,7 @@ from app.core.oracle import simulated_human_for
 from app.db import answers_table as db_answers
 from app.db.models import ParticipantSession, SessionEvent
 from app.db.studies import study_by_name
-from app.services.planning.model import GATE_KIND, HumanModel, KindModel, ModelError, RateEstimate, ResponseTimes
+from app.services.planning.model import HumanModel, KindModel, ModelError, RateEstimate, ResponseTimes
 from app.services.planning.proportions import wilson_interval
 from app.services.wire import answer_to_wire, query_from_json
 
@@ -182,4 +182,9 @@ def _chosen(participant_session: ParticipantSession, wanted: set[int] | None) ->
     return participant_session.status == "finished" and not participant_session.excluded
 
 
-__all__ = ["GATE_KIND", "Observation", "departures_shown", "fit_observations", "fit_response_times", "fit_study"]
+def study_human_model(factory: sessionmaker[Session], study: str, app_version: str = "") -> HumanModel | None:
+    """The model of a study's finished sessions as its analysis page shows it (None before any)."""
+    try:
+        return fit_study(factory, study, app_version=app_version)
+    except ModelError:
+        return None
