@@ -1,9 +1,10 @@
-# Two commands on a fresh machine: `make run` and `make test` (see README).
+# Two commands on a fresh machine: `make run` and `make test` (see README). Before each commit:
+# `make check`, the fast lane (docs/testing.md).
 PYTHON ?= python3.11
 VENV   := .venv
 BIN    := $(VENV)/bin
 
-.PHONY: run test bytecode test-postgres test-pythons test-image system-deps lock install install-dev lint typecheck unit unit-postgres bench messages clean
+.PHONY: run check fast-tests test bytecode test-postgres test-pythons test-image system-deps lock install install-dev lint typecheck unit unit-postgres bench messages clean
 
 # Quiet installs (the first screen of `make run` is the demo links): pip's errors still show, its
 # version nag and setuptools' notice about editable installs do not.
@@ -27,6 +28,14 @@ PORT ?= 8000
 # each algorithm, print their links, and serve the app.
 run: install
 	$(BIN)/jpal serve --host $(HOST) --port $(PORT) --demo
+
+# The fast lane, a few minutes: format, lint, types, and every test that starts no server, browser
+# or other process and needs no PostgreSQL (the markers are applied in tests/conftest.py).
+FAST_TESTS := not (e2e or browser or crash or postgres or subprocess)
+check: lint typecheck fast-tests
+
+fast-tests:
+	$(BIN)/pytest -q -p no:cacheprovider --durations=10 -m "$(FAST_TESTS)"
 
 lint:
 	$(BIN)/ruff format --check app tests benchmarks

@@ -8,6 +8,7 @@ import pytest
 from app import api
 
 
+@pytest.mark.subprocess
 def test_run_trials_has_the_columns_and_values_of_simulate_out(tmp_path):
     out = tmp_path / "trials.csv"
     result = subprocess.run(

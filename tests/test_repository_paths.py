@@ -89,6 +89,7 @@ SIBLINGS = (
 )
 
 
+@pytest.mark.subprocess
 def test_no_tracked_file_refers_to_a_path_outside_the_repository():
     files = tracked_files()
     entries = repository_entries(files)

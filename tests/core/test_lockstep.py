@@ -153,6 +153,7 @@ def rows_of(results):
     return {r.index: r.as_row() | {"seconds": 0} for r in results}
 
 
+@pytest.mark.subprocess
 def test_a_trial_s_row_does_not_depend_on_k_or_on_the_workers():
     """Trial i's row is the same for K = 1, 8 and 32 and for 1 and 2 workers."""
     trials = 3

@@ -75,6 +75,7 @@ def test_set_password_resets_an_existing_account(factory):
     assert authenticate(factory, "alice", "a new password") is not None
 
 
+@pytest.mark.subprocess
 def test_cli_create_user_reads_the_password_from_stdin_and_refuses_a_duplicate(tmp_path, data_dir_database):
     data_dir = DataDir(tmp_path, data_dir_database)
     created = data_dir.jpal("admin", "create-user", "carol", stdin=PASSWORD + "\n")

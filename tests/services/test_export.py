@@ -209,6 +209,7 @@ def data_dir(tmp_path_factory, fresh_database) -> Iterator[DataDir]:
         yield data
 
 
+@pytest.mark.subprocess
 def test_cli_export_writes_the_three_files_and_prints_row_counts(data_dir):
     out = data_dir.path / "export"
     result = data_dir.jpal("export", "--out", str(out))
@@ -218,11 +219,13 @@ def test_cli_export_writes_the_three_files_and_prints_row_counts(data_dir):
     assert read_csv(out / "sessions.csv")[0]["status"] == "finished" and (out / "codebook.csv").exists()
 
 
+@pytest.mark.subprocess
 def test_cli_export_of_an_unknown_study_fails_with_one_line(data_dir):
     result = data_dir.jpal("export", "--study", "42", "--out", str(data_dir.path / "x"))
     assert result.returncode != 0 and result.stderr == "jpal: error: no study has id 42\n"
 
 
+@pytest.mark.subprocess
 def test_cli_export_writes_a_bundle_and_preferences(data_dir):
     import json
     import zipfile
@@ -236,6 +239,7 @@ def test_cli_export_writes_a_bundle_and_preferences(data_dir):
     assert f"{jsonl}: {len(lines)} rows" in result.stdout and json.loads(lines[0])["session_id"] == 1
 
 
+@pytest.mark.subprocess
 def test_cli_export_needs_a_target(data_dir):
     result = data_dir.jpal("export")
     assert result.returncode != 0 and result.stderr.startswith("jpal: error:") and "--bundle" in result.stderr

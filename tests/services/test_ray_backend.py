@@ -68,6 +68,7 @@ def ray_address():
     ray.shutdown()
 
 
+@pytest.mark.subprocess
 def test_ray_trials_equal_local_ones_ordered_with_a_callback_per_trial(ray_address):
     plan = SimulationPlan(agent=None, trials=13, seed=5)  # Q-learning trials take milliseconds
     seen: list[int] = []
@@ -78,6 +79,7 @@ def test_ray_trials_equal_local_ones_ordered_with_a_callback_per_trial(ray_addre
     assert [comparable(r.as_row()) for r in on_ray] == [comparable(r.as_row()) for r in local]
 
 
+@pytest.mark.subprocess
 def test_cli_ray_backend_rows_and_stored_run_equal_the_local_backend(ray_address, tmp_path):
     out = tmp_path / "ray.csv"
     env = {**os.environ, "JPAL_DATA_DIR": str(tmp_path)}

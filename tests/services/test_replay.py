@@ -130,6 +130,7 @@ def data_dir(tmp_path_factory, fresh_database) -> Iterator[tuple[DataDir, int, i
         yield data, session_id, events
 
 
+@pytest.mark.subprocess
 def test_cli_replay_prints_one_line_per_frame_and_the_policy(data_dir):
     data, session_id, events = data_dir
     result = data.jpal("replay", str(session_id), "--policy")
@@ -141,6 +142,7 @@ def test_cli_replay_prints_one_line_per_frame_and_the_policy(data_dir):
     assert lines[events + 1] == "#########" and len(lines) == events + 1 + 7
 
 
+@pytest.mark.subprocess
 def test_cli_replay_of_an_unknown_session_fails_with_one_line(data_dir):
     result = data_dir[0].jpal("replay", "4242")
     assert result.returncode != 0 and result.stderr == "jpal: error: no session has id 4242\n"

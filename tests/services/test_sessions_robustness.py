@@ -13,7 +13,6 @@ from app.core.oracle import SimulatedHuman
 from app.db.models import ParticipantSession, SessionAnswer, SessionEvent, Study
 from app.services.participant import AnswerSubmission, SessionBroken, SessionClosed
 from app.services.wire import answer_to_wire, query_from_json
-from tests.databases import ON_POSTGRES
 
 
 def right_answer(manager, token) -> AnswerSubmission:
@@ -80,7 +79,7 @@ def test_a_damaged_answer_log_fails_the_session_with_a_message(manager):
         assert db.get(ParticipantSession, session_id).status == "failed"
 
 
-postgres_only = pytest.mark.skipif(not ON_POSTGRES, reason="PostgreSQL only: row locks of concurrent writers")
+postgres_only = pytest.mark.postgres("row locks of concurrent writers")
 
 
 class RowLockedElsewhere:

@@ -5,6 +5,7 @@ from app.services.simulation import SimulationPlan, run_simulation
 from app.services.summary_statistics import summarize
 
 
+@pytest.mark.subprocess
 def test_per_trial_results_do_not_depend_on_the_number_of_workers():
     plan = SimulationPlan(agent=AgentConfig.for_algorithm("parenting"), trials=3, seed=21)
     alone = run_simulation(plan, workers=1)

@@ -233,6 +233,7 @@ def test_a_run_whose_server_process_stopped_beating_for_a_minute_is_marked_faile
     assert run.status == "failed" and "interrupted" in run.error
 
 
+@pytest.mark.subprocess
 def test_jpal_simulate_save_stores_the_run_in_the_data_dir(tmp_path, data_dir_database):
     env = jpal_env(tmp_path, data_dir_database)
     args = ["simulate", "--algorithm", "parenting", "--trials", "1", "--seed", "4", "--save", "--label", "from cli"]
@@ -256,6 +257,7 @@ def test_jpal_simulate_save_stores_the_run_in_the_data_dir(tmp_path, data_dir_da
     assert [t.counters["btfqs"] for t in trials] == [report["metrics"]["btfqs"]["mean"]]
 
 
+@pytest.mark.subprocess
 def test_jpal_simulate_save_refuses_a_long_label_with_one_line(tmp_path):
     env = {**os.environ, "JPAL_DATA_DIR": str(tmp_path)}
     completed = subprocess.run(

@@ -133,6 +133,7 @@ def test_the_seed_search_is_bounded_and_ranks_by_distance(client, csrf):
         assert response.status_code == 422, params
 
 
+@pytest.mark.subprocess
 def test_jpal_link_entry_prints_the_studys_entry_link(tmp_path, data_dir_database):
     from tests.databases import jpal_env
 

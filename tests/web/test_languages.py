@@ -89,6 +89,7 @@ def test_a_session_made_for_an_existing_study_keeps_its_language(manager):
     assert manager.page_context(english_token)["language"] == SOURCE_LANGUAGE
 
 
+@pytest.mark.subprocess
 def test_jpal_link_makes_a_study_in_a_language_and_refuses_another_for_it(tmp_path, fresh_database):
     from tests.databases import fresh_data_dir
 

@@ -24,7 +24,6 @@ from app.services.login_limits import LoginRateLimiter
 from app.services.participant import SessionManager, hash_token
 from app.web.app import create_app
 from app.web.limits import MAX_BODY_BYTES, BodySizeLimit
-from tests.databases import ON_POSTGRES
 from tests.web.login_helpers import log_in_as
 
 APP_DIR = Path(__file__).resolve().parents[2] / "app"
@@ -335,7 +334,7 @@ def test_the_database_file_never_holds_a_participant_token(client, manager, tmp_
     assert token.encode("ascii") not in stored
 
 
-@pytest.mark.skipif(not ON_POSTGRES, reason="PostgreSQL only: reads every row of every table as text")
+@pytest.mark.postgres("reads every row of every table as text")
 def test_no_table_holds_a_participant_token(client, manager):
     token, _ = manager.create_session(algorithm="parenting", seed=3)
     assert play(f"http://testserver/s/{token}", client=client).state["status"] == "finished"
