@@ -18,7 +18,6 @@ from app.db.migrate import alembic_config, newest_revision, upgrade_to_head
 from app.db.models import Base, ParticipantSession, SimulationRun
 from app.services.participant import new_agent
 from app.services.simulation_runs import plan_of
-from tests.databases import ON_POSTGRES
 
 STUDIES = sa.table("studies", sa.column("algorithms", sa.JSON), sa.column("setting", sa.String))
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
@@ -29,6 +28,49 @@ SESSIONS = sa.table(
     sa.column("algorithm", sa.String),
     sa.column("numerics", sa.String),
 )
+
+
+# The rows the upgrade tests store before upgrading, with the columns an older revision had
+# (0001: the first schema; 0004: algorithms and setting on studies, numerics, exclusion and URL
+# parameters on sessions). A test overrides what it checks and adds what its revision has besides.
+STUDY_0001 = {"name": "s", "description": "", "answer_check": "retry", "created_at": "2026-01-01"}
+STUDY_0004 = {**STUDY_0001, "algorithms": '["jpal"]', "setting": "conservative"}
+SESSION_0001 = {
+    "token_hash": "h",
+    "label": "",
+    "algorithm": "jpal",
+    "setting": "conservative",
+    "p_btfq": 0.95,
+    "p_rec": 0.8,
+    "p_atfq": 0.8,
+    "map_art": "A",
+    "seed": 1,
+    "answer_check": "retry",
+    "status": "created",
+    "completion_code": "C",
+    "answers_count": 0,
+    "events_count": 0,
+    "misses": 0,
+    "created_at": "2026-01-01",
+}
+SESSION_0004 = {**SESSION_0001, "numerics": "fast", "excluded": False, "url_params": "{}"}
+KEPT_STUDY = {**STUDY_0004, "description": "kept"}  # the tests look for this description after upgrading
+RUNNING_SESSION = {**SESSION_0004, "status": "running", "answers_count": 3, "events_count": 9}
+
+
+def insert_row(db, table: str, row: dict[str, object]) -> None:
+    """One row of ``table`` with these columns, by plain SQL (the models describe the newest schema)."""
+    columns, values = ", ".join(row), ", ".join(f":{column}" for column in row)
+    db.execute(text(f"INSERT INTO {table} ({columns}) VALUES ({values})"), row)
+
+
+def insert_study(db, row: dict[str, object]) -> int:
+    insert_row(db, "studies", row)
+    return db.execute(text("SELECT id FROM studies WHERE name = :name"), {"name": row["name"]}).scalar_one()
+
+
+def insert_study_and_session(db, study: dict[str, object], session: dict[str, object]) -> None:
+    insert_row(db, "participant_sessions", {"study_id": insert_study(db, study), **session})
 
 
 def test_migrations_build_exactly_the_models(data_dir_database):
@@ -54,20 +96,7 @@ def test_upgrading_keeps_existing_rows_and_fills_new_columns(data_dir_database):
     command.upgrade(alembic_config(data_dir_database), "0001")
     engine = create_engine(data_dir_database)
     with engine.begin() as db:
-        db.execute(
-            text(
-                "INSERT INTO studies (name, description, answer_check, created_at)"
-                " VALUES ('s', '', 'retry', '2026-01-01')"
-            )
-        )
-        db.execute(
-            text(
-                "INSERT INTO participant_sessions (study_id, token_hash, label, algorithm, setting, p_btfq, p_rec,"
-                " p_atfq, map_art, seed, answer_check, status, completion_code, answers_count, events_count, misses,"
-                " created_at) VALUES ((SELECT id FROM studies), 'h', '', 'jpal', 'conservative', 0.95, 0.8, 0.8, 'A',"
-                " 1, 'retry', 'created', 'C', 0, 0, 0, '2026-01-01')"
-            )
-        )
+        insert_study_and_session(db, STUDY_0001, SESSION_0001)
     upgrade_to_head(data_dir_database)
     with engine.connect() as db:
         assert db.execute(sa.select(STUDIES)).one() == (["jpal-ha"], "conservative")
@@ -80,22 +109,9 @@ def test_rows_stored_before_atfq_state_keep_recorded_and_replay_with_it(data_dir
     command.upgrade(alembic_config(data_dir_database), "0004")
     engine = create_engine(data_dir_database)
     with engine.begin() as db:
-        db.execute(
-            text(
-                "INSERT INTO studies (name, description, answer_check, algorithms, setting, created_at)"
-                " VALUES ('s', '', 'retry', '[\"jpal\"]', 'relaxed', '2026-01-01')"
-            )
-        )
-        db.execute(
-            text(
-                "INSERT INTO participant_sessions (study_id, token_hash, label, algorithm, setting, p_btfq, p_rec,"
-                " p_atfq, map_art, seed, answer_check, numerics, status, completion_code, answers_count,"
-                " events_count, misses, excluded, url_params, created_at) VALUES ((SELECT id FROM studies), 'h', '',"
-                " 'jpal', 'relaxed', 0.8, 0.5, 0.5, :art, 1, 'retry', 'fast', 'created', 'C', 0, 0, 0, FALSE, '{}',"
-                " '2026-01-01')"
-            ),
-            {"art": "\n".join(DEFAULT_MAP.art)},
-        )
+        relaxed = {"setting": "relaxed", "p_btfq": 0.8, "p_rec": 0.5, "p_atfq": 0.5}
+        session = {**SESSION_0004, **relaxed, "map_art": "\n".join(DEFAULT_MAP.art)}
+        insert_study_and_session(db, {**STUDY_0004, "setting": "relaxed"}, session)
         db.execute(
             text(
                 "INSERT INTO simulation_runs (label, algorithm, setting, p_btfq, p_rec, p_atfq, trials, seed,"
@@ -127,7 +143,7 @@ def test_every_sqlite_connection_gets_the_pragmas(tmp_path):
     assert read == {"journal_mode": "wal", "synchronous": 2, "foreign_keys": 1, "busy_timeout": 10_000}
 
 
-@pytest.mark.skipif(not ON_POSTGRES, reason="PostgreSQL only: its connection settings")
+@pytest.mark.postgres("its connection settings")
 def test_every_postgresql_connection_talks_utc_and_a_dropped_one_is_replaced(database_url):
     engine = make_engine(database_url)
     with engine.connect() as connection:
@@ -144,6 +160,7 @@ def test_every_postgresql_connection_talks_utc_and_a_dropped_one_is_replaced(dat
     engine.dispose()
 
 
+@pytest.mark.subprocess
 def test_migrators_started_together_on_a_new_database_all_succeed(data_dir_database):
     # As several `jpal` processes starting at once would (alembic alone: the same env.py, no torch).
     command = [
@@ -173,21 +190,7 @@ def test_the_robot_migration_keeps_studies_and_sessions_and_takes_acks(data_dir_
     command.upgrade(alembic_config(data_dir_database), "0004")
     engine = create_engine(data_dir_database)
     with engine.begin() as db:
-        db.execute(
-            text(
-                "INSERT INTO studies (name, description, answer_check, algorithms, setting, created_at)"
-                " VALUES ('s', 'kept', 'retry', '[\"jpal\"]', 'conservative', '2026-01-01')"
-            )
-        )
-        db.execute(
-            text(
-                "INSERT INTO participant_sessions (study_id, token_hash, label, algorithm, setting, p_btfq, p_rec,"
-                " p_atfq, map_art, seed, answer_check, numerics, status, completion_code, answers_count,"
-                " events_count, misses, excluded, url_params, created_at) VALUES ((SELECT id FROM studies), 'h', '',"
-                " 'jpal', 'conservative', 0.95, 0.8, 0.8, 'A', 1, 'retry', 'fast', 'running', 'C', 3, 9, 0, false,"
-                " '{}', '2026-01-01')"
-            )
-        )
+        insert_study_and_session(db, KEPT_STUDY, RUNNING_SESSION)
     upgrade_to_head(data_dir_database)
     robot_options = sa.table(
         "studies",
@@ -227,13 +230,7 @@ def test_the_analysis_migration_keeps_studies_with_default_thresholds_and_stores
     engine = create_engine(data_dir_database)
     with engine.begin() as db:
         for name in ("old", "other"):
-            db.execute(
-                text(
-                    "INSERT INTO studies (name, description, answer_check, algorithms, setting, created_at)"
-                    " VALUES (:name, 'kept', 'retry', '[\"jpal\"]', 'conservative', '2026-01-01')"
-                ),
-                {"name": name},
-            )
+            insert_study(db, {**KEPT_STUDY, "name": name})
         ids = db.execute(text("SELECT id FROM studies ORDER BY name")).scalars().all()
     upgrade_to_head(data_dir_database)
     app_engine = make_engine(data_dir_database)
@@ -257,27 +254,25 @@ def test_the_entry_migration_gives_each_study_its_own_key_and_leaves_sessions_as
     command.upgrade(alembic_config(data_dir_database), "0007")
     engine = create_engine(data_dir_database)
     with engine.begin() as db:
-        for name in ("first", "second"):
-            db.execute(
-                text(
-                    "INSERT INTO studies (name, description, answer_check, algorithms, setting, atfq_state,"
-                    " robot_wait, robot_timeout_s, robot_shows_position, max_refusals_per_question, created_at)"
-                    " VALUES (:name, '', 'retry', '[\"jpal\"]', 'conservative', 'recorded', FALSE, 30, FALSE, 20,"
-                    " '2026-01-01')"
-                ),
-                {"name": name},
-            )
-        db.execute(
-            text(
-                "INSERT INTO participant_sessions (study_id, token_hash, label, algorithm, setting, p_btfq, p_rec,"
-                " p_atfq, map_art, seed, answer_check, numerics, atfq_state, status, completion_code, answers_count,"
-                " events_count, misses, excluded, url_params, created_at, last_activity_at) VALUES ((SELECT id FROM"
-                " studies WHERE name = 'first'), 'h', '', 'jpal', 'conservative', 0.95, 0.8, 0.8, :art, 1, 'retry',"
-                " 'fast', 'recorded', 'running', 'C', 3, 3, 0, FALSE, '{\"PROLIFIC_PID\": \"p\"}', '2026-01-01',"
-                " '2026-01-01')"
-            ),
-            {"art": "\n".join(DEFAULT_MAP.art)},
-        )
+        robot_and_refusals = {
+            "atfq_state": "recorded",
+            "robot_wait": False,
+            "robot_timeout_s": 30,
+            "robot_shows_position": False,
+            "max_refusals_per_question": 20,
+        }
+        first = insert_study(db, {**STUDY_0004, **robot_and_refusals, "name": "first"})
+        insert_study(db, {**STUDY_0004, **robot_and_refusals, "name": "second"})
+        session = {
+            **RUNNING_SESSION,
+            "study_id": first,
+            "map_art": "\n".join(DEFAULT_MAP.art),
+            "atfq_state": "recorded",
+            "events_count": 3,
+            "url_params": '{"PROLIFIC_PID": "p"}',
+            "last_activity_at": "2026-01-01",
+        }
+        insert_row(db, "participant_sessions", session)
     upgrade_to_head(data_dir_database)
     with engine.connect() as db:
         studies = db.execute(
@@ -306,21 +301,7 @@ def test_the_protocol_migration_keeps_studies_and_sessions_and_they_walk_the_def
     command.upgrade(alembic_config(data_dir_database), "0007")
     engine = create_engine(data_dir_database)
     with engine.begin() as db:
-        db.execute(
-            text(
-                "INSERT INTO studies (name, description, answer_check, algorithms, setting, created_at)"
-                " VALUES ('s', 'kept', 'retry', '[\"jpal\"]', 'conservative', '2026-01-01')"
-            )
-        )
-        db.execute(
-            text(
-                "INSERT INTO participant_sessions (study_id, token_hash, label, algorithm, setting, p_btfq, p_rec,"
-                " p_atfq, map_art, seed, answer_check, numerics, atfq_state, status, completion_code, answers_count,"
-                " events_count, misses, excluded, url_params, created_at) VALUES ((SELECT id FROM studies), 'h', '',"
-                " 'jpal', 'conservative', 0.95, 0.8, 0.8, 'A', 1, 'retry', 'fast', 'recorded', 'finished', 'C', 3, 9,"
-                " 0, false, '{}', '2026-01-01')"
-            )
-        )
+        insert_study_and_session(db, KEPT_STUDY, {**RUNNING_SESSION, "atfq_state": "recorded", "status": "finished"})
     upgrade_to_head(data_dir_database)
     with engine.begin() as db:
         assert db.execute(text("SELECT description, protocol FROM studies")).one() == ("kept", None)
@@ -356,21 +337,7 @@ def test_the_snapshot_migration_keeps_sessions_and_takes_one_snapshot_each(data_
     command.upgrade(alembic_config(data_dir_database), "0007")
     engine = create_engine(data_dir_database)
     with engine.begin() as db:
-        db.execute(
-            text(
-                "INSERT INTO studies (name, description, answer_check, algorithms, setting, created_at)"
-                " VALUES ('s', 'kept', 'retry', '[\"jpal\"]', 'conservative', '2026-01-01')"
-            )
-        )
-        db.execute(
-            text(
-                "INSERT INTO participant_sessions (study_id, token_hash, label, algorithm, setting, p_btfq, p_rec,"
-                " p_atfq, map_art, seed, answer_check, numerics, status, completion_code, answers_count,"
-                " events_count, misses, excluded, url_params, created_at) VALUES ((SELECT id FROM studies), 'h', '',"
-                " 'jpal', 'conservative', 0.95, 0.8, 0.8, 'A', 1, 'retry', 'fast', 'running', 'C', 3, 9, 0, false,"
-                " '{}', '2026-01-01')"
-            )
-        )
+        insert_study_and_session(db, KEPT_STUDY, RUNNING_SESSION)
     upgrade_to_head(data_dir_database)
     with engine.begin() as db:
         assert db.execute(text("SELECT answers_count, events_count FROM participant_sessions")).one() == (3, 9)
@@ -407,6 +374,7 @@ def _upgrade_in_a_new_process(url: str) -> list[str]:
     return done.stdout.split()
 
 
+@pytest.mark.subprocess
 def test_a_database_at_head_is_checked_without_alembic_and_an_older_one_is_upgraded(data_dir_database):
     command.upgrade(alembic_config(data_dir_database), "0007")
     assert _upgrade_in_a_new_process(data_dir_database) == [newest_revision(), "True"]  # migrated by Alembic
