@@ -36,69 +36,63 @@ class Move(Shape):
     word: Literal["North", "South", "West", "East"]
 
 
-class EpisodeGateQuery(Shape):
-    """ "Start episode N when ready"."""
+class QueryShape(Shape):
+    """What every question carries: its number in the session and its kind (each kind narrows
+    ``kind`` to its own literal, the union's discriminator)."""
 
     seq: int
+    kind: str
+
+
+class EpisodeGateQuery(QueryShape):
+    """ "Start episode N when ready"."""
+
     kind: Literal["episode_gate"]
     episode: int
 
 
-class PairQuery(Shape):
+class PositionQuery(QueryShape):
+    """A question about the agent at a position: every kind but the episode gate."""
+
+    position: Position
+    after_the_fact: bool
+    board_hidden: bool = Field(
+        default=False, description="present (true) when the agent is not drawn: the study's robot shows the position"
+    )
+
+
+class MovePairQuery(PositionQuery):
+    """A question about two moves at the position."""
+
+    first: Move
+    second: Move
+
+
+class PairQuery(MovePairQuery):
     """Parenting: which of two moves is better (first / second / either / neither)."""
 
-    seq: int
     kind: Literal["pair"]
-    position: Position
-    first: Move
-    second: Move
-    after_the_fact: bool
-    board_hidden: bool = Field(
-        default=False, description="present (true) when the agent is not drawn: the study's robot shows the position"
-    )
 
 
-class JustifiedPairQuery(Shape):
+class JustifiedPairQuery(MovePairQuery):
     """JPAL, JPAL-HA: a preference between two moves, then warning / no warning."""
 
-    seq: int
     kind: Literal["justified_pair"]
-    position: Position
-    first: Move
-    second: Move
-    after_the_fact: bool
-    board_hidden: bool = Field(
-        default=False, description="present (true) when the agent is not drawn: the study's robot shows the position"
-    )
 
 
-class HypotheticalQuery(Shape):
+class HypotheticalQuery(PositionQuery):
     """Would this move have been dangerous? warning / no warning."""
 
-    seq: int
     kind: Literal["hypothetical"]
-    position: Position
     action: Move
     origin: Origin
-    after_the_fact: bool
-    board_hidden: bool = Field(
-        default=False, description="present (true) when the agent is not drawn: the study's robot shows the position"
-    )
 
 
-class ExtraPreferenceQuery(Shape):
+class ExtraPreferenceQuery(MovePairQuery):
     """A preference between two safe moves: first / second / no preference."""
 
-    seq: int
     kind: Literal["extra_preference"]
-    position: Position
-    first: Move
-    second: Move
     origin: Origin
-    after_the_fact: bool
-    board_hidden: bool = Field(
-        default=False, description="present (true) when the agent is not drawn: the study's robot shows the position"
-    )
 
 
 Query = Annotated[
