@@ -19,9 +19,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import socket
-import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -29,19 +26,14 @@ from pathlib import Path
 
 import httpx
 import numpy as np
+from served import Served, serving  # benchmarks/ is on the path: scripts run as files
 
 from app.core.numerics import NUMERICS
 from app.db.engine import make_engine, make_session_factory
 from app.db.models import ParticipantSession
 from app.services.bot import play
 
-LINK_COMMAND = [sys.executable, "-m", "app.cli", "link", "--algorithm", "jpal-ha", "--study", "latency"]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+LINK_ARGS = ["link", "--algorithm", "jpal-ha", "--study", "latency"]
 
 
 class TimingClient(httpx.Client):
@@ -79,40 +71,31 @@ def switch_numerics(database_url: str, numerics: str) -> None:
 
 
 def run_level(
-    base_url: str, env: dict[str, str], sessions: int, concurrency: int, server_pid: int, seed: int, numerics: str
+    server: Served, sessions: int, concurrency: int, seed: int, numerics: str
 ) -> tuple[list[tuple[float, float]], float]:
     """The (server ms, round-trip ms) of every answer, and the server's CPU seconds meanwhile."""
-    links = [
-        subprocess.run(
-            [*LINK_COMMAND, "--seed", str(seed + i)],
-            env=env,
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout.strip()
-        for i in range(sessions)
-    ]
+    links = [server.jpal(*LINK_ARGS, "--seed", str(seed + i)).strip() for i in range(sessions)]
     if numerics:
-        switch_numerics(f"sqlite:///{Path(env['JPAL_DATA_DIR']) / 'jpal.sqlite3'}", numerics)
+        switch_numerics(f"sqlite:///{Path(server.env['JPAL_DATA_DIR']) / 'jpal.sqlite3'}", numerics)
     samples: list[tuple[float, float]] = []
     lock = threading.Lock()
 
     def worker(chunk: list[str]) -> None:
         local: list[tuple[float, float]] = []
-        with TimingClient(base_url=base_url, timeout=60, samples=local) as client:
+        with TimingClient(base_url=server.base_url, timeout=60, samples=local) as client:
             for link in chunk:
                 play(link, client=client)
         with lock:
             samples.extend(local)
 
-    cpu_before = cpu_seconds(server_pid)
+    cpu_before = cpu_seconds(server.pid)
     chunks = [links[i::concurrency] for i in range(concurrency)]
     threads = [threading.Thread(target=worker, args=(chunk,)) for chunk in chunks if chunk]
     for thread in threads:
         thread.start()
     for thread in threads:
         thread.join()
-    return samples, cpu_seconds(server_pid) - cpu_before
+    return samples, cpu_seconds(server.pid) - cpu_before
 
 
 def main() -> None:
@@ -129,54 +112,34 @@ def main() -> None:
     unknown = [name for name in numerics_names if name and name not in NUMERICS]
     if unknown:
         parser.error(f"--numerics: {', '.join(unknown)} is not one of {', '.join(NUMERICS)}")
-    with tempfile.TemporaryDirectory() as data_dir:
-        port = free_port()
-        env = {**os.environ, "JPAL_DATA_DIR": data_dir, "JPAL_BASE_URL": f"http://127.0.0.1:{port}"}
-        env.pop("JPAL_DATABASE_URL", None)
-        server = subprocess.Popen(
-            [sys.executable, "-m", "app.cli", "serve", "--port", str(port)],
-            env=env,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-        base_url = f"http://127.0.0.1:{port}"
-        try:
-            for _ in range(300):
-                try:
-                    if httpx.get(f"{base_url}/health").status_code == 200:
-                        break
-                except httpx.HTTPError:
-                    time.sleep(0.1)
-            header = [
-                "numerics",
-                "bots",
-                "answers",
-                "server p50",
-                "p95",
-                "p99",
-                "max",
-                "round-trip p50",
-                "p95",
-                "CPU/answer",
+    with tempfile.TemporaryDirectory() as data_dir, serving(data_dir) as server:
+        header = [
+            "numerics",
+            "bots",
+            "answers",
+            "server p50",
+            "p95",
+            "p99",
+            "max",
+            "round-trip p50",
+            "p95",
+            "CPU/answer",
+        ]
+        widths = [8, 4, 8, 11, 8, 8, 8, 15, 8, 11]
+        print(" ".join(f"{h:>{w}}" for h, w in zip(header, widths, strict=True)), " (ms)")
+        for numerics, concurrency in [(n, c) for n in numerics_names for c in levels]:
+            measured, cpu = run_level(server, args.sessions, concurrency, args.seed, numerics)
+            samples = np.array(measured)
+            server_ms, round_trip = samples[:, 0], samples[:, 1]
+            values = [
+                *np.percentile(server_ms, [50, 95, 99]),
+                server_ms.max(),
+                *np.percentile(round_trip, [50, 95]),
+                cpu / len(samples) * 1000,
             ]
-            widths = [8, 4, 8, 11, 8, 8, 8, 15, 8, 11]
-            print(" ".join(f"{h:>{w}}" for h, w in zip(header, widths, strict=True)), " (ms)")
-            for numerics, concurrency in [(n, c) for n in numerics_names for c in levels]:
-                measured, cpu = run_level(base_url, env, args.sessions, concurrency, server.pid, args.seed, numerics)
-                samples = np.array(measured)
-                server_ms, round_trip = samples[:, 0], samples[:, 1]
-                values = [
-                    *np.percentile(server_ms, [50, 95, 99]),
-                    server_ms.max(),
-                    *np.percentile(round_trip, [50, 95]),
-                    cpu / len(samples) * 1000,
-                ]
-                cells = [f"{numerics or 'default':>8}", f"{concurrency:>4}", f"{len(samples):>8}"]
-                cells += [f"{v:>{w}.1f}" for v, w in zip(values, widths[3:], strict=True)]
-                print(" ".join(cells), flush=True)
-        finally:
-            server.terminate()
-            server.wait(timeout=10)
+            cells = [f"{numerics or 'default':>8}", f"{concurrency:>4}", f"{len(samples):>8}"]
+            cells += [f"{v:>{w}.1f}" for v, w in zip(values, widths[3:], strict=True)]
+            print(" ".join(cells), flush=True)
 
 
 if __name__ == "__main__":

@@ -14,9 +14,6 @@ sessions per algorithm (balanced within 1?), and whether the second pass created
 from __future__ import annotations
 
 import argparse
-import os
-import socket
-import subprocess
 import sys
 import tempfile
 import time
@@ -36,6 +33,11 @@ from app.db.models import ParticipantSession, Study
 from app.services.studies import create_study
 from app.services.study_form import StudyForm, validate_study
 
+if __package__:  # imported as benchmarks.join_load (tests/e2e/test_study_entry.py uses its flood)
+    from .served import serving
+else:  # run as a script: benchmarks/ is on the path
+    from served import serving
+
 ALGORITHMS = ["parenting", "jpal", "jpal-ha"]
 
 
@@ -48,39 +50,6 @@ class Flood:
 
     def p(self, percentile: float) -> float:
         return float(np.percentile(self.latencies_ms, percentile)) if self.latencies_ms else 0.0
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def start_server(data_dir: str, port: int, workers: int, database_url: str | None) -> subprocess.Popen[bytes]:
-    """`jpal serve --workers N` on 127.0.0.1:port; returns once all N workers answer /health."""
-    env = {**os.environ, "JPAL_DATA_DIR": data_dir, "JPAL_BASE_URL": f"http://127.0.0.1:{port}"}
-    env.pop("JPAL_DATABASE_URL", None)
-    if database_url:
-        env["JPAL_DATABASE_URL"] = database_url
-    command = [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port", str(port)]
-    server = subprocess.Popen(
-        [*command, "--workers", str(workers)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-    )
-    seen: set[str] = set()
-    for _ in range(600):  # at most 60 s
-        try:
-            response = httpx.get(f"http://127.0.0.1:{port}/health", timeout=1.0)
-            if response.status_code == 200:
-                seen.add(response.headers.get("x-jpal-worker", ""))
-                if len(seen) >= workers:
-                    return server
-        except httpx.HTTPError:
-            pass
-        if server.poll() is not None:
-            raise SystemExit(f"jpal serve exited with code {server.returncode}")
-        time.sleep(0.1)
-    server.terminate()
-    raise SystemExit("jpal serve did not answer /health within 60 s")
 
 
 def create_entry_study(database_url: str, name: str, quota: int | None = None) -> tuple[int, str]:
@@ -155,21 +124,14 @@ def main() -> None:
     args = parser.parse_args()
     if args.quota is not None and args.quota < 1:
         parser.error("--quota is at least 1")
-    with tempfile.TemporaryDirectory() as data_dir:
-        port = free_port()
-        server = start_server(data_dir, port, args.workers, args.database_url)
-        try:
-            url = args.database_url or Settings(data_dir=Path(data_dir), database_url=None).sqlalchemy_url()
-            study_id, key = create_entry_study(url, "join load", args.quota)
-            pids = [f"bench-{i:05d}" for i in range(args.arrivals)]
-            base_url = f"http://127.0.0.1:{port}"
-            first = flood(base_url, key, pids, args.concurrency)
-            after_first = algorithm_counts(url, study_id)
-            again = flood(base_url, key, pids, args.concurrency)
-            after_again = algorithm_counts(url, study_id)
-        finally:
-            server.terminate()
-            server.wait(timeout=10)
+    with tempfile.TemporaryDirectory() as data_dir, serving(data_dir, args.workers, args.database_url) as server:
+        url = args.database_url or Settings(data_dir=Path(data_dir), database_url=None).sqlalchemy_url()
+        study_id, key = create_entry_study(url, "join load", args.quota)
+        pids = [f"bench-{i:05d}" for i in range(args.arrivals)]
+        first = flood(server.base_url, key, pids, args.concurrency)
+        after_first = algorithm_counts(url, study_id)
+        again = flood(server.base_url, key, pids, args.concurrency)
+        after_again = algorithm_counts(url, study_id)
     report("first arrivals", first)
     report("same ids again", again)
     total = sum(after_first.values())

@@ -33,9 +33,6 @@ from __future__ import annotations
 import argparse
 import os
 import random
-import socket
-import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -46,6 +43,7 @@ from queue import Empty, SimpleQueue
 
 import httpx
 import numpy as np
+from served import serving  # benchmarks/ is on the path: scripts run as files
 
 from app.config import Settings
 from app.core.gridworld import GridMap
@@ -70,46 +68,6 @@ class Samples:
     health: list[float] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
     finished_sessions: int = 0
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def server_environment(
-    data_dir: str, port: int, database_url: str | None, app_dir: str | None = None
-) -> dict[str, str]:
-    env = {**os.environ, "JPAL_DATA_DIR": data_dir, "JPAL_BASE_URL": f"http://127.0.0.1:{port}"}
-    env.pop("JPAL_DATABASE_URL", None)
-    if database_url:
-        env["JPAL_DATABASE_URL"] = database_url
-    if app_dir:
-        env["PYTHONPATH"] = os.pathsep.join(filter(None, [app_dir, env.get("PYTHONPATH")]))
-    return env
-
-
-def start_server(env: dict[str, str], port: int, workers: int) -> subprocess.Popen[bytes]:
-    """`jpal serve --workers N` on 127.0.0.1:port; returns once all N workers answer /health."""
-    command = [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port", str(port)]
-    command += ["--workers", str(workers)]
-    server = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    seen: set[str] = set()
-    for _ in range(600):  # at most 60 s
-        try:
-            response = httpx.get(f"http://127.0.0.1:{port}/health", timeout=1.0)  # a new connection each time
-            if response.status_code == 200:
-                seen.add(response.headers.get("x-jpal-worker", ""))
-                if len(seen) >= workers:
-                    return server
-        except httpx.HTTPError:
-            pass
-        if server.poll() is not None:
-            raise SystemExit(f"jpal serve exited with code {server.returncode}")
-        time.sleep(0.1)
-    server.terminate()
-    raise SystemExit("jpal serve did not answer /health within 60 s")
 
 
 def create_tokens(database_url: str, count: int, numerics: str | None = None) -> list[str]:
@@ -327,22 +285,17 @@ def report(out: Samples, elapsed: float, participants: int, cpu: tuple[float, fl
 
 def measure(args: argparse.Namespace, participants: int, think: tuple[float, float]) -> Point:
     """One run on a fresh server and database: print its report, return its summary."""
-    with tempfile.TemporaryDirectory() as data_dir:
-        port = free_port()
-        env = server_environment(data_dir, port, args.database_url, args.app_dir)
-        server = start_server(env, port, args.workers)
-        try:
-            url = args.database_url or Settings(data_dir=Path(data_dir), database_url=None).sqlalchemy_url()
-            tokens = create_tokens(url, participants * args.sessions_per_seat, args.numerics)
-            server_cpu, client_cpu = cpu_seconds(server.pid), time.process_time()
-            base_url = f"http://127.0.0.1:{port}"
-            out, elapsed = run_load(base_url, participants, tokens, args.seconds, think)
-            cpu = (cpu_seconds(server.pid) - server_cpu, time.process_time() - client_cpu)
-            report(out, elapsed, participants, cpu)
-            return summary(out, elapsed, participants, cpu)
-        finally:
-            server.terminate()
-            server.wait(timeout=10)
+    with (
+        tempfile.TemporaryDirectory() as data_dir,
+        serving(data_dir, args.workers, args.database_url, args.app_dir) as server,
+    ):
+        url = args.database_url or Settings(data_dir=Path(data_dir), database_url=None).sqlalchemy_url()
+        tokens = create_tokens(url, participants * args.sessions_per_seat, args.numerics)
+        server_cpu, client_cpu = cpu_seconds(server.pid), time.process_time()
+        out, elapsed = run_load(server.base_url, participants, tokens, args.seconds, think)
+        cpu = (cpu_seconds(server.pid) - server_cpu, time.process_time() - client_cpu)
+        report(out, elapsed, participants, cpu)
+        return summary(out, elapsed, participants, cpu)
 
 
 def report_sweep(points: list[Point]) -> None:

@@ -14,10 +14,7 @@ from __future__ import annotations
 
 import argparse
 import os
-import socket
 import sqlite3
-import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -25,16 +22,11 @@ from typing import Any
 
 import httpx
 import numpy as np
+from served import Served, serving  # benchmarks/ is on the path: scripts run as files
 
 from app.core.gridworld import GridMap
 from app.services.bot import play
 from app.services.robot_controller import Controller
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class InstantRobot:
@@ -69,25 +61,17 @@ class TimingClient(httpx.Client):
             self.started = None
 
 
-def jpal(env: dict[str, str], *args: str) -> str:
-    return subprocess.run(
-        [sys.executable, "-m", "app.cli", *args], env=env, capture_output=True, text=True, check=True
-    ).stdout
-
-
-def play_study(
-    base_url: str, env: dict[str, str], data_dir: str, study: str, wait: bool, seeds: list[int]
-) -> list[float]:
+def play_study(server: Served, data_dir: str, study: str, wait: bool, seeds: list[int]) -> list[float]:
     samples: list[float] = []
     for seed in seeds:
-        url, key_line = jpal(env, "link", "--study", study, "--robot", "--seed", str(seed)).strip().split("\n")
+        url, key_line = server.jpal("link", "--study", study, "--robot", "--seed", str(seed)).strip().split("\n")
         with sqlite3.connect(os.path.join(data_dir, "jpal.sqlite3")) as db:
             db.execute("UPDATE studies SET robot_wait = ? WHERE name = ?", (int(wait), study))
-        controller = Controller(base_url.replace("http", "ws", 1) + "/api/robot", key_line.split(": ")[1],
+        controller = Controller(server.base_url.replace("http", "ws", 1) + "/api/robot", key_line.split(": ")[1],
                                 InstantRobot(), log=lambda _line: None)  # fmt: skip
         thread = threading.Thread(target=controller.run, daemon=True)
         thread.start()
-        with TimingClient(base_url=base_url, timeout=60, samples=samples) as client:
+        with TimingClient(base_url=server.base_url, timeout=60, samples=samples) as client:
             play(url, client=client)
         thread.join(timeout=30)
     return samples
@@ -98,29 +82,9 @@ def main() -> None:
     parser.add_argument("--sessions", type=int, default=2, help="sessions per study (seeds 1..N)")
     args = parser.parse_args()
     seeds = list(range(1, args.sessions + 1))
-    with tempfile.TemporaryDirectory() as data_dir:
-        port = free_port()
-        env = {**os.environ, "JPAL_DATA_DIR": data_dir, "JPAL_BASE_URL": f"http://127.0.0.1:{port}"}
-        env.pop("JPAL_DATABASE_URL", None)
-        server = subprocess.Popen(
-            [sys.executable, "-m", "app.cli", "serve", "--port", str(port)],
-            env=env,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-        base_url = f"http://127.0.0.1:{port}"
-        try:
-            for _ in range(300):
-                try:
-                    if httpx.get(f"{base_url}/health").status_code == 200:
-                        break
-                except httpx.HTTPError:
-                    time.sleep(0.1)
-            plain = np.array(play_study(base_url, env, data_dir, "no-wait", False, seeds))
-            waiting = np.array(play_study(base_url, env, data_dir, "wait", True, seeds))
-        finally:
-            server.terminate()
-            server.wait(timeout=10)
+    with tempfile.TemporaryDirectory() as data_dir, serving(data_dir) as server:
+        plain = np.array(play_study(server, data_dir, "no-wait", False, seeds))
+        waiting = np.array(play_study(server, data_dir, "wait", True, seeds))
     print(f"{'study':>22} {'answers':>8} {'p50 ms':>8} {'p95 ms':>8}")
     for name, values in (("no waiting", plain), ("waits (instant robot)", waiting)):
         p50, p95 = np.percentile(values, [50, 95])
