@@ -30,12 +30,13 @@ run: install
 	$(BIN)/jpal serve --host $(HOST) --port $(PORT) --demo
 
 # The fast lane, a few minutes: format, lint, types, and every test that starts no server, browser
-# or other process and needs no PostgreSQL (the markers are applied in tests/conftest.py).
+# or other process and needs no PostgreSQL (the markers are applied in tests/conftest.py), on
+# every core (pytest-xdist; a test module stays on one worker, so its module fixtures run once).
 FAST_TESTS := not (e2e or browser or crash or postgres or subprocess)
 check: lint typecheck fast-tests
 
 fast-tests:
-	$(BIN)/pytest -q -p no:cacheprovider --durations=10 -m "$(FAST_TESTS)"
+	$(BIN)/pytest -q -p no:cacheprovider -n auto --dist loadfile --durations=15 -m "$(FAST_TESTS)"
 
 lint:
 	$(BIN)/ruff format --check app tests benchmarks

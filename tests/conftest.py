@@ -89,7 +89,8 @@ def _refuse_unmarked(start: Callable[..., Any]) -> Callable[..., Any]:
 # each call; subprocess binds it at import, as subprocess._fork_exec), os.posix_spawn (subprocess
 # when it can) and os.fork.
 _posixsubprocess.fork_exec = _refuse_unmarked(_posixsubprocess.fork_exec)
-subprocess._fork_exec = _refuse_unmarked(subprocess._fork_exec)  # type: ignore[attr-defined]
+if hasattr(subprocess, "_fork_exec"):  # 3.11 to 3.13 have it; an older subprocess looked it up each call
+    subprocess._fork_exec = _refuse_unmarked(subprocess._fork_exec)
 for _name in ("fork", "posix_spawn", "posix_spawnp"):
     setattr(os, _name, _refuse_unmarked(getattr(os, _name)))
 
