@@ -2,8 +2,8 @@
 at the entry link, an option to require a recruitment id and a start deadline; entry_creations:
 the sessions made at the entry link per client (hashed), for that rate
 
-Revision ID: 0013_studyday
-Revises: 0012_headroom
+Revision ID: 0014_studyday
+Revises: 0013_divergence
 Create Date: 2026-12-22 05:40:00.000000
 
 Existing studies get the secure defaults (docs/prolific.md): a new browser resumes a session only
@@ -16,8 +16,8 @@ from collections.abc import Sequence
 import sqlalchemy as sa
 from alembic import op
 
-revision: str = "0013_studyday"
-down_revision: str | None = "0012_headroom"
+revision: str = "0014_studyday"
+down_revision: str | None = "0013_divergence"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 

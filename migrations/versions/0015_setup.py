@@ -1,8 +1,8 @@
 """study_changes: every change of a study's options after its creation, with who and when;
 participant_sessions.preview: the experimenter's preview sessions, kept out of the data
 
-Revision ID: 0013_setup
-Revises: 0012_headroom
+Revision ID: 0015_setup
+Revises: 0014_studyday
 Create Date: 2026-12-22 05:30:00.000000
 
 Existing sessions are participants' (preview false); existing studies have no changes logged.
@@ -13,8 +13,8 @@ from collections.abc import Sequence
 import sqlalchemy as sa
 from alembic import op
 
-revision: str = "0013_setup"
-down_revision: str | None = "0012_headroom"
+revision: str = "0015_setup"
+down_revision: str | None = "0014_studyday"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 
