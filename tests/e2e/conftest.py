@@ -53,7 +53,7 @@ class Server:
         return done.stdout
 
 
-STARTUP_S = 120  # each worker imports torch and builds its app: over a minute on a shared 2-core machine
+STARTUP_S = 180  # each worker imports torch and builds its app: minutes on a shared 2-core machine
 
 
 def start_server(

@@ -145,8 +145,9 @@ def test_a_robot_that_reconnects_resumes_without_a_lost_or_repeated_move(server)
     try:
         first.wait_for(lambda f: f.done >= 6)
         first.stop()
-        state = _wait_state(server, url, lambda s: s["robot_status"] == "offline")
-        assert state["robot_pending"] and state["query"] is None and "not connected" in state["robot_message"]
+        # offline at once; the session waits from the next move it has to show
+        state = _wait_state(server, url, lambda s: s["robot_status"] == "offline" and s["robot_pending"])
+        assert state["query"] is None and "not connected" in state["robot_message"]
         time.sleep(0.5)
         assert _state(server, url)["questions_answered"] == state["questions_answered"]  # the bot waits
         second = FakeRobot(channel, key, delay_s=0.005, done=first.done).start()
@@ -247,6 +248,26 @@ def test_a_wrong_robot_key_is_refused(server):
         ws.send(json.dumps({"type": "hello", "key": "robot-not-a-key", "done": 0}))
         reply = json.loads(ws.recv(timeout=10))
     assert reply["type"] == "error" and "not valid" in reply["message"]
+
+
+def test_a_second_controller_on_a_key_is_refused_while_the_first_is_connected(server):
+    _url, key = robot_link(server, "robot-twice", "--seed", "7")
+    channel = channel_url(server.base_url)
+    first = FakeRobot(channel, key).start()
+    first.wait_for(lambda f: f.welcome is not None)
+    second = FakeRobot(channel, key).start()
+    second.wait_for(lambda f: f.error is not None)
+    assert "another controller" in second.error["message"] and second.welcome is None
+    first.stop()
+    deadline = time.monotonic() + 30
+    while True:  # the first one's channel is let go once the server has seen it close
+        third = FakeRobot(channel, key).start()
+        third.wait_for(lambda f: f.welcome is not None or f.error is not None)
+        if third.welcome is not None or time.monotonic() > deadline:
+            break
+        time.sleep(0.5)
+    assert third.welcome is not None, third.error
+    third.stop()
 
 
 def test_the_participant_page_says_the_robot_is_moving_until_it_has_acknowledged(server, page):
