@@ -15,7 +15,8 @@ sessions use), ``"compiled"`` the lean epoch compiled by Numba, a whole training
 in one call (``app.core.compiled_network``; the optional ``compiled`` extra, imported only when
 chosen). A name must keep computing what it computed; a change to how one computes (even
 another summation order) gets a new name, with the old one kept. tests/core/test_convolution.py
-pins all four against their stored runs.
+pins all four against their stored runs, bit for bit per machine signature (app.core.machine;
+results/pins/), in statistics on a signature with no pins.
 ``"batched"`` (``BATCHED``) is for simulated trials only: many trials train together in lockstep
 (``app.core.lockstep``, ``app.core.batched_training``), so it is not a per-learner recipe and
 is not in ``NUMERICS``; ``SIMULATION_NUMERICS`` lists what a simulation run can name. The
