@@ -12,12 +12,9 @@ from __future__ import annotations
 import hashlib
 import random
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
-
-if TYPE_CHECKING:  # imported when a trial's generators are made: the participant bot needs no torch
-    import torch
+import torch
 
 
 @dataclass
@@ -33,8 +30,6 @@ class TrialRandomness:
         """Independent generators for trial ``index`` of a run started with ``seed``."""
         if seed < 0 or index < 0:
             raise ValueError("seed and trial index must be non-negative")
-        import torch
-
         py_seed, np_seed, torch_seed = np.random.SeedSequence([seed, index]).generate_state(3, dtype=np.uint64)
         generator = torch.Generator().manual_seed(int(torch_seed) & 0x7FFF_FFFF_FFFF_FFFF)
         return cls(

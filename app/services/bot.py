@@ -15,7 +15,6 @@ import httpx
 from app.core.fallible_human import FallibleHuman
 from app.core.gridworld import GridMap
 from app.core.oracle import SimulatedHuman
-from app.core.randomness import human_generator
 from app.services.wire import PAIR_CHOICES, THREE_WAY_CHOICES, answer_to_wire, query_from_json
 
 if TYPE_CHECKING:
@@ -99,9 +98,7 @@ def play(
         _agree_if_asked(http, token)
         grid = GridMap.from_ascii(state["grid"]["art"])
         human = SimulatedHuman(grid)
-        modelled = (
-            None if human_model is None else FallibleHuman(human_model.departure_rates(), human_generator(seed), grid)
-        )
+        modelled = None if human_model is None else _modelled_human(human_model, seed, grid)
         answers = refused = 0
         while state["query"] is not None and (max_answers is None or answers < max_answers):
             body = state["query"]
@@ -122,6 +119,14 @@ def play(
     finally:
         if own_client:
             http.close()
+
+
+def _modelled_human(model: HumanModel, seed: int | None, grid: GridMap) -> FallibleHuman:
+    """The model's fallible human, drawing from the seed's generator of app.core.randomness
+    (imported here: that module loads torch, which a bot without a model does not need)."""
+    from app.core.randomness import human_generator
+
+    return FallibleHuman(model.departure_rates(), human_generator(seed), grid)
 
 
 def _modelled_ms(model: HumanModel, kind: str, human: FallibleHuman, think_ms: int) -> int:
