@@ -112,7 +112,7 @@ def config_warnings(settings: Settings, host: str = "127.0.0.1") -> list[str]:
     if host in ALL_ADDRESSES and "base_url" not in given:
         warnings.append(
             f"listening on all addresses ({host or '*'}) without JPAL_BASE_URL: links and the robot's "
-            f"address would say http://{host or '0.0.0.0'}:PORT; set JPAL_BASE_URL to the public address"
+            f"address would say http://{host or ALL_ADDRESSES[0]}:PORT; set JPAL_BASE_URL to the public address"
         )
     if not settings.secret_key and in_container() and not on_a_volume(settings.data_dir):
         warnings.append(
