@@ -128,7 +128,6 @@ def play(
 def _modelled_human(model: HumanModel, seed: int | None, grid: GridMap) -> FallibleHuman:
     """The model's fallible human, drawing from the seed's generator of app.core.randomness
     (imported here: that module loads torch, which a bot without a model does not need)."""
-    from app.core.randomness import human_generator
 
     return FallibleHuman(model.departure_rates(), human_generator(seed), grid)
 
