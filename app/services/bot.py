@@ -15,7 +15,6 @@ import httpx
 from app.core.fallible_human import FallibleHuman
 from app.core.gridworld import GridMap
 from app.core.oracle import SimulatedHuman
-from app.core.randomness import human_generator
 from app.services.wire import PAIR_CHOICES, SIMULATED_HEADER, THREE_WAY_CHOICES, answer_to_wire, query_from_json
 
 if TYPE_CHECKING:
@@ -128,6 +127,7 @@ def play(
 def _modelled_human(model: HumanModel, seed: int | None, grid: GridMap) -> FallibleHuman:
     """The model's fallible human, drawing from the seed's generator of app.core.randomness
     (imported here: that module loads torch, which a bot without a model does not need)."""
+    from app.core.randomness import human_generator
 
     return FallibleHuman(model.departure_rates(), human_generator(seed), grid)
 
