@@ -36,14 +36,15 @@ def upgrade() -> None:
         sa.PrimaryKeyConstraint("id"),
     )
     op.create_index("ix_study_changes_study_id", "study_changes", ["study_id"])
-    with op.batch_alter_table("participant_sessions") as batch:
-        batch.add_column(sa.Column("preview", sa.Boolean(), server_default=sa.false(), nullable=False))
-        batch.create_index("ix_participant_sessions_preview", ["preview"])
+    # Plain ADD COLUMN, not a batch: SQLite's batch mode would rebuild participant_sessions, and
+    # dropping the old table (foreign keys on, as the app's engine has them) cascaded to every
+    # session's answers (tests/db/test_migrations.py).
+    op.add_column("participant_sessions", sa.Column("preview", sa.Boolean(), server_default=sa.false(), nullable=False))
+    op.create_index("ix_participant_sessions_preview", "participant_sessions", ["preview"])
 
 
 def downgrade() -> None:
-    with op.batch_alter_table("participant_sessions") as batch:
-        batch.drop_index("ix_participant_sessions_preview")
-        batch.drop_column("preview")
+    op.drop_index("ix_participant_sessions_preview", table_name="participant_sessions")
+    op.drop_column("participant_sessions", "preview")
     op.drop_index("ix_study_changes_study_id", table_name="study_changes")
     op.drop_table("study_changes")
