@@ -6,7 +6,7 @@ from collections.abc import Iterator
 import pytest
 from sqlalchemy import select
 
-from app.core.agent import HARD_TARGETS, SOFT_TARGETS
+from app.core.agent_questions import HARD_TARGETS, SOFT_TARGETS
 from app.db.models import SessionAnswer
 from app.services import preferences
 from app.services.export import iso_utc
