@@ -428,3 +428,14 @@ class ProtocolCheck(Shape):
     message: str = Field(description="the errors as the study form shows them after 'Protocol: '")
     consent_html: str = Field(description="the consent text rendered (safe HTML: raw HTML is shown as text)")
     debrief_html: str = Field(description="the debrief text rendered likewise")
+
+
+class HumanModelFile(Shape):
+    """A human model file (docs/planning.md), as `jpal fit-human` writes it: per query kind the
+    answers fitted, each way of departing from the oracle's answer with its rate and 95 % interval,
+    and the fitted response-time distribution (None where it has none)."""
+
+    format: str
+    version: int
+    source: dict[str, Any] = Field(description="where the model came from: study, sessions, date, app version")
+    kinds: dict[str, dict[str, Any]]

@@ -18,6 +18,7 @@ from app.web.analysis import GroupBy, RunsParam, parse_run_ids
 from app.web.api_errors import error_responses
 from app.web.deps import CurrentExperimenter, session_factory
 from app.web.export import CSV_RESPONSE
+from app.web.schemas import HumanModelFile
 
 router = APIRouter(prefix="/dashboard", tags=["dashboard"])
 
@@ -87,8 +88,8 @@ def _table_csv(tables: dict[str, analysis_tables.Table], name: str, filename: st
 
 @router.get(
     "/studies/{study_id}/analysis/human-model.json",
-    response_class=JSONResponse,
-    responses=_download("application/json", "A human model file (docs/planning.md)", 404, 422),
+    response_model=HumanModelFile,
+    responses=error_responses(404, 409, 422),
 )
 def study_human_model_file(request: Request, study_id: Id, experimenter: CurrentExperimenter) -> JSONResponse:
     """The human model fitted from the study's finished sessions, as `jpal fit-human` writes it."""
@@ -100,7 +101,7 @@ def study_human_model_file(request: Request, study_id: Id, experimenter: Current
     overview = study_analysis.overview(factory, study_id)  # StudyNotFound: 404
     model = study_human_model(factory, overview.study.name, app_version=version())
     if model is None:
-        raise HTTPException(404, "the study has no finished session to fit a human model from")
+        raise HTTPException(409, "the study has no finished session to fit a human model from")  # 404: no study
     filename = f"study-{study_id}-human-model.json"
     return JSONResponse(model.as_json(), headers={"Content-Disposition": f'attachment; filename="{filename}"'})
 

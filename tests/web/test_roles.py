@@ -54,6 +54,7 @@ POLICY = {
     ("GET", "/dashboard/export/{name}.csv"): "admin",
     ("GET", "/dashboard/studies/{study_id}/analysis"): "study-read",
     ("GET", "/dashboard/studies/{study_id}/analysis/plots/{name}.svg"): "study-read",
+    ("GET", "/dashboard/studies/{study_id}/analysis/human-model.json"): "study-read",
     ("POST", "/dashboard/studies/{study_id}/quality-thresholds"): "study-change",
     ("GET", "/dashboard/simulations"): "any",
     ("POST", "/dashboard/simulations"): "writer",
