@@ -34,6 +34,7 @@ def test_the_doc_has_the_examples():
     assert len(BLOCKS) >= 2 and any("workers=2" in block for block in BLOCKS)
 
 
+@pytest.mark.subprocess  # the examples start worker processes
 def test_every_block_runs_as_a_notebook_runs_it(example_files, monkeypatch):
     monkeypatch.chdir(example_files)
     namespace: dict[str, object] = {"__name__": "__main__"}
@@ -43,6 +44,7 @@ def test_every_block_runs_as_a_notebook_runs_it(example_files, monkeypatch):
     assert isinstance(low, float) and isinstance(high, float) and low < high
 
 
+@pytest.mark.subprocess
 def test_the_blocks_run_as_one_script_with_worker_processes(example_files):
     script = example_files / "example.py"
     script.write_text("\n\n".join(BLOCKS), encoding="utf-8")

@@ -93,7 +93,7 @@ class ProtocolText(BaseModel):
 @router.post(
     "/api/protocol/check",
     response_model=ProtocolCheck,
-    dependencies=[CsrfChecked, Depends(writer_only)],
+    dependencies=[Depends(writer_only), CsrfChecked],  # logged out: 401 before the CSRF check
     responses=error_responses(401, 403, 422),
 )
 def check_protocol(body: ProtocolText) -> dict[str, Any]:

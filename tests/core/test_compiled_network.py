@@ -137,6 +137,7 @@ def test_the_cache_directory_is_outside_the_package(tmp_path, monkeypatch):
     assert cache_directory() == tmp_path / "jpal-lab" / "numba"
 
 
+@pytest.mark.subprocess
 def test_without_numba_choosing_compiled_is_one_line_naming_the_extra():
     # a Python where `import numba` fails: None in sys.modules makes the import raise ImportError
     code = (

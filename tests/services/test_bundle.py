@@ -199,6 +199,10 @@ def test_study_json_round_trips_every_option_of_the_study_form(manager, tmp_path
         seed_policy="list",
         seeds="3, 5, 8",
         idle_limit_min="12",
+        resume_policy="browser",
+        entry_rate_limit="7",
+        require_recruitment_id="on",
+        start_deadline_min="9",
         protocol=json.dumps(EXAMPLE_PROTOCOL),
     )
     design, links = validate_study(form)
@@ -210,7 +214,7 @@ def test_study_json_round_trips_every_option_of_the_study_form(manager, tmp_path
     with manager.session_factory() as db:
         stored = db.get(Study, study_id)
         columns = {column.key for column in Study.__table__.columns}
-        assert set(config) == (columns - {"entry_key", "owner_id", "map_art"}) | {"map"}
+        assert set(config) == (columns - {"entry_key", "owner_id", "map_art"}) | {"map", "changes"}
         for name in columns - {
             "entry_key",
             "owner_id",
@@ -225,3 +229,6 @@ def test_study_json_round_trips_every_option_of_the_study_form(manager, tmp_path
     assert config["atfq_state"] == "current" and config["language"] == "de" and config["robot_shows_position"]
     assert config["seed_policy"] == "list" and config["seed_list"] == [3, 5, 8] and config["idle_limit_min"] == 12
     assert config["protocol"] == stored.protocol and config["robot_timeout_s"] == 45
+    assert config["resume_policy"] == "browser" and config["entry_rate_limit"] == 7
+    assert config["start_deadline_min"] == 9
+    assert config["require_recruitment_id"] is True and config["changes"] == []  # no change since its creation

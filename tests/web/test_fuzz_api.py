@@ -39,6 +39,7 @@ OPERATIONS = {
     "GET /dashboard/api/sessions/{session_id}/timeline",
     "GET /dashboard/api/sessions/{session_id}/policy",
     "GET /dashboard/api/simulations/{run_id}",
+    "POST /dashboard/api/protocol/check",  # the study form's protocol check
 }
 FUZZ_SETTINGS = settings(
     max_examples=40,
@@ -56,6 +57,8 @@ def _schema_for(client, manager) -> schemathesis.BaseSchema:
 
     @schema.hook
     def flatmap_path_parameters(_context, path_parameters):
+        if not path_parameters:  # a route without path parameters
+            return st.just(path_parameters)
         real = {**path_parameters, **{k: v for k, v in existing.items() if k in path_parameters}}
         return st.sampled_from([path_parameters, real])
 
