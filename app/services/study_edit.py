@@ -55,6 +55,10 @@ EDITABLE = (
     "seed_policy",
     "seed_list",
     "idle_limit_min",
+    "resume_policy",
+    "entry_rate_limit",
+    "require_recruitment_id",
+    "start_deadline_min",
     "robot_wait",
     "robot_timeout_s",
     "robot_shows_position",
@@ -74,6 +78,10 @@ AFTER_LAUNCH = frozenset(
         "screenout_redirect_url",
         "screenout_code",
         "idle_limit_min",
+        "resume_policy",
+        "entry_rate_limit",
+        "require_recruitment_id",
+        "start_deadline_min",
         "robot_timeout_s",
     }
 )
@@ -227,6 +235,10 @@ def form_of(study: Study) -> StudyForm:
         seed_policy=study.seed_policy or "random",
         seeds=", ".join(str(seed) for seed in study.seed_list or ()),
         idle_limit_min=str(study.idle_limit_min),
+        resume_policy=study.resume_policy,
+        entry_rate_limit=str(study.entry_rate_limit),
+        require_recruitment_id="on" if study.require_recruitment_id else "",
+        start_deadline_min=str(study.start_deadline_min),
         protocol="" if study.protocol is None else json.dumps(study.protocol, indent=2, ensure_ascii=False),
     )
 

@@ -163,6 +163,21 @@ def answered_study(client, csrf, **fields) -> int:
     return 1
 
 
+def test_the_edit_page_keeps_the_entry_options_and_an_edit_after_launch_changes_them(client, csrf, manager):
+    """The resume policy, the creation rate, the recruitment id and the start deadline are terms
+    of entry: filled in from the study and editable after the first answer, each change logged."""
+    study_id = answered_study(client, csrf, resume_policy="browser", entry_rate_limit="7", start_deadline_min="9")
+    page = client.get(f"/dashboard/studies/{study_id}/edit").text
+    assert re.search(r'<option value="browser"\s+selected', page) and 'value="7"' in page and 'value="9"' in page
+    form = edit_form(manager, study_id, csrf, resume_policy="id", entry_rate_limit="3", require_recruitment_id="on")
+    assert client.post(f"/dashboard/studies/{study_id}/edit", data=form).status_code == 200
+    study = studies.get_study(manager.session_factory, study_id)
+    assert (study.resume_policy, study.entry_rate_limit, study.require_recruitment_id) == ("id", 3, True)
+    assert study.start_deadline_min == 9
+    logged = {c.field for c in changes(manager, study_id) if c.launched}
+    assert {"resume_policy", "entry_rate_limit", "require_recruitment_id"} <= logged
+
+
 def test_after_the_first_answer_what_changes_the_data_is_refused_naming_the_field(client, csrf, manager):
     study_id = answered_study(client, csrf, protocol=json.dumps(EXAMPLE_PROTOCOL))
     assert study_edit.is_launched(manager.session_factory, study_id)
