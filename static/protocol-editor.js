@@ -95,7 +95,7 @@
   const itemsBox = el("div", { id: "protocol-items" });
   const status = el("div", { id: "protocol-status", class: "protocol-status", role: "status", "aria-live": "polite" });
   editor.append(pagesBox, consentBox, debriefBox,
-    el("h3", { class: "editor-heading", id: "questionnaire-heading", text: "Questionnaire items" }), itemsBox);
+    el("h2", { class: "editor-heading", id: "questionnaire-heading", text: "Questionnaire items" }), itemsBox);
   const addRow = el("div", { class: "row" });
   const addKind = el("select", { id: "protocol-add-kind" });
   for (const [kind, name] of Object.entries(KINDS)) addKind.appendChild(el("option", { value: kind, text: name }));
