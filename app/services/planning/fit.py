@@ -98,7 +98,9 @@ def fit_response_times(milliseconds: Sequence[int]) -> ResponseTimes | None:
     if sigma > 0:
         from scipy import stats
 
-        result = stats.kstest(logs, "norm", args=(mu, sigma))
+        # the frozen distribution's cdf, not "norm" with args: SciPy 1.18 passes those args to
+        # its one-argument ndtr fast path and fails (TypeError), as the 3.12/3.13 runs showed
+        result = stats.kstest(logs, stats.norm(mu, sigma).cdf)
         ks_statistic, ks_p = float(result.statistic), float(result.pvalue)
     return ResponseTimes(mu, sigma, "lognormal", len(logs), ks_statistic, ks_p)
 
