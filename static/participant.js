@@ -93,11 +93,21 @@
     showView("error");
   }
 
-  async function showCompletion(state) {
+  // The walk to the completion view runs once: a second finished state (a refresh that was due,
+  // a resent answer's reply) only refills the view, instead of wiring the questionnaire's form
+  // a second time or starting a second debrief walk.
+  let completion = null;
+
+  function showCompletion(state) {
     setSync(false);
     S.query = null;
     setQuerySync(null);
     Views.fillCompletion(state);
+    if (!completion) completion = walkToCompletion(state);
+    return completion;
+  }
+
+  async function walkToCompletion(state) {
     if (Protocol) await Protocol.beforeCompletion(); // the questionnaire first, if due
     showView("completion");
     if (Protocol) Protocol.afterCompletion(state); // the debrief's greedy walk

@@ -87,8 +87,24 @@ def entry_study(server, name: str, **fields: str) -> str:
 # ---- the participant's walk, step by step -----------------------------------------------------
 
 
-def wait_view(page, view: str) -> None:
-    page.wait_for_function("v => document.body.dataset.view === v", arg=view, timeout=60_000)
+# What the page showed when a wait timed out: its data attributes and every visible message.
+PAGE_STATE = """() => ({
+  dataset: Object.assign({}, document.body.dataset),
+  messages: [...document.querySelectorAll("[role=alert], [role=status], .q-error, #questionnaire-message")]
+    .filter((node) => !node.hidden && node.textContent.trim())
+    .map((node) => node.id + ": " + node.textContent.trim()),
+})"""
+
+
+def wait_view(page, view: str, server=None) -> None:
+    """Wait for the page's view; on a timeout, fail with what the page and the server said."""
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
+    try:
+        page.wait_for_function("v => document.body.dataset.view === v", arg=view, timeout=60_000)
+    except PlaywrightTimeout:
+        log = (server.data_dir / "server.log").read_text()[-3000:] if server is not None else ""
+        pytest.fail(f"no {view!r} view within 60 s; the page: {page.evaluate(PAGE_STATE)}; server log tail:\n{log}")
 
 
 def agree_to_consent(page, server) -> None:
@@ -156,7 +172,7 @@ def fill_questionnaire(page, server) -> None:
 
 
 def watch_the_debrief(page, server) -> None:
-    wait_view(page, "completion")
+    wait_view(page, "completion", server)
     page.wait_for_function("() => document.body.dataset.debrief === 'done'", timeout=60_000)
 
 
