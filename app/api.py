@@ -54,7 +54,7 @@ def run_trials(
     p_rec: float | None = None,
     p_atfq: float | None = None,
     workers: int = 1,
-    numerics: str = "fast",
+    numerics: str = "lean-ftz",  # app.core.numerics.DEFAULT_NUMERICS (spelled out: torch loads lazily)
 ) -> pd.DataFrame:
     """Run ``trials`` trials (parenting, jpal, jpal-ha or q-learning) as `jpal simulate` does:
     one row per trial, the same columns and values as its ``--out`` CSV."""

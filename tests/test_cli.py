@@ -36,7 +36,7 @@ def test_simulate_smoke_json(algorithm, tmp_path):
     metadata = json.loads((tmp_path / "trials.csv.meta.json").read_text())
     assert metadata["machine"] == machine and metadata["trials_csv"] == "trials.csv"
     assert (metadata["seed"], metadata["trials"], metadata["algorithm"]) == (3, 2, algorithm)
-    assert metadata["numerics"] == report["numerics"] == (None if algorithm == "q-learning" else "fast")
+    assert metadata["numerics"] == report["numerics"] == (None if algorithm == "q-learning" else "lean-ftz")
     assert metadata["app_version"]
 
 
@@ -76,7 +76,7 @@ def test_bad_flags_exit_non_zero_with_one_line(args, message):
 def test_simulate_exact_reproduces_the_stored_first_release_trials(tmp_path):
     """--exact: the first release's numerics, bit for bit as this machine signature's pins of
     results/table1/exact (as the core computes them where it has none: tests/core/test_convolution.py
-    checks those statistics); the default numerics are reported as fast."""
+    checks those statistics); the default numerics are reported as lean-ftz."""
     from app.core.algorithms import AgentConfig
     from app.core.numerics import EXACT
     from app.core.trial import run_trial
@@ -96,7 +96,27 @@ def test_simulate_exact_reproduces_the_stored_first_release_trials(tmp_path):
         row = next(csv.DictReader(out.open()))
         if flag:
             assert {c: row[c] for c in counters} == {c: str(expected[c]) for c in counters}
-    assert reports["--exact"]["numerics"] == "exact" and reports[None]["numerics"] == "fast"
+    assert reports["--exact"]["numerics"] == "exact" and reports[None]["numerics"] == "lean-ftz"
+
+
+def test_every_default_numerics_is_the_cores_default():
+    """The modules that spell the default out (so that importing them loads no torch) agree with
+    app.core.numerics.DEFAULT_NUMERICS: a simulation, a sweep, a dashboard run, the notebook API,
+    a new participant session."""
+    import inspect
+
+    from app import api
+    from app.core.numerics import DEFAULT_NUMERICS, NUMERICS
+    from app.services.participant.creation import SESSION_NUMERICS
+    from app.services.simulation import SimulationPlan
+    from app.services.simulation_runs import RunRequest
+    from app.services.sweep import run_sweep
+
+    assert DEFAULT_NUMERICS in NUMERICS and SESSION_NUMERICS == DEFAULT_NUMERICS
+    assert SimulationPlan(agent=None, trials=1, seed=0).numerics == DEFAULT_NUMERICS
+    assert RunRequest(algorithm="jpal", setting="conservative", trials=1, seed=0).numerics == DEFAULT_NUMERICS
+    for function in (run_sweep, api.run_trials):
+        assert inspect.signature(function).parameters["numerics"].default == DEFAULT_NUMERICS
 
 
 def test_simulate_names_the_lean_numerics_and_runs_its_trials(tmp_path):

@@ -169,9 +169,10 @@ def simulate(
         typer.Option(
             "--numerics",
             case_sensitive=False,
-            help="How the network computes: fast (the default, results/table1), exact (as --exact), lean "
-            "(fewer, allocation-free operations per epoch; other floating-point noise) or compiled (the lean "
-            "epoch compiled by Numba, the compiled extra); see docs/simulating.md.",
+            help="How the network computes: lean-ftz (the default: lean with subnormals flushed to zero while "
+            "training, results/lean-ftz), fast (results/table1), exact (as --exact), lean (fewer, "
+            "allocation-free operations per epoch, results/lean) or compiled (the lean epoch compiled by Numba, "
+            "the compiled extra); see docs/simulating.md.",
         ),
     ] = None,
     human_model: HumanModelOption = None,
@@ -189,7 +190,7 @@ def simulate(
     if exact and learner == Q_LEARNING:
         raise typer.BadParameter("is for the learning agents; Q-learning has no network", param_hint="'--exact'")
     numerics_name = _named_numerics(exact, numerics, learner)
-    _check_lockstep(lockstep, learner, backend, numerics_name != NumericsChoice.fast)
+    _check_lockstep(lockstep, learner, backend, exact or numerics is not None)
     if atfq_state is not AtfqState.RECORDED and learner == Q_LEARNING:
         raise typer.BadParameter("is for the learning agents; Q-learning asks nothing", param_hint="'--atfq-state'")
     agent = None
@@ -275,9 +276,9 @@ def _stored_analysis(run_id: int) -> dict[str, object]:
 
 
 def _named_numerics(exact: bool, numerics: NumericsChoice | None, learner: str) -> str:
-    """The numerics --exact / --numerics name (fast when neither is given)."""
+    """The numerics --exact / --numerics name (the default, lean-ftz, when neither is given)."""
     if numerics is None:
-        return NumericsChoice.exact if exact else NumericsChoice.fast
+        return NumericsChoice.exact if exact else NumericsChoice.lean_ftz
     if learner == Q_LEARNING:
         raise typer.BadParameter("is for the learning agents; Q-learning has no network", param_hint="'--numerics'")
     if exact and numerics is not NumericsChoice.exact:
@@ -404,7 +405,7 @@ def sweep(
     with _trial_backend(backend, address, batch_size, workers) as runner:
         out.mkdir(parents=True, exist_ok=True)
         with tqdm(total=len(configs) * trials, unit="trial", file=sys.stderr, disable=not progress) as bar:
-            numerics, slots = _numerics(NumericsChoice.fast, lockstep)
+            numerics, slots = _numerics(NumericsChoice.lean_ftz, lockstep)
             runs = run_sweep(configs, trials, seed, runner, lambda _: bar.update(), numerics, slots, human, retry)
             for config, results, seconds in runs:
                 reports.write_trials_csv(out / config.file_name(), results)

@@ -318,6 +318,10 @@ COMPILED = Speedups(lean_epoch=True, compiled_epoch=True)
 NUMERICS: dict[str, Speedups] = {
     "fast": FAST, "exact": EXACT, "lean": LEAN, "lean-ftz": LEAN_FTZ, "compiled": COMPILED,
 }  # fmt: skip
+# What a new participant session and a simulation train with unless told otherwise: the fastest
+# (lean's epoch; subnormals flushed, which long sessions need: docs/benchmarks.md). A stored
+# session or run names its numerics, so changing this never changes what one replays.
+DEFAULT_NUMERICS = "lean-ftz"
 # Simulation only: trials trained in lockstep, each row of a batched epoch its own network.
 BATCHED = "batched"
 SIMULATION_NUMERICS: tuple[str, ...] = (*NUMERICS, BATCHED)

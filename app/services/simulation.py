@@ -21,7 +21,7 @@ from app.core.algorithms import AgentConfig
 from app.core.fallible_human import DepartureRates
 from app.core.gridworld import DEFAULT_MAP, GridMap
 from app.core.lockstep import DEFAULT_LOCKSTEP, run_lockstep_trials
-from app.core.numerics import BATCHED, NUMERICS, SIMULATION_NUMERICS
+from app.core.numerics import BATCHED, DEFAULT_NUMERICS, NUMERICS, SIMULATION_NUMERICS
 from app.core.qlearning import QLearningConfig, run_q_learning_trial
 from app.core.trial import TrialResult, run_trial
 
@@ -37,7 +37,7 @@ class SimulationPlan:
     seed: int
     grid: GridMap = DEFAULT_MAP
     q_learning: QLearningConfig = field(default_factory=QLearningConfig)
-    numerics: str = "fast"  # app.core.numerics.SIMULATION_NUMERICS: "exact" reproduces the first release bit for bit
+    numerics: str = DEFAULT_NUMERICS  # one of app.core.numerics.SIMULATION_NUMERICS ("exact": the first release)
     lockstep: int = DEFAULT_LOCKSTEP  # trials trained together per worker ("batched" numerics only)
     human: DepartureRates | None = None  # None: the perfect oracle; else a fallible human (app.core.fallible_human)
     retry: bool = False  # a departing answer is refused and asked again (a study's answer check "retry")

@@ -96,7 +96,7 @@ class RunRequest:
     p_btfq: float | None = None
     p_rec: float | None = None
     p_atfq: float | None = None
-    numerics: str = "fast"
+    numerics: str = "lean-ftz"  # app.core.numerics.DEFAULT_NUMERICS (spelled out: torch loads lazily)
     atfq_state: str = AtfqState.RECORDED.value
 
     def __post_init__(self) -> None:

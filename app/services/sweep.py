@@ -119,7 +119,7 @@ def run_sweep(
     seed: int,
     backend: TrialBackend,
     on_trial_done: OnTrialDone | None = None,
-    numerics: str = "fast",
+    numerics: str = "lean-ftz",  # app.core.numerics.DEFAULT_NUMERICS (spelled out: torch loads lazily)
     lockstep: int | None = None,
     human: DepartureRates | None = None,
     retry: bool = False,

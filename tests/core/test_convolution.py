@@ -110,13 +110,13 @@ def test_inconsistent_speedups_are_refused():
 
 
 @pytest.mark.parametrize("algorithm", ["parenting", "jpal-ha"])
-@pytest.mark.parametrize("numerics", ["exact", "fast", "lean", "lean-ftz"])
+@pytest.mark.parametrize("numerics", ["exact", "fast", "lean", "lean-ftz", "compiled"])
 def test_each_numerics_reproduces_its_table1_trials(algorithm, numerics):
     """A name in NUMERICS must keep computing what it computed: stored sessions replay with it.
     EXACT the first release's trials (results/table1/exact), FAST this release's Table 1 run
-    (results/table1), LEAN and LEAN_FTZ their own runs (results/lean, results/lean-ftz): bit for
-    bit against this machine signature's pins, or in statistics where it has none
-    (tests/pinned_results.py)."""
+    (results/table1), LEAN, LEAN_FTZ and COMPILED their own runs (results/lean, results/lean-ftz,
+    results/compiled): bit for bit against this machine signature's pins, or in statistics where
+    it has none (tests/pinned_results.py)."""
     config = AgentConfig.for_algorithm(algorithm)
     seed = PLAN["seed"]
     pinned = pinned_rows(numerics, algorithm)

@@ -15,6 +15,7 @@ from sqlalchemy.orm import Session
 
 from app.core.algorithms import AgentConfig, Setting
 from app.core.machine import machine_signature
+from app.core.numerics import DEFAULT_NUMERICS
 from app.db import ANSWER_CHECK_MODES, MAX_SEED
 from app.db import sessions as stored_sessions
 from app.db.models import ParticipantSession, Study
@@ -24,7 +25,7 @@ from app.services.participant.tokens import hash_token, new_completion_code, new
 
 # The numerics a new session trains with (stored on its row: a session always replays with the
 # numerics it was played with, so changing this never changes a stored session).
-SESSION_NUMERICS = "lean-ftz"
+SESSION_NUMERICS = DEFAULT_NUMERICS
 
 
 @dataclass(frozen=True)
