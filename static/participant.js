@@ -97,6 +97,11 @@
     setSync(false);
     S.query = null;
     setQuerySync(null);
+    if (state.robot_pending && !S.robotLetGo) {
+      showRobotFinishing(state); // the robot still drives the last moves and the greedy walk
+      return;
+    }
+    stopRobotFinishing();
     Views.fillCompletion(state);
     if (Protocol) await Protocol.beforeCompletion(); // the questionnaire first, if due
     showView("completion");
@@ -312,6 +317,62 @@
     el.questionText.textContent = state.robot_message ? t(state.robot_message) : t("The robot is moving…");
     el.questionText.dataset.robot = state.robot_status || "moving";
     setTimeout(refresh, ROBOT_POLL_MS);
+  }
+
+  /** A finished session whose robot still drives the last moves and the greedy walk: the
+   * completion page (questionnaire, code, debrief) waits, saying so, until the robot is done. A
+   * late or offline robot does not strand the participant: the page says so and offers to go on
+   * (and goes on by itself if the robot catches up first). data-robot-finishing on <body>:
+   * moving | late | offline while it waits (for automated tests). */
+  let finishingTimer = null;
+
+  function showRobotFinishing(state) {
+    if (S.view !== "training" || body.dataset.robotFinishing === undefined) {
+      showView("training");
+      renderQuestion(Object.assign({}, state, { query: null }), false);
+    }
+    const status = state.robot_status || "moving";
+    if (body.dataset.robotFinishing !== status) {
+      body.dataset.robotFinishing = status;
+      el.questionText.textContent = state.robot_message
+        ? t(state.robot_message)
+        : t("The robot is driving the last moves and the way the agent learned. Please wait…");
+      el.questionText.dataset.robot = status;
+      const answers = el.answers;
+      while (answers.firstChild) answers.removeChild(answers.firstChild);
+      if (status !== "moving") answers.appendChild(robotContinueButton());
+    }
+    finishingTimer = setTimeout(pollRobotFinishing, ROBOT_POLL_MS);
+  }
+
+  function robotContinueButton() {
+    const button = document.createElement("button");
+    button.type = "button";
+    button.id = "robot-continue";
+    button.className = "btn btn-primary";
+    button.textContent = t("Continue");
+    button.addEventListener("click", () => {
+      S.robotLetGo = true;
+      showCompletion(S.state);
+    });
+    requestAnimationFrame(() => button.focus({ preventScroll: true }));
+    return button;
+  }
+
+  async function pollRobotFinishing() {
+    finishingTimer = null;
+    const state = await fetchState();
+    if (!state || S.robotLetGo || body.dataset.robotFinishing === undefined) return;
+    S.state = state;
+    if (state.status === "finished") showCompletion(state);
+    else applyState(state, false);
+  }
+
+  function stopRobotFinishing() {
+    if (finishingTimer) clearTimeout(finishingTimer);
+    finishingTimer = null;
+    delete body.dataset.robotFinishing;
+    delete el.questionText.dataset.robot;
   }
 
   /** "Show me!" on the completion page: the learned greedy walk, animated (and driven by the robot). */

@@ -361,8 +361,9 @@ class AgentSnapshot(Base):
 
 class RobotLink(Base):
     """The robot of a session (docs/robot.md): only the SHA-256 of its key is stored. ``seen_at``
-    is refreshed while a controller is connected, so a stale ``connected`` (a killed server) is
-    recognised."""
+    is when the server last heard from the connected controller (hello, ack, ping): one silent
+    for 6 s is offline, also with a stale ``connected`` (a killed server); it is also the open
+    channel's claim on the key (app.services.robot)."""
 
     __tablename__ = "robot_links"
 

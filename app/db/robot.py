@@ -32,6 +32,7 @@ class RobotSetup(NamedTuple):
     has_link: bool
     connected: bool
     seen_at: datetime | None
+    finished: bool = False  # the session's status is finished
 
 
 def robot_setup(db: Session, *, token_hash: str | None = None, session_id: int | None = None) -> RobotSetup | None:
@@ -47,6 +48,7 @@ def robot_setup(db: Session, *, token_hash: str | None = None, session_id: int |
             RobotLink.id.is_not(None),
             RobotLink.connected,
             RobotLink.seen_at,
+            ParticipantSession.status,
         )
         .join(Study, Study.id == ParticipantSession.study_id)
         .outerjoin(RobotLink, RobotLink.session_id == ParticipantSession.id)
@@ -61,8 +63,18 @@ def robot_setup(db: Session, *, token_hash: str | None = None, session_id: int |
         return None if returned is None else robot_setup(db, session_id=returned.id)
     if row is None:
         return None
-    session, answers, wait, shows, timeout, has_link, connected, seen_at = row
-    return RobotSetup(session, answers, bool(wait), bool(shows), int(timeout), bool(has_link), bool(connected), seen_at)
+    session, answers, wait, shows, timeout, has_link, connected, seen_at, status = row
+    return RobotSetup(
+        session,
+        answers,
+        bool(wait),
+        bool(shows),
+        int(timeout),
+        bool(has_link),
+        bool(connected),
+        seen_at,
+        status == "finished",
+    )
 
 
 def setup_of(db: Session, participant_session: ParticipantSession, study: Study) -> RobotSetup:
@@ -77,15 +89,19 @@ def setup_of(db: Session, participant_session: ParticipantSession, study: Study)
         link is not None,
         link is not None and bool(link.connected),
         None if link is None else link.seen_at,
+        participant_session.status == "finished",
     )
 
 
-def link_by_key_hash(db: Session, key_hash: str) -> RobotLink | None:
-    return db.scalar(select(RobotLink).where(RobotLink.key_hash == key_hash))
+def link_by_key_hash(db: Session, key_hash: str, lock: bool = False) -> RobotLink | None:
+    query = select(RobotLink).where(RobotLink.key_hash == key_hash)
+    return db.scalar(query.with_for_update() if lock else query)
 
 
-def link_of_session(db: Session, session_id: int) -> RobotLink | None:
-    return db.scalar(select(RobotLink).where(RobotLink.session_id == session_id))
+def link_of_session(db: Session, session_id: int, lock: bool = False) -> RobotLink | None:
+    """The session's robot link; ``lock``: for a read-then-write of its ``seen_at`` claim."""
+    query = select(RobotLink).where(RobotLink.session_id == session_id)
+    return db.scalar(query.with_for_update() if lock else query)
 
 
 def sessions_with_link(db: Session, session_ids: Sequence[int]) -> set[int]:
@@ -123,14 +139,36 @@ def waited_command_count(db: Session, session_id: int) -> int:
     )
 
 
-def waited_command_time(db: Session, session_id: int, index: int) -> datetime | None:
-    """When the ``index``-th (0-based) waited-for command was logged."""
+def command_time(db: Session, session_id: int, index: int, kinds: Sequence[str]) -> datetime | None:
+    """When the ``index``-th (0-based) command of the event types ``kinds`` was logged."""
     return db.scalar(
         select(SessionEvent.created_at)
-        .where(SessionEvent.session_id == session_id, SessionEvent.event_type.in_(WAITED_EVENTS))
+        .where(SessionEvent.session_id == session_id, SessionEvent.event_type.in_(kinds))
         .order_by(SessionEvent.seq)
         .offset(index)
         .limit(1)
+    )
+
+
+def final_command_number(db: Session, session_id: int) -> int:
+    """The number of a finished session's greedy walk in its command stream (the commands up to
+    and including its ``finished`` entry; a "Show me!" comes after it); 0 if not finished."""
+    finished_seq = (
+        select(SessionEvent.seq)
+        .where(SessionEvent.session_id == session_id, SessionEvent.event_type == "finished")
+        .scalar_subquery()
+    )
+    return int(
+        db.scalar(
+            select(func.count())
+            .select_from(SessionEvent)
+            .where(
+                SessionEvent.session_id == session_id,
+                SessionEvent.event_type.in_(COMMAND_EVENTS),
+                SessionEvent.seq <= finished_seq,
+            )
+        )
+        or 0
     )
 
 

@@ -171,8 +171,9 @@ ROBOT_POLL_S = 0.02
 
 def _after_the_robot(http: httpx.Client, token: str, state: dict[str, Any]) -> dict[str, Any]:
     """The state once the session's robot has finished its moves (docs/robot.md): while it moves
-    the question is withheld, so the bot polls as the page does."""
-    while state.get("robot_pending"):
+    the question is withheld, so the bot polls as the page does. A finished session's robot still
+    driving the greedy walk holds only the page's completion view: the bot's work is done."""
+    while state.get("robot_pending") and state.get("status") != "finished":
         time.sleep(ROBOT_POLL_S)
         state = _checked(http.get(f"/api/sessions/{token}"))
     return state

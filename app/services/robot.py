@@ -7,7 +7,13 @@ every read and in every server process, and a controller that says which number 
 exactly the commands after it. Only the acknowledgements are stored (``robot_acks``).
 
 A study with ``robot_wait`` withholds a session's next question while its robot has not
-acknowledged every move and reset logged so far; sessions without a robot key never wait.
+acknowledged every move and reset logged so far, and holds a finished session's completion page
+until the robot has driven the greedy walk; sessions without a robot key never wait.
+
+A controller is online while the server hears from it: its hello, acknowledgements and pings
+(every ``PING_S``) refresh its link's ``seen_at``, nothing the server does on its own. The stored
+``seen_at`` is also the channel's claim on the key: a channel whose claim another controller has
+replaced (after ``OFFLINE_AFTER_S`` of silence) is closed, so at most one channel drives a robot.
 """
 
 from __future__ import annotations
@@ -23,16 +29,21 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.core.gridworld import Action, GridMap
 from app.db import robot as db_robot
 from app.db import sessions as stored_sessions
-from app.db.models import ParticipantSession, RobotAck, SessionEvent, Study, utc_now
+from app.db.models import ParticipantSession, RobotAck, RobotLink, SessionEvent, Study, utc_now
 from app.errors import AppError, Conflict, Forbidden, NotFound
+from app.languages import N_
 from app.services.participant.events import LogEvent
 from app.services.participant.transactions import transaction
 
 Factory = sessionmaker[Session]
-HEARTBEAT_S = 2.0  # a connected channel refreshes seen_at this often
-OFFLINE_AFTER_S = 3 * HEARTBEAT_S  # a link not seen for this long counts as disconnected
+PING_S = 2.0  # a controller pings this often when it has nothing else to say (jpal robot does)
+OFFLINE_AFTER_S = 3 * PING_S  # a controller not heard from for this long is offline; its channel is closed
 MOVING_MESSAGE = "The robot is moving…"
 OFFLINE_MESSAGE = "The robot is not connected. Please tell the experimenter; the session goes on when it is back."
+# A finished session whose robot still drives (docs/robot.md): the page translates these (N_).
+FINISHING_MESSAGE = N_("The robot is driving the last moves and the way the agent learned. Please wait…")
+FINISHING_LATE_MESSAGE = N_("The robot has not finished in time. Please tell the experimenter; you can continue now.")
+FINISHING_OFFLINE_MESSAGE = N_("The robot is not connected. Please tell the experimenter; you can continue now.")
 
 
 class RobotError(AppError):
@@ -41,6 +52,10 @@ class RobotError(AppError):
 
 class RobotKeyInUse(RobotError, Conflict):
     """Another controller is connected with this key: one robot per session (docs/robot.md)."""
+
+
+class RobotKeyTakenOver(RobotError, Conflict):
+    """This channel was silent so long that another controller has taken the key."""
 
 
 class RobotKeyInvalid(RobotError, Forbidden):
@@ -187,11 +202,24 @@ def show_me_for_token(factory: Factory, token_hash: str) -> list[dict[str, Any]]
 # ---- the channel (a connected controller) ------------------------------------------------------
 
 
+@dataclass
+class Channel:
+    """One controller's open channel: its session and when the server last heard from it, as
+    stored in the link's ``seen_at`` (the channel's claim on the key: see the module's doc)."""
+
+    session_id: int
+    heard_at: datetime
+
+
 @dataclass(frozen=True)
 class RobotConnection:
-    session_id: int
+    channel: Channel
     grid_art: list[str]
     resume_after: int  # the controller gets the commands after this one
+
+    @property
+    def session_id(self) -> int:
+        return self.channel.session_id
 
 
 def connect(factory: Factory, key: str, done: int) -> RobotConnection:
@@ -199,16 +227,15 @@ def connect(factory: Factory, key: str, done: int) -> RobotConnection:
     it did that the server never saw acknowledged are recorded (without a time), so that none is
     sent twice; it resumes after the later of its ``done`` and the stored acknowledgements."""
     with factory() as db, db.begin():
-        link = db_robot.link_by_key_hash(db, hash_key(key))
+        link = db_robot.link_by_key_hash(db, hash_key(key), lock=True)
         if link is None:
             raise RobotKeyInvalid("this robot key is not valid (ask the experimenter for the session's robot key)")
         participant_session = stored_sessions.session_by_id(db, link.session_id, lock=True)
         assert participant_session is not None
         if _online(link.connected, link.seen_at, utc_now()):
             raise RobotKeyInUse(
-                "another controller is connected with this robot key; stop it first (a controller whose "
-                "connection broke is let go once the server has not heard from it for "
-                f"{OFFLINE_AFTER_S:g} s)"
+                "another controller is connected with this robot key; stop it first (a controller is let "
+                f"go once the server has not heard from it for {OFFLINE_AFTER_S:g} s)"
             )
         acked = db_robot.last_acked(db, link.session_id)
         if done > acked:
@@ -217,7 +244,8 @@ def connect(factory: Factory, key: str, done: int) -> RobotConnection:
                 db_robot.add_ack(db, RobotAck(session_id=link.session_id, seq=seq, command=stream[seq]["command"]))
             acked = max(acked, min(done, len(stream)))
         link.connected, link.seen_at = True, utc_now()
-        return RobotConnection(link.session_id, participant_session.map_art.split("\n"), acked)
+        channel = Channel(link.session_id, link.seen_at)
+        return RobotConnection(channel, participant_session.map_art.split("\n"), acked)
 
 
 def command_stream_in(db: Session, participant_session: ParticipantSession) -> list[dict[str, Any]]:
@@ -237,12 +265,20 @@ def read_commands(factory: Factory, session_id: int, cursor: StreamCursor) -> li
 
 
 def record_ack(
-    factory: Factory, session_id: int, seq: int, command: str, robot_ms: int | None, reported_ms: int | None
+    factory: Factory,
+    session_id: int,
+    seq: int,
+    command: str,
+    robot_ms: int | None,
+    reported_ms: int | None,
+    channel: Channel | None = None,
 ) -> bool:
     """Store the acknowledgement of command ``seq``; False for a repeat of an acknowledged one.
-    Acknowledgements come in order: skipping one is refused."""
+    Acknowledgements come in order: skipping one is refused. ``channel``: the open channel it
+    came on, which has been heard from (``RobotKeyTakenOver`` if it is no longer the key's)."""
     with factory() as db, db.begin():
-        link = db_robot.link_of_session(db, session_id)
+        if channel is not None:
+            _hear(db, channel)
         acked = db_robot.last_acked(db, session_id)
         if seq <= acked:
             return False
@@ -252,16 +288,36 @@ def record_ack(
             db,
             RobotAck(session_id=session_id, seq=seq, command=command, robot_ms=robot_ms, reported_ms=reported_ms),
         )
-        if link is not None:
-            link.seen_at = utc_now()
         return True
 
 
-def heartbeat(factory: Factory, session_id: int, connected: bool = True) -> None:
+def heard_from(factory: Factory, channel: Channel) -> None:
+    """The controller said something (a ping): it is online for ``OFFLINE_AFTER_S`` more."""
     with factory() as db, db.begin():
-        link = db_robot.link_of_session(db, session_id)
-        if link is not None:
-            link.connected, link.seen_at = connected, utc_now()
+        _hear(db, channel)
+
+
+def _hear(db: Session, channel: Channel) -> None:
+    link = db_robot.link_of_session(db, channel.session_id, lock=True)
+    if link is None or not _owns(link, channel):
+        raise RobotKeyTakenOver(
+            "another controller took this robot key after this one was silent for "
+            f"{OFFLINE_AFTER_S:g} s (or the key was replaced)"
+        )
+    link.connected, link.seen_at = True, utc_now()
+    channel.heard_at = link.seen_at
+
+
+def release(factory: Factory, channel: Channel) -> None:
+    """The channel closed: the robot is offline at once, unless another controller holds the key."""
+    with factory() as db, db.begin():
+        link = db_robot.link_of_session(db, channel.session_id, lock=True)
+        if link is not None and _owns(link, channel):
+            link.connected = False
+
+
+def _owns(link: RobotLink, channel: Channel) -> bool:
+    return link.seen_at is not None and _aware(link.seen_at) == _aware(channel.heard_at)
 
 
 # ---- waiting for the robot ---------------------------------------------------------------------
@@ -271,7 +327,9 @@ def heartbeat(factory: Factory, session_id: int, connected: bool = True) -> None
 class RobotState:
     """What a participant's state says about the robot. ``status``: none (no robot key, or a
     study that does not wait), idle (every command done), moving, late (past the study's
-    timeout) or offline (no controller connected)."""
+    timeout) or offline (no controller heard from). ``pending`` of a finished session: its
+    robot has not yet driven the greedy walk (the completion page waits, or lets go if late or
+    offline)."""
 
     status: str
     pending: bool
@@ -300,6 +358,8 @@ def _state_of(db: Session, setup: db_robot.RobotSetup, now: datetime | None = No
     or a study without ``robot_wait``: most sessions) costs no further query."""
     if not setup.has_link or not setup.robot_wait:
         return NO_ROBOT
+    if setup.finished:
+        return _finishing_state(db, setup, now or utc_now())
     shows, session_id = setup.shows_position, setup.session_id
     acked = db_robot.last_acked(db, session_id)
     now = now or utc_now()
@@ -309,10 +369,32 @@ def _state_of(db: Session, setup: db_robot.RobotSetup, now: datetime | None = No
         return RobotState("idle" if online else "offline", False, None, shows)
     if not online:
         return RobotState("offline", True, OFFLINE_MESSAGE, shows)
-    issued = db_robot.waited_command_time(db, session_id, acked)
+    issued = db_robot.command_time(db, session_id, acked, db_robot.WAITED_EVENTS)
     if issued is not None and now - _aware(issued) > timedelta(seconds=setup.timeout_s):
         return RobotState("late", True, _late_message(setup.timeout_s), shows)
     return RobotState("moving", True, MOVING_MESSAGE, shows)
+
+
+def _finishing_state(db: Session, setup: db_robot.RobotSetup, now: datetime) -> RobotState:
+    """A finished session: pending until the robot has driven every command up to the greedy
+    walk (the last moves, the last reset, the walk). The walk may take the study's timeout once
+    per move of it. Once it is driven the robot is idle, connected or not (``jpal robot`` ends
+    there); late or offline before, the page lets the participant go on."""
+    session_id, acked = setup.session_id, db_robot.last_acked(db, setup.session_id)
+    final = db_robot.final_command_number(db, session_id)
+    if acked >= final:
+        return RobotState("idle", False, None, setup.shows_position)
+    if not _online(setup.connected, setup.seen_at, now):
+        return RobotState("offline", True, FINISHING_OFFLINE_MESSAGE, setup.shows_position)
+    timeout_s = setup.timeout_s
+    if acked == final - 1:  # the greedy walk itself: one timeout per move
+        finished = db_robot.finished_event(db, session_id)
+        walk = finished.payload.get("greedy_walk") if finished is not None else None
+        timeout_s *= max(1, len(walk) if isinstance(walk, list) else 0)
+    issued = db_robot.command_time(db, session_id, acked, db_robot.COMMAND_EVENTS)
+    if issued is not None and now - _aware(issued) > timedelta(seconds=timeout_s):
+        return RobotState("late", True, FINISHING_LATE_MESSAGE, setup.shows_position)
+    return RobotState("moving", True, FINISHING_MESSAGE, setup.shows_position)
 
 
 def _late_message(timeout_s: int) -> str:
@@ -369,8 +451,8 @@ class AnswerShown:
     state: RobotState | None = None
 
     def __call__(self, db: Session, participant_session: ParticipantSession, study: Study) -> None:
-        if self.seq != participant_session.answers_count:
-            return
+        if self.seq != participant_session.answers_count or participant_session.status == "finished":
+            return  # a repeat, or an answer to a finished session (refused as such)
         robot = _state_of(db, db_robot.setup_of(db, participant_session, study)) if study.robot_wait else NO_ROBOT
         if robot.pending:
             raise RobotMoving(

@@ -10,6 +10,7 @@ Thymio II through its Python client ``tdmclient``: ``pip install 'jpal-ha-lab[th
 from __future__ import annotations
 
 import json
+import threading
 import time
 from collections import deque
 from collections.abc import Callable, Iterator
@@ -21,6 +22,7 @@ from typing import Any, Protocol
 from app.core.gridworld import WALL, WATER, GridMap
 
 RECONNECT_S = (0.5, 10.0)  # first and longest wait between reconnection attempts
+PING_S = 2.0  # the server counts a controller offline after 6 s without a word (app.services.robot)
 DIRECTIONS = ("up", "right", "down", "left")  # clockwise: a quarter turn right is +1
 DELTAS = {"up": (-1, 0), "right": (0, 1), "down": (1, 0), "left": (0, -1)}
 
@@ -278,10 +280,11 @@ class Controller:
         self.driver.start(GridMap.from_ascii(welcome["grid"]))
         self.log(f"connected to session {welcome['session']}; resuming after command {self.done}")
         try:
-            for raw in ws:
-                message = json.loads(raw)
-                if message.get("type") == "command" and message["seq"] > self.done:
-                    self._drive(ws, message)
+            with pinging(ws):
+                for raw in ws:
+                    message = json.loads(raw)
+                    if message.get("type") == "command" and message["seq"] > self.done:
+                        self._drive(ws, message)
         except _WalkDriven:
             return True
         return False
@@ -294,3 +297,28 @@ class Controller:
         self.done = command["seq"]
         if command["command"] == "greedy_walk" and self.stop_after_walk:
             raise _WalkDriven
+
+
+@contextmanager
+def pinging(ws: Any, every_s: float = PING_S) -> Iterator[None]:
+    """A ping every ``every_s`` from a thread of its own while the block runs, also while a command
+    is being driven (a greedy walk takes longer than the server waits for a word). websockets'
+    threading connection lets two threads send whole messages."""
+    from websockets.exceptions import ConnectionClosed
+
+    stop = threading.Event()
+
+    def ping() -> None:
+        while not stop.wait(every_s):
+            try:
+                ws.send(json.dumps({"type": "ping"}))
+            except ConnectionClosed:
+                return
+
+    thread = threading.Thread(target=ping, name="robot-ping", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join(timeout=every_s + 1)

@@ -30,7 +30,8 @@ HELLO_TIMEOUT_S = 10.0
 MAX_REPORTED_MS = 24 * 3600 * 1000
 CLOSE_BAD_KEY = 4403
 CLOSE_PROTOCOL = 4400
-CLOSE_KEY_IN_USE = 4409  # another controller is connected with the key
+CLOSE_KEY_IN_USE = 4409  # another controller is connected with the key (or took it from a silent one)
+CLOSE_SILENT = 4408  # nothing heard from the controller for robot.OFFLINE_AFTER_S
 
 
 @router.post("/dashboard/sessions/{session_id}/robot-key", response_class=HTMLResponse, dependencies=[CsrfChecked])
@@ -111,37 +112,41 @@ async def _serve(websocket: WebSocket, factory: Any, connection: robot.RobotConn
     sender = asyncio.create_task(_send_commands(websocket, factory, connection, sent))
     try:
         while True:
-            message = await websocket.receive_json()
-            await _on_message(websocket, factory, session_id, message, sent, last_done)
+            # Only what the controller says keeps it online (robot.OFFLINE_AFTER_S): a silent one
+            # is offline for the participant and the monitor, and its channel is closed here so
+            # that the key it no longer holds drives no second robot.
+            message = await asyncio.wait_for(websocket.receive_json(), robot.OFFLINE_AFTER_S)
+            await _on_message(websocket, factory, connection.channel, message, sent, last_done)
+    except TimeoutError:
+        silence = f"nothing heard from the controller for {robot.OFFLINE_AFTER_S:g} s (ping every {robot.PING_S:g} s)"
+        await _refuse(websocket, CLOSE_SILENT, silence)
     except (WebSocketDisconnect, RuntimeError):
         pass
+    except robot.RobotKeyTakenOver as error:
+        await _refuse(websocket, CLOSE_KEY_IN_USE, str(error))
     except (ValueError, robot.RobotError) as error:
         await _refuse(websocket, CLOSE_PROTOCOL, str(error))
     finally:
         sender.cancel()
-        await run_in_threadpool(robot.heartbeat, factory, session_id, False)
+        await run_in_threadpool(robot.release, factory, connection.channel)
 
 
 async def _send_commands(
     websocket: WebSocket, factory: Any, connection: robot.RobotConnection, sent: dict[int, tuple[str, float]]
 ) -> None:
     cursor = await run_in_threadpool(robot.new_cursor, factory, connection.session_id)
-    beat = time.monotonic()
     while True:
         for command in await run_in_threadpool(robot.read_commands, factory, connection.session_id, cursor):
             if command["seq"] > connection.resume_after:
                 sent[command["seq"]] = (command["command"], time.monotonic())
                 await websocket.send_json({"type": "command", **command})
-        if time.monotonic() - beat > robot.HEARTBEAT_S:
-            beat = time.monotonic()
-            await run_in_threadpool(robot.heartbeat, factory, connection.session_id)
         await asyncio.sleep(POLL_S)
 
 
 async def _on_message(
     websocket: WebSocket,
     factory: Any,
-    session_id: int,
+    channel: robot.Channel,
     message: Any,
     sent: dict[int, tuple[str, float]],
     last_done: list[float],
@@ -149,6 +154,7 @@ async def _on_message(
     if not isinstance(message, dict) or message.get("type") not in ("ack", "ping"):
         raise ValueError('expected {"type": "ack", "seq": N} or {"type": "ping"}')
     if message["type"] == "ping":
+        await run_in_threadpool(robot.heard_from, factory, channel)
         await websocket.send_json({"type": "pong"})
         return
     seq, reported = message.get("seq"), message.get("robot_ms")
@@ -162,4 +168,4 @@ async def _on_message(
     # the one before it was done, whichever came later
     robot_ms = round((now - max(sent_at, last_done[0])) * 1000)
     last_done[0] = now
-    await run_in_threadpool(robot.record_ack, factory, session_id, seq, command, robot_ms, reported)
+    await run_in_threadpool(robot.record_ack, factory, channel.session_id, seq, command, robot_ms, reported, channel)

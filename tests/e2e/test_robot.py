@@ -193,10 +193,10 @@ def _answer(server, url, state):
     )
 
 
-def test_a_silent_robot_produces_the_timeout_state_message_and_flag(server):
-    url, key = robot_link(server, "robot-silent", "--seed", "8")
-    set_study(server, "robot-silent", robot_wait=True, robot_timeout_s=1)
-    fake = FakeRobot(channel_url(server.base_url), key, silent=True).start()
+def test_a_robot_that_does_not_finish_produces_the_timeout_state_message_and_flag(server):
+    url, key = robot_link(server, "robot-stuck", "--seed", "8")
+    set_study(server, "robot-stuck", robot_wait=True, robot_timeout_s=1)
+    fake = FakeRobot(channel_url(server.base_url), key, acks=False).start()
     state = _state(server, url)
     while not state["robot_pending"]:
         reply = _answer(server, url, state)
@@ -274,7 +274,7 @@ def test_the_participant_page_says_the_robot_is_moving_until_it_has_acknowledged
     url, key = robot_link(server, "robot-page", "--seed", "9")
     set_study(server, "robot-page", robot_wait=True)
     channel = channel_url(server.base_url)
-    silent = FakeRobot(channel, key, silent=True).start()
+    stuck = FakeRobot(channel, key, acks=False).start()
     state = _state(server, url)
     while not state["robot_pending"]:
         state = _answer(server, url, state).json()["state"]
@@ -282,7 +282,7 @@ def test_the_participant_page_says_the_robot_is_moving_until_it_has_acknowledged
     page.wait_for_function("() => document.getElementById('question-text').dataset.robot === 'moving'")
     assert page.text_content("#question-text") == "The robot is moving…"
     assert page.evaluate("document.body.dataset.ready") != "1"  # nothing to answer
-    silent.stop()
+    stuck.stop()
     acking = FakeRobot(channel, key).start()
     page.wait_for_function("() => document.body.dataset.ready === '1'", timeout=30_000)
     assert int(page.evaluate("document.body.dataset.seq")) == state["questions_answered"] + state["episode"]
@@ -328,3 +328,98 @@ def test_show_me_on_the_completion_page_animates_the_walk_and_drives_the_robot(s
     first, again = [c for c in fake.received if c["command"] == "greedy_walk"]
     assert again["moves"] == first["moves"] and again["seq"] == first["seq"] + 1
     fake.stop()
+
+
+def _monitor_row(factory, session_id):
+    return next(
+        r for r in monitor.snapshot(factory, _study_id(factory, session_id))["sessions"] if r["id"] == session_id
+    )
+
+
+def test_a_silent_controller_reads_offline_and_lets_the_key_go_while_jpal_robot_stays_online(server):
+    silent_url, silent_key = robot_link(server, "robot-quiet", "--seed", "12")
+    pinging_url, pinging_key = robot_link(server, "robot-quiet", "--seed", "13")
+    set_study(server, "robot-quiet", robot_wait=True)
+    channel = channel_url(server.base_url)
+    controller = subprocess.Popen(  # the real controller, idle: no command comes before the first answer
+        [sys.executable, "-m", "app.cli", "robot", channel, "--driver", "print"],
+        env={**server.env, "JPAL_ROBOT_KEY": pinging_key, "PYTHONUNBUFFERED": "1"},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        silent = FakeRobot(channel, silent_key, silent=True).start()  # hello, then nothing
+        silent.wait_for(lambda f: f.welcome is not None)
+        _wait_state(server, pinging_url, lambda s: s["robot_status"] == "idle", timeout=120)  # it has connected
+        connected = time.monotonic()
+        # the silent one's channel is open, but a controller not heard from for 6 s is offline (the
+        # deadline is generous for a busy machine); the server closes its channel
+        offline = _wait_state(server, silent_url, lambda s: s["robot_status"] == "offline", timeout=60)
+        assert not offline["robot_pending"] and offline["query"] is not None  # nothing waits: the session goes on
+        silent.wait_for(lambda f: f.closed is not None)
+        assert silent.closed == 4408 and "nothing heard" in silent.error["message"]
+        with database(server) as factory:
+            assert _monitor_row(factory, session_id_of(factory, silent_url))["robot"] == "offline"
+            assert _monitor_row(factory, session_id_of(factory, pinging_url))["robot"] == "idle"
+        while True:  # jpal robot, pinging, on every look until more than 10 s after it connected
+            assert _state(server, pinging_url)["robot_status"] == "idle"
+            if time.monotonic() - connected > 12:
+                break
+            time.sleep(0.5)
+        back = FakeRobot(channel, silent_key).start()  # the silent one's key is free again
+        back.wait_for(lambda f: f.welcome is not None or f.error is not None)
+        assert back.welcome is not None, back.error
+        _wait_state(server, silent_url, lambda s: s["robot_status"] == "idle")
+        back.stop()
+        silent.stop()
+    finally:
+        controller.kill()
+        out, _err = controller.communicate(timeout=30)
+    assert out.count("connected to session") == 1 and "reconnecting" not in out  # never let go
+
+
+DEBRIEF_ONLY = {"pages": {"debrief": True}, "debrief_text": "Thank you! Below the agent walks the way it learned."}
+
+
+def test_the_completion_page_waits_for_the_robots_greedy_walk_and_never_strands_the_participant(server, page, tmp_path):
+    import json
+
+    protocol = tmp_path / "debrief.json"
+    protocol.write_text(json.dumps(DEBRIEF_ONLY), encoding="utf-8")
+    url, key = robot_link(server, "robot-end", "--seed", "14", "--protocol", str(protocol))
+    gone_url, gone_key = robot_link(server, "robot-end", "--seed", "15")
+    set_study(server, "robot-end", robot_wait=True)
+    channel = channel_url(server.base_url)
+    # a robot that drives every command but holds the greedy walk until told
+    fake = FakeRobot(channel, key, hold={"greedy_walk"}).start()
+    assert run_bot(server, url)["status"] == "finished"
+    fake.wait_for(lambda f: f.received and f.received[-1]["command"] == "greedy_walk")
+    state = _state(server, url)
+    assert state["status"] == "finished" and state["robot_pending"] and state["robot_status"] == "moving"
+    page.goto(url)
+    page.wait_for_function("() => document.body.dataset.robotFinishing === 'moving'")
+    assert page.evaluate("document.body.dataset.view") == "training"  # not the completion page yet
+    assert "driving the last moves" in page.text_content("#question-text")
+    assert not page.is_visible("#completion-code") and page.evaluate("document.body.dataset.debrief") is None
+    assert not page.is_visible("#robot-continue")
+    fake.go.set()  # the robot drives the walk and acknowledges it
+    page.wait_for_function("() => document.body.dataset.view === 'completion'", timeout=30_000)
+    assert page.evaluate("document.body.dataset.robotFinishing") is None
+    assert page.text_content("#completion-code") == state["completion_code"]
+    page.wait_for_function("() => document.body.dataset.debrief === 'done'", timeout=60_000)  # the debrief's walk
+    fake.stop()
+
+    # a robot that goes away before driving the walk: the page says so and lets the participant go on
+    gone = FakeRobot(channel, gone_key, hold={"greedy_walk"}).start()
+    assert run_bot(server, gone_url)["status"] == "finished"
+    gone.wait_for(lambda f: f.received and f.received[-1]["command"] == "greedy_walk")
+    page.goto(gone_url)
+    page.wait_for_function("() => document.body.dataset.robotFinishing === 'moving'")
+    gone.stop()
+    page.wait_for_function("() => document.body.dataset.robotFinishing === 'offline'", timeout=30_000)
+    assert "you can continue" in page.text_content("#question-text")
+    assert page.evaluate("document.body.dataset.view") == "training"
+    page.click("#robot-continue")
+    page.wait_for_function("() => document.body.dataset.view === 'completion'")
+    assert page.text_content("#completion-code") == _state(server, gone_url)["completion_code"]

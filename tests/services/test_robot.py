@@ -7,7 +7,7 @@ import pytest
 from sqlalchemy import select
 
 from app.core.oracle import SimulatedHuman
-from app.db.models import RobotAck, Study
+from app.db.models import ParticipantSession, RobotAck, Study
 from app.services import robot
 from app.services.participant import AnswerSubmission, hash_token
 from app.services.studies import create_study
@@ -41,6 +41,12 @@ def view(manager, token):
     return robot.with_robot(manager.session_factory, hash_token(token), manager.state(token))
 
 
+def connected(manager, session_id):
+    """A new robot key for the session and a controller connected with it: its channel."""
+    key = robot.new_robot_key(manager.session_factory, session_id)
+    return robot.connect(manager.session_factory, key, 0).channel
+
+
 def ack_all(manager, session_id):
     stream = robot.command_stream(manager.session_factory, session_id)
     for command in stream:
@@ -59,8 +65,7 @@ def test_without_a_robot_key_nothing_waits_even_if_the_study_says_so(manager):
 def test_the_next_question_waits_for_the_acknowledgement_of_its_moves(manager):
     token, session_id = manager.create_session(seed=3)
     set_study(manager, session_id, robot_wait=True)
-    robot.new_robot_key(manager.session_factory, session_id)
-    robot.heartbeat(manager.session_factory, session_id)  # a controller is connected
+    channel = connected(manager, session_id)
     reply = answer_until_moves(manager, token)
     state = view(manager, token)
     assert state["robot_pending"] and state["robot_status"] == "moving" and state["query"] is None
@@ -70,7 +75,7 @@ def test_the_next_question_waits_for_the_acknowledgement_of_its_moves(manager):
         answer(manager, token, check=robot.AnswerShown(seq))
     assert manager.state(token)["questions_answered"] == answered  # refused before anything was stored
     stream = ack_all(manager, session_id)
-    robot.heartbeat(manager.session_factory, session_id)  # still connected (a busy machine took long)
+    robot.heard_from(manager.session_factory, channel)  # still there (a busy machine took long)
     moves = [c for c in stream if c["command"] == "move"]
     assert [(m["from"], m["to"]) for m in moves[-len(reply["moves"]) :]] == [
         (m["from"], m["to"]) for m in reply["moves"]
@@ -98,17 +103,17 @@ def test_a_robot_that_never_connected_reads_offline_without_holding_the_session(
     robot.new_robot_key(manager.session_factory, session_id)
     state = view(manager, token)  # before the first move: nothing to wait for, but no robot either
     assert state["robot_status"] == "offline" and not state["robot_pending"] and state["query"] is not None
-    robot.heartbeat(manager.session_factory, session_id)
+    connected(manager, session_id)
     assert view(manager, token)["robot_status"] == "idle"
 
 
 def test_a_second_controller_on_a_key_is_refused_until_the_first_has_gone(manager):
     _token, session_id = manager.create_session(seed=3)
     key = robot.new_robot_key(manager.session_factory, session_id)
-    robot.connect(manager.session_factory, key, 0)
+    first = robot.connect(manager.session_factory, key, 0).channel
     with pytest.raises(robot.RobotKeyInUse, match="another controller"):
         robot.connect(manager.session_factory, key, 0)
-    robot.heartbeat(manager.session_factory, session_id, connected=False)  # the first one's channel closed
+    robot.release(manager.session_factory, first)  # the first one's channel closed
     assert robot.connect(manager.session_factory, key, 0).session_id == session_id
 
 
@@ -139,7 +144,7 @@ def test_a_reconnecting_controller_resumes_after_what_it_says_it_has_done(manage
     assert [(a.seq, a.robot_ms is None) for a in acks] == [(1, False), (2, True), (3, True)]
     # a controller that says less than the server knows resumes after the server's count (once the
     # first channel has closed: one controller per key)
-    robot.heartbeat(manager.session_factory, session_id, connected=False)
+    robot.release(manager.session_factory, connection.channel)
     assert robot.connect(manager.session_factory, key, done=0).resume_after == 3
 
 
@@ -223,8 +228,7 @@ def test_a_participant_back_through_the_entry_link_waits_for_the_robot_too(manag
 
     token, session_id = manager.create_session(seed=3)
     set_study(manager, session_id, robot_wait=True)
-    robot.new_robot_key(manager.session_factory, session_id)
-    robot.heartbeat(manager.session_factory, session_id)
+    connected(manager, session_id)
     with manager.session_factory() as db, db.begin():
         entry.add_access_token(db, session_id, hash_token("came-back"))
     answer_until_moves(manager, token)
@@ -232,3 +236,124 @@ def test_a_participant_back_through_the_entry_link_waits_for_the_robot_too(manag
     assert state["robot_pending"] and state["robot_status"] == "moving" and state["query"] is None
     ack_all(manager, session_id)
     assert view(manager, "came-back")["query"] == manager.state(token)["query"] is not None
+
+
+def robot_status_at(manager, session_id, seconds_from_now):
+    from datetime import timedelta
+
+    from app.db import sessions as stored_sessions
+    from app.db.models import utc_now
+
+    with manager.session_factory() as db:
+        participant_session = stored_sessions.session_by_id(db, session_id)
+        return robot.robot_state(db, participant_session, utc_now() + timedelta(seconds=seconds_from_now))
+
+
+def last_heard(manager, session_id, seconds_ago):
+    """The controller was last heard from ``seconds_ago`` (its channel stays open)."""
+    from datetime import timedelta
+
+    from app.db.models import RobotLink, utc_now
+
+    with manager.session_factory() as db, db.begin():
+        link = db.scalar(select(RobotLink).where(RobotLink.session_id == session_id))
+        link.seen_at = utc_now() - timedelta(seconds=seconds_ago)
+
+
+def test_only_what_the_controller_says_keeps_it_online(manager):
+    token, session_id = manager.create_session(seed=3)
+    set_study(manager, session_id, robot_wait=True)
+    channel = connected(manager, session_id)
+    assert robot_status_at(manager, session_id, 0).status == "idle"
+    assert robot_status_at(manager, session_id, robot.OFFLINE_AFTER_S - 1).status == "idle"
+    assert robot_status_at(manager, session_id, robot.OFFLINE_AFTER_S + 1).status == "offline"  # open, silent
+    robot.heard_from(manager.session_factory, channel)  # a ping
+    assert robot_status_at(manager, session_id, robot.OFFLINE_AFTER_S - 1).status == "idle"
+    answer_until_moves(manager, token)
+    stream = robot.command_stream(manager.session_factory, session_id)
+    robot.record_ack(manager.session_factory, session_id, 1, stream[0]["command"], 5, None, channel)  # heard too
+    assert robot_status_at(manager, session_id, robot.OFFLINE_AFTER_S - 1).status in ("idle", "moving")
+
+
+def test_a_silent_channel_frees_the_key_and_cannot_take_it_back(manager):
+    _token, session_id = manager.create_session(seed=3)
+    set_study(manager, session_id, robot_wait=True)
+    key = robot.new_robot_key(manager.session_factory, session_id)
+    silent = robot.connect(manager.session_factory, key, 0).channel
+    last_heard(manager, session_id, robot.OFFLINE_AFTER_S + 1)
+    second = robot.connect(manager.session_factory, key, 0).channel  # the silent one no longer holds it
+    with pytest.raises(robot.RobotKeyTakenOver):
+        robot.heard_from(manager.session_factory, silent)  # its late ping: the server closes its channel
+    with pytest.raises(robot.RobotKeyTakenOver):
+        robot.record_ack(manager.session_factory, session_id, 1, "move", 5, None, silent)
+    robot.release(manager.session_factory, silent)  # its channel closing does not log out the second
+    assert robot_status_at(manager, session_id, 0).status == "idle"
+    robot.heard_from(manager.session_factory, second)
+    robot.new_robot_key(manager.session_factory, session_id)  # a new key: the old channel is let go
+    with pytest.raises(robot.RobotKeyTakenOver):
+        robot.heard_from(manager.session_factory, second)
+
+
+def finish(manager, token, session_id, channel):
+    """Answer, the robot acknowledging every move and reset as it comes, until the session is
+    finished; the stream, its greedy walk last and not acknowledged."""
+    while manager.state(token)["query"] is not None:
+        answer(manager, token)
+        for command in robot.command_stream(manager.session_factory, session_id):
+            if command["command"] != "greedy_walk":  # a repeat is ignored
+                robot.record_ack(
+                    manager.session_factory, session_id, command["seq"], command["command"], 5, None, channel
+                )
+    return robot.command_stream(manager.session_factory, session_id)
+
+
+def walk_logged_ago(manager, session_id, seconds):
+    from datetime import timedelta
+
+    from app.db.models import SessionEvent, utc_now
+
+    with manager.session_factory() as db, db.begin():
+        finished = db.scalar(
+            select(SessionEvent).where(SessionEvent.session_id == session_id, SessionEvent.event_type == "finished")
+        )
+        finished.created_at = utc_now() - timedelta(seconds=seconds)
+
+
+def test_a_finished_session_waits_until_the_robot_has_driven_the_greedy_walk(manager):
+    token, session_id = manager.create_session(seed=3, algorithm="parenting")
+    set_study(manager, session_id, robot_wait=True, robot_timeout_s=10)
+    channel = connected(manager, session_id)
+    stream = finish(manager, token, session_id, channel)
+    walk = stream[-1]
+    assert walk["command"] == "greedy_walk" and manager.state(token)["status"] == "finished"
+    state = view(manager, token)
+    assert state["robot_pending"] and state["robot_status"] == "moving"
+    assert state["robot_message"] == robot.FINISHING_MESSAGE and state["completion_code"]
+    # the walk may take the timeout once per move of it
+    allowed_s = 10 * max(1, len(walk["moves"]))
+    walk_logged_ago(manager, session_id, allowed_s - 2)
+    assert robot_status_at(manager, session_id, 0).status == "moving"
+    walk_logged_ago(manager, session_id, allowed_s + 2)
+    late = robot_status_at(manager, session_id, 0)
+    assert late.status == "late" and late.pending and late.message == robot.FINISHING_LATE_MESSAGE
+    # an answer to the finished session is refused as such, not as waiting for the robot
+    shown = robot.AnswerShown(manager.state(token)["questions_answered"])
+    with manager.session_factory() as db:
+        participant_session = db.get(ParticipantSession, session_id)
+        shown(db, participant_session, db.get(Study, participant_session.study_id))  # no RobotMoving
+    robot.record_ack(manager.session_factory, session_id, walk["seq"], "greedy_walk", 5, None, channel)
+    state = view(manager, token)
+    assert state["robot_status"] == "idle" and not state["robot_pending"] and state["robot_message"] is None
+    robot.release(manager.session_factory, channel)  # jpal robot ends after the walk: nothing is missing
+    assert view(manager, token)["robot_status"] == "idle"
+
+
+def test_a_finished_session_whose_robot_is_gone_lets_the_participant_go_on(manager):
+    token, session_id = manager.create_session(seed=3, algorithm="parenting")
+    set_study(manager, session_id, robot_wait=True)
+    channel = connected(manager, session_id)
+    finish(manager, token, session_id, channel)
+    robot.release(manager.session_factory, channel)
+    state = view(manager, token)
+    assert state["robot_pending"] and state["robot_status"] == "offline"
+    assert state["robot_message"] == robot.FINISHING_OFFLINE_MESSAGE

@@ -4,6 +4,7 @@ stand-in for a tdmclient node (the same method and variable names), and the cali
 from __future__ import annotations
 
 import json
+import threading
 
 import pytest
 
@@ -14,6 +15,7 @@ from app.services.robot_controller import (
     PrintDriver,
     ThymioDriver,
     calibration_drive,
+    pinging,
 )
 
 MAP = GridMap.from_ascii(["#####", "#A.G#", "#WWW#", "#####"])
@@ -135,3 +137,29 @@ def test_a_show_me_walk_first_drives_back_to_the_start_and_a_reconnect_keeps_the
     driver.drive({"seq": 10, "command": "greedy_walk", "from": [1, 1], "moves": walk})
     back = turn(c) + turn(c) + forward(c) + forward(c)  # about turn, two cells left
     assert log == back + turn(c) + turn(c) + forward(c) + forward(c) and driver.position == MAP.goal
+
+
+class StandInWire:
+    """What ``pinging`` uses of a websockets connection: ``send`` of a whole text message."""
+
+    def __init__(self, wanted: int) -> None:
+        self.sent: list[dict] = []
+        self.enough = threading.Event()
+        self.wanted = wanted
+
+    def send(self, text: str) -> None:
+        self.sent.append(json.loads(text))
+        if len(self.sent) >= self.wanted:
+            self.enough.set()
+
+
+def test_the_controller_pings_while_a_command_is_being_driven():
+    """The server counts a controller silent for 6 s as offline (docs/robot.md): the pings go on
+    from their own thread while the controller's thread is busy driving, and stop with it."""
+    wire = StandInWire(wanted=3)
+    with pinging(wire, every_s=0.01):
+        assert wire.enough.wait(timeout=30)  # the controller's thread is "driving" here
+    after = len(wire.sent)
+    assert wire.sent[:3] == [{"type": "ping"}] * 3
+    threading.Event().wait(0.05)
+    assert len(wire.sent) == after  # no ping once the connection's block is left
