@@ -382,7 +382,9 @@ def test_a_silent_controller_reads_offline_and_lets_the_key_go_while_jpal_robot_
 DEBRIEF_ONLY = {"pages": {"debrief": True}, "debrief_text": "Thank you! Below the agent walks the way it learned."}
 
 
-def test_the_completion_page_waits_for_the_robots_greedy_walk_and_never_strands_the_participant(server, page, tmp_path):
+def test_the_completion_page_waits_for_the_robots_greedy_walk_and_never_strands_the_participant(
+    server, page, tmp_path, screenshot_dir
+):
     import json
 
     protocol = tmp_path / "debrief.json"
@@ -403,6 +405,7 @@ def test_the_completion_page_waits_for_the_robots_greedy_walk_and_never_strands_
     assert "driving the last moves" in page.text_content("#question-text")
     assert not page.is_visible("#completion-code") and page.evaluate("document.body.dataset.debrief") is None
     assert not page.is_visible("#robot-continue")
+    page.screenshot(path=str(screenshot_dir / "robot-finishing.png"))
     fake.go.set()  # the robot drives the walk and acknowledges it
     page.wait_for_function("() => document.body.dataset.view === 'completion'", timeout=30_000)
     assert page.evaluate("document.body.dataset.robotFinishing") is None
@@ -420,6 +423,7 @@ def test_the_completion_page_waits_for_the_robots_greedy_walk_and_never_strands_
     page.wait_for_function("() => document.body.dataset.robotFinishing === 'offline'", timeout=30_000)
     assert "you can continue" in page.text_content("#question-text")
     assert page.evaluate("document.body.dataset.view") == "training"
+    page.screenshot(path=str(screenshot_dir / "robot-finishing-offline.png"))
     page.click("#robot-continue")
     page.wait_for_function("() => document.body.dataset.view === 'completion'")
     assert page.text_content("#completion-code") == _state(server, gone_url)["completion_code"]
