@@ -295,16 +295,15 @@ def test_a_silent_channel_frees_the_key_and_cannot_take_it_back(manager):
 
 
 def finish(manager, token, session_id, channel):
-    """Answer, the robot acknowledging every move and reset as it comes, until the session is
-    finished; the stream, its greedy walk last and not acknowledged."""
+    """Answer until the session is finished (the answers go in without the robot check), then
+    the robot acknowledges every move and reset; the stream, its greedy walk last and not
+    acknowledged."""
     while manager.state(token)["query"] is not None:
         answer(manager, token)
-        for command in robot.command_stream(manager.session_factory, session_id):
-            if command["command"] != "greedy_walk":  # a repeat is ignored
-                robot.record_ack(
-                    manager.session_factory, session_id, command["seq"], command["command"], 5, None, channel
-                )
-    return robot.command_stream(manager.session_factory, session_id)
+    stream = robot.command_stream(manager.session_factory, session_id)
+    for command in stream[:-1]:
+        robot.record_ack(manager.session_factory, session_id, command["seq"], command["command"], 5, None, channel)
+    return stream
 
 
 def walk_logged_ago(manager, session_id, seconds):
