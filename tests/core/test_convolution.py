@@ -6,6 +6,9 @@ index, transpose or chain-rule term fails them; float32 runs are then only round
 
 import copy
 import dataclasses
+import json
+import subprocess
+import sys
 import threading
 
 import pytest
@@ -109,8 +112,32 @@ def test_inconsistent_speedups_are_refused():
         Speedups(matmul_convolutions=False, hand_gradients=True)
 
 
+# The compiled numerics' bits depend on OpenBLAS's thread count inside its kernels, which is set
+# when SciPy's BLAS first loads (app.core.compiled_network.kernels): one thread in a trial process,
+# as `jpal simulate` runs it, but whatever SciPy chose in a test process that loaded it earlier. So
+# its trials are computed in a process of their own.
+FRESH_PROCESS_TRIALS = """
+import json, sys
+from app.core.algorithms import AgentConfig
+from app.core.numerics import NUMERICS
+from app.core.trial import run_trial
+numerics, algorithm, seed, trials = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+config = AgentConfig.for_algorithm(algorithm)
+rows = [run_trial(config, seed, i, speedups=NUMERICS[numerics]).as_row() for i in range(trials)]
+print(json.dumps(rows))
+"""
+
+
+def trials_in_a_fresh_process(numerics: str, algorithm: str, seed: int, trials: range) -> dict[int, dict]:
+    command = [sys.executable, "-c", FRESH_PROCESS_TRIALS, numerics, algorithm, str(seed), str(len(trials))]
+    completed = subprocess.run(command, capture_output=True, text=True, timeout=900, check=True)
+    return dict(enumerate(json.loads(completed.stdout)))
+
+
 @pytest.mark.parametrize("algorithm", ["parenting", "jpal-ha"])
-@pytest.mark.parametrize("numerics", ["exact", "fast", "lean", "lean-ftz", "compiled"])
+@pytest.mark.parametrize(
+    "numerics", ["exact", "fast", "lean", "lean-ftz", pytest.param("compiled", marks=pytest.mark.subprocess)]
+)
 def test_each_numerics_reproduces_its_table1_trials(algorithm, numerics):
     """A name in NUMERICS must keep computing what it computed: stored sessions replay with it.
     EXACT the first release's trials (results/table1/exact), FAST this release's Table 1 run
@@ -121,7 +148,10 @@ def test_each_numerics_reproduces_its_table1_trials(algorithm, numerics):
     seed = PLAN["seed"]
     pinned = pinned_rows(numerics, algorithm)
     trials = range(2) if pinned is not None else range(STATISTICAL_TRIALS)
-    computed = {i: run_trial(config, seed, i, speedups=NUMERICS[numerics]).as_row() for i in trials}
+    if numerics == "compiled":
+        computed = trials_in_a_fresh_process(numerics, algorithm, seed, trials)
+    else:
+        computed = {i: run_trial(config, seed, i, speedups=NUMERICS[numerics]).as_row() for i in trials}
     if pinned is not None:
         assert_same_bits(computed, pinned[:2])
     else:
