@@ -86,3 +86,24 @@ def test_a_plan_from_csv_pools_writes_its_table_and_plot(tmp_path):
     ]
     assert all(0 <= float(r["power_low"]) <= float(r["power"]) <= float(r["power_high"]) <= 1 for r in rows)
     assert out.with_suffix(".png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["simulate", "--algorithm", "jpal-ha", "--trials", "2"],
+        ["sweep", "--algorithm", "jpal-ha", "--trials", "2", "--out", "{out}"],
+    ],
+)
+def test_a_human_model_with_lockstep_is_refused_in_one_line(tmp_path, command):
+    """The lockstep numerics cannot answer with a human model: refused, not silently the oracle."""
+    model = tmp_path / "m.json"
+    model.write_text(json.dumps({"format": "jpal-human-model", "version": 1, "kinds": {}}), encoding="utf-8")
+    out = tmp_path / "sweep"
+    args = [a.replace("{out}", str(out)) for a in command]
+    result = jpal(*args, "--human-model", str(model), "--lockstep", "2", "--no-progress")
+    assert result.returncode != 0
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("jpal: error:"), result.stderr
+    assert "--human-model" in lines[0] and "cannot be combined with --lockstep" in lines[0]
+    assert not out.exists() and "trial" not in result.stdout  # nothing was simulated

@@ -252,12 +252,7 @@ def format_plan(result: PlanResult, rate: float | None) -> str:
 def _write(result: PlanResult, out: Path, rate: float | None) -> None:
     from app.services import plots, reports
 
-    rows = result.rows(rate)
-    reports.write_rows_csv(out, rows)
-    series: dict[str, list[tuple[float, float, float, float]]] = {}
-    for point in result.power.points:
-        low, high = point.interval
-        series.setdefault(f"{point.counter}: {point.comparison}", []).append((point.size, point.power, low, high))
+    reports.write_rows_csv(out, result.rows(rate))
     image = out.with_suffix(".png")
-    image.write_bytes(plots.power_plot_png(series, result.power.target))
+    image.write_bytes(plots.power_plot_png(result.plot_series(), result.power.target))
     typer.echo(f"table in {out}, plot in {image}")

@@ -261,7 +261,13 @@ def _human_rates(
     if q_learning:
         raise typer.BadParameter("is for the learning agents; Q-learning asks nothing", param_hint="'--human-model'")
     if lockstep is not None:
-        raise typer.BadParameter("runs with the per-trial numerics, not --lockstep", param_hint="'--human-model'")
+        # the lockstep numerics train K trials together against the perfect oracle only: refused,
+        # not ignored (a silently ignored model would pass the oracle's trials off as the model's)
+        raise typer.BadParameter(
+            "cannot be combined with --lockstep (the lockstep numerics answer with the perfect oracle only; "
+            "drop --lockstep to simulate the human model)",
+            param_hint="'--human-model'",
+        )
     from app.services.planning import load_model
 
     return load_model(path).departure_rates()

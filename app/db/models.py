@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from datetime import UTC, datetime
+from typing import Any
 
 from sqlalchemy import (
     JSON,
@@ -451,3 +452,28 @@ class StudyQualityThresholds(Base):
     min_agreement: Mapped[float] = mapped_column(Float)
     max_fast_share: Mapped[float] = mapped_column(Float)
     updated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
+
+
+class PlanJob(Base):
+    """A plan started from the dashboard (docs/planning.md): what was asked, its progress and, once
+    finished, its table and plot. In the database so that every server process shows it; the
+    process that runs it beats (``heartbeat_at``) and a plan whose process stopped beating is
+    shown failed."""
+
+    __tablename__ = "plan_jobs"
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    experimenter_id: Mapped[int] = mapped_column(ForeignKey("experimenters.id", ondelete="CASCADE"), index=True)
+    request: Mapped[dict[str, Any]] = mapped_column(JSON)  # the parsed form, the human model included
+    status: Mapped[str] = mapped_column(String(16), default="running")  # running | finished | failed
+    stage: Mapped[str] = mapped_column(String(64), default="")  # "pool jpal-ha", "studies"
+    done: Mapped[int] = mapped_column(Integer, default=0)
+    total: Mapped[int] = mapped_column(Integer, default=0)
+    result: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)  # rows and summary lines
+    plot_png: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True)
+    error: Mapped[str | None] = mapped_column(Text, nullable=True)
+    seconds: Mapped[float | None] = mapped_column(Float, nullable=True)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
+    finished_at: Mapped[datetime | None] = mapped_column(DateTime(timezone=True), nullable=True)
+    owner: Mapped[str] = mapped_column(String(64))  # the server process that runs it
+    heartbeat_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)

@@ -439,3 +439,17 @@ class HumanModelFile(Shape):
     version: int
     source: dict[str, Any] = Field(description="where the model came from: study, sessions, date, app version")
     kinds: dict[str, dict[str, Any]]
+
+
+class PlanProgress(Shape):
+    """A dashboard plan's status: its stage (``stage_number`` of ``stages``) and how far it is."""
+
+    id: int
+    status: Literal["running", "finished", "failed"]
+    stage: str = Field(description='"pool ALGORITHM" while its trials are simulated, then "studies".')
+    stage_number: int
+    stages: int
+    done: int
+    total: int
+    error: str | None
+    seconds: float | None

@@ -18,7 +18,15 @@ from app.services.studies import completion_url, screenout_url
 from app.web.app import ROUTERS
 from tests.web.login_helpers import log_in_as
 
-NOT_JSON = ("text/html", "image/svg+xml", "text/csv", "text/event-stream", "application/zip", "application/x-ndjson")
+NOT_JSON = (
+    "text/html",
+    "image/svg+xml",
+    "image/png",
+    "text/csv",
+    "text/event-stream",
+    "application/zip",
+    "application/x-ndjson",
+)
 
 
 def api_routes(client) -> list[tuple[str, str]]:

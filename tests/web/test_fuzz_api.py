@@ -39,6 +39,7 @@ OPERATIONS = {
     "GET /dashboard/api/sessions/{session_id}/timeline",
     "GET /dashboard/api/sessions/{session_id}/policy",
     "GET /dashboard/api/simulations/{run_id}",
+    "GET /dashboard/api/plans/{plan_id}",  # docs/planning.md
     "POST /dashboard/api/protocol/check",  # the study form's protocol check
 }
 FUZZ_SETTINGS = settings(

@@ -63,6 +63,12 @@ POLICY = {
     ("GET", "/dashboard/simulations/{run_id}/plots/{name}.svg"): "any",
     ("GET", "/dashboard/analysis"): "any",
     ("GET", "/dashboard/analysis/plots/{name}.svg"): "any",
+    ("GET", "/dashboard/plans"): "writer",
+    ("POST", "/dashboard/plans"): "writer",
+    ("GET", "/dashboard/plans/{plan_id}"): "plan-owner",
+    ("GET", "/dashboard/plans/{plan_id}/plot.png"): "plan-owner",
+    ("GET", "/dashboard/api/plans/{plan_id}"): "plan-owner",
+    ("POST", "/dashboard/plans/{plan_id}/stop"): "plan-owner",
 }
 
 # account -> (role, shared with it)
@@ -94,6 +100,8 @@ def expected(policy: str, account: str) -> str:
         return "403" if role == "viewer" else "pass"
     if policy == "admin":
         return "pass" if role == "admin" else "403"
+    if policy == "plan-owner":  # a plan is its starter's (and the admins'); to the others it does not exist
+        return "pass" if role == "admin" or account == "owner" else "404"
     assert policy == "any"
     return "pass"
 
@@ -130,6 +138,7 @@ def lab(client, manager):
 
     run = simulation_runs.parse_dashboard_form("jpal-ha", "conservative", "1", "0", "")
     assert simulation_runs.create_run(manager.session_factory, run, "cli") == 1  # the {run_id} of the routes
+    _finished_plan(manager, ids["owner"])  # the {plan_id} of the routes
     token = links[0].url.rsplit("/", 1)[1]
     manager.state(token)  # the session exists and is running
     with manager.session_factory() as db:
@@ -139,9 +148,22 @@ def lab(client, manager):
     return ids, study_id, session_id
 
 
+def _finished_plan(manager, owner_id: int) -> None:
+    from app.db.models import PlanJob
+    from app.services.planning import jobs
+
+    parsed = jobs.parse_plan_form(jobs.PlanForm(algorithms=("jpal", "jpal-ha"), counters=("deaths",)), None, "oracle")
+    with manager.session_factory() as db, db.begin():
+        job = PlanJob(experimenter_id=owner_id, request=jobs.request_json(parsed), owner="test", status="finished")
+        job.plot_png = b"\x89PNG\r\n\x1a\n"
+        db.add(job)
+        db.flush()
+        assert job.id == 1
+
+
 def fill(path: str, study_id: int, session_id: int) -> str:
     path = path.replace("{study_id}", str(study_id)).replace("{session_id}", str(session_id))
-    path = path.replace("{run_id}", "1")
+    path = path.replace("{run_id}", "1").replace("{plan_id}", "1")
     path = path.replace("/export/{name}.csv", "/export/sessions.csv")
     path = path.replace("/tables/{name}.csv", "/tables/summary.csv")  # every analysis page has this table
     return path.replace("{name}", "deaths")  # a metric plot: every plot route has it

@@ -99,6 +99,7 @@ class PlanResult:
                     "power_low": round(low, 4),
                     "power_high": round(high, 4),
                     "virtual_studies": point.studies,
+                    "found": point.found,
                     "alpha": self.power.alpha,
                     "smallest_size_reaching_target": self.power.smallest_size(point.counter, point.first, point.second),
                     "pool_p": self.power.pool_p.get((point.counter, point.first, point.second)),
@@ -107,6 +108,14 @@ class PlanResult:
                 }
             )
         return rows
+
+    def plot_series(self) -> dict[str, list[tuple[float, float, float, float]]]:
+        """The plot's lines: per "counter: comparison", (size, power, low, high) per size."""
+        series: dict[str, list[tuple[float, float, float, float]]] = {}
+        for point in self.power.points:
+            low, high = point.interval
+            series.setdefault(f"{point.counter}: {point.comparison}", []).append((point.size, point.power, low, high))
+        return series
 
 
 def run_plan(request: PlanRequest, backend: TrialBackend | None, on_stage: OnStage | None = None) -> PlanResult:
