@@ -160,6 +160,7 @@ def test_a_tiny_plan_runs_in_the_background_and_stores_its_result(manager, exper
     ]
     assert all(0 <= r["power_low"] <= r["power"] <= r["power_high"] <= 1 for r in result["rows"])
     assert result["extrapolated_above"] == 3 and result["minutes"] == {"parenting": None, "jpal-ha": None}
+    assert result["cost_known"] is False  # a rate, but the oracle has no response times
     assert job.plot_png is not None and job.plot_png[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(jobs.PlanNotFound):
         jobs.job_of(factory, job_id, experimenter_id + 1)  # another account's plan does not exist for it

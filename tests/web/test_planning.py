@@ -143,6 +143,7 @@ def test_a_tiny_plan_runs_in_the_background_to_its_table_and_plot(client, manage
     page = client.get(f"/dashboard/plans/{plan_id}")
     assert "Power per size" in page.text and "perfect oracle" in page.text
     assert page.text.count("parenting vs jpal-ha</td>") == 2  # one row per size
+    assert "Cost of the compared arms" not in page.text  # the oracle has no response times: no minutes
     plot = client.get(f"/dashboard/plans/{plan_id}/plot.png")
     assert plot.status_code == 200 and plot.headers["content-type"] == "image/png" and plot.content[:4] == b"\x89PNG"
     log_in_as(client, "another", role="experimenter")

@@ -268,8 +268,10 @@ def result_json(result: PlanResult, rate: float | None) -> dict[str, Any]:
         )
     minutes = result.minutes_per_participant()
     smallest_pool = min(power.pool_sizes.values())
+    rows = result.rows(rate)
     return {
-        "rows": result.rows(rate),
+        "rows": rows,
+        "cost_known": any(row["cost"] is not None for row in rows),  # a rate and response times
         "comparisons": comparisons,
         "minutes": minutes,
         "cost_per_participant": {
