@@ -10,9 +10,14 @@ import json
 import time
 
 import pytest
+from fastapi.testclient import TestClient
 from sqlalchemy import func, select
 
+from app.config import Settings
+from app.db.engine import make_engine, make_session_factory
 from app.db.models import PlanJob, Study
+from app.services.participant import SessionManager
+from app.web.app import create_app
 from tests.web.login_helpers import log_in_as
 
 GOOD = {
@@ -29,6 +34,16 @@ GOOD = {
     "rate": "",
     "seed": "0",
 }
+
+
+@pytest.fixture
+def second_worker(database_url, tmp_path):
+    """Another server process's app on the same database (as ``jpal serve --workers 2``)."""
+    engine = make_engine(database_url)
+    settings = Settings(data_dir=tmp_path, base_url="http://testserver")  # the same cookie secret
+    with TestClient(create_app(settings, SessionManager(make_session_factory(engine)))) as other:
+        yield other
+    engine.dispose()
 
 
 def jobs_count(manager) -> int:
@@ -153,7 +168,7 @@ def test_a_tiny_plan_runs_in_the_background_to_its_table_and_plot(client, manage
 
 
 @pytest.mark.subprocess  # the plan runs in a spawned child process
-def test_a_running_plan_can_be_stopped_and_frees_its_place(client, manager):
+def test_a_running_plan_can_be_stopped_from_another_worker_and_frees_its_place(client, second_worker):
     csrf = log_in_as(client, role="experimenter")
     long_plan = {**GOOD, "pool_trials": "2000", "csrf_token": csrf}  # hours: it must be stopped
     started = client.post("/dashboard/plans", data=long_plan, follow_redirects=False)
@@ -165,12 +180,14 @@ def test_a_running_plan_can_be_stopped_and_frees_its_place(client, manager):
     other = log_in_as(client, "another again", role="experimenter")
     assert client.post(f"/dashboard/plans/{plan_id}/stop", headers={"X-CSRF-Token": other}).status_code == 404
     admin = log_in_as(client, "admin", role="admin")
-    stopped = client.post(f"/dashboard/plans/{plan_id}/stop", headers={"X-CSRF-Token": admin})
+    second_worker.cookies = client.cookies  # the same browser, answered by another server process
+    assert second_worker.get(f"/dashboard/api/plans/{plan_id}").json()["status"] == "running"
+    stopped = second_worker.post(f"/dashboard/plans/{plan_id}/stop", headers={"X-CSRF-Token": admin})
     assert stopped.status_code == 200 and "stopped by admin" in stopped.text
     status = client.get(f"/dashboard/api/plans/{plan_id}").json()
     assert status["status"] == "failed" and status["error"] == "stopped by admin"
     runner = client.app.state.plan_runner
-    runner.wait(plan_id, timeout=60)  # its process noticed at its next write and was ended
+    runner.wait(plan_id, timeout=60)  # the process running it noticed at its next write and ended it
     assert plan_id not in runner.following()
     again = client.post("/dashboard/plans", data={**long_plan, "csrf_token": admin}, follow_redirects=False)
     assert again.status_code == 303  # the place is free
