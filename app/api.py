@@ -16,10 +16,21 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from app.core.algorithms import SETTING_PROBABILITIES, AgentConfig, Setting
-from app.services.bundle import load_bundle
-from app.services.effect_sizes import cliffs_delta, cliffs_delta_interval, epsilon_squared, epsilon_squared_interval
-from app.services.group_statistics import TABLE1_METRICS, compare_groups, dunn_holm, kruskal_wallis, summary_table
-from app.services.summary_statistics import Summary, summarize
+from app.services.analysis.effect_sizes import (
+    cliffs_delta,
+    cliffs_delta_interval,
+    epsilon_squared,
+    epsilon_squared_interval,
+)
+from app.services.analysis.group_statistics import (
+    TABLE1_METRICS,
+    compare_groups,
+    dunn_holm,
+    kruskal_wallis,
+    summary_table,
+)
+from app.services.analysis.summary_statistics import Summary, summarize
+from app.services.data.bundle import load_bundle
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -60,7 +71,7 @@ def run_trials(
     one row per trial, the same columns and values as its ``--out`` CSV."""
     import pandas as pd
 
-    from app.services.simulation import SimulationPlan, run_simulation
+    from app.services.simulation.batches import SimulationPlan, run_simulation
 
     chosen = Setting(setting)
     preset = SETTING_PROBABILITIES[chosen]
@@ -84,7 +95,7 @@ def compare(
     Cliff's delta). As the page, only trials that found the optimal policy count by default."""
     import pandas as pd
 
-    from app.services.analysis_tables import group_tables
+    from app.services.analysis.tables import group_tables
 
     rows = {name: _records(value, optimal_only) for name, value in groups.items()}
     not_optimal = None
@@ -113,6 +124,6 @@ def read_trials_csv(path: Path | str) -> pd.DataFrame:
 def load_parquet(directory: Path | str) -> dict[str, pd.DataFrame]:
     """The tables of `jpal export --out DIR --format parquet` as DataFrames with the dtypes of
     ``load_bundle`` (needs pyarrow, the ``parquet`` extra)."""
-    from app.services.parquet_tables import load_parquet as load
+    from app.services.data.parquet_tables import load_parquet as load
 
     return load(directory)

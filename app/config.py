@@ -11,7 +11,7 @@ from pathlib import Path
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from app.services.answer_limits import DEFAULT_ANSWER_BURST, DEFAULT_ANSWERS_PER_SECOND
+from app.services.participant.answer_limits import DEFAULT_ANSWER_BURST, DEFAULT_ANSWERS_PER_SECOND
 
 
 class Settings(BaseSettings):
@@ -27,7 +27,7 @@ class Settings(BaseSettings):
     data_dir: Path = Path("data")
     base_url: str = "http://127.0.0.1:8000"
     secret_key: str | None = None  # signs dashboard cookies; kept in DATA_DIR/secret_key if unset
-    # answers one participant session may send per second, and in a burst (app.services.answer_limits)
+    # answers one participant session may send per second, and in a burst (app.services.participant.answer_limits)
     answer_rate: float = Field(default=DEFAULT_ANSWERS_PER_SECOND, gt=0)
     answer_burst: int = Field(default=DEFAULT_ANSWER_BURST, ge=1)
     metrics_public: bool = False  # /metrics for anyone (else experimenters and the metrics token)

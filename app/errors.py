@@ -20,6 +20,10 @@ class NotFound(AppError):
     """What the request names does not exist."""
 
 
+class StudyNotFound(NotFound):
+    """No study has this id (raised by the studies, data and analysis services alike)."""
+
+
 class Conflict(AppError):
     """The request does not fit the current state of what it names (e.g. a closed session)."""
 

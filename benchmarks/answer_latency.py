@@ -31,7 +31,7 @@ from served import Served, serving  # benchmarks/ is on the path: scripts run as
 from app.core.numerics import NUMERICS
 from app.db.engine import make_engine, make_session_factory
 from app.db.models import ParticipantSession
-from app.services.bot import play
+from app.services.simulation.bot import play
 
 LINK_ARGS = ["link", "--algorithm", "jpal-ha", "--study", "latency"]
 

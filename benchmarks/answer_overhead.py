@@ -31,8 +31,8 @@ from app.core.numerics import NUMERICS
 from app.db.engine import make_engine, make_session_factory
 from app.db.migrate import upgrade_to_head
 from app.db.models import ParticipantSession
-from app.services.bot import play
 from app.services.participant import SessionManager
+from app.services.simulation.bot import play
 from app.web.app import create_app
 
 

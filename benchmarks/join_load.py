@@ -30,8 +30,8 @@ from sqlalchemy import func, select
 from app.config import Settings
 from app.db.engine import make_engine, make_session_factory
 from app.db.models import ParticipantSession, Study
-from app.services.studies import create_study
-from app.services.study_form import StudyForm, validate_study
+from app.services.studies.catalogue import create_study
+from app.services.studies.form import StudyForm, validate_study
 
 if __package__:  # imported as benchmarks.join_load (tests/e2e/test_study_entry.py uses its flood)
     from .served import serving

@@ -9,7 +9,7 @@ or the empty database at --database-url, e.g. a throwaway PostgreSQL), creates
 `--participants` x `--sessions-per-seat` JPAL-HA sessions (what `jpal link` does, in this process:
 hundreds of CLI start-ups would take minutes on a small machine), and runs one thread per
 participant seat, each with its own httpx client, answering as the simulated human (the
-participant bot's logic, app/services/bot.py) after a think time drawn uniformly from `--think`
+participant bot's logic, app/services/simulation/bot.py) after a think time drawn uniformly from `--think`
 seconds, until `--seconds` have passed. A session takes about 40 answers, so when one finishes
 the seat's next participant starts a new one: the load stays at `--participants` for the whole
 run instead of fading as sessions end. In
@@ -52,7 +52,7 @@ from app.core.oracle import SimulatedHuman
 from app.db.engine import make_engine, make_session_factory
 from app.db.models import ParticipantSession
 from app.services.participant import SessionManager
-from app.services.wire import answer_to_wire, query_from_json
+from app.services.participant.wire import answer_to_wire, query_from_json
 
 TARGETS = {"errors": 0, "answer p95 ms": 150.0, "answer p99 ms": 400.0, "health p95 ms": 50.0}
 HEALTH_INTERVAL_S = 0.1

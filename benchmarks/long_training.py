@@ -26,7 +26,7 @@ from app.core.algorithms import AgentConfig
 from app.core.numerics import NUMERICS
 from app.core.policy import PreferenceBatch
 from app.core.randomness import TrialRandomness
-from app.services.wire import answer_from_wire, query_json, query_kind
+from app.services.participant.wire import answer_from_wire, query_json, query_kind
 
 BLOCK = 1000  # epochs per printed block
 

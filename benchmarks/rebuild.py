@@ -56,8 +56,8 @@ from app.db.migrate import upgrade_to_head
 from app.db.models import ParticipantSession
 from app.services.participant import AnswerSubmission, SessionManager, hash_token, rebuild
 from app.services.participant.snapshots import SNAPSHOT_EVERY_EPOCHS
-from app.services.study_form import parse_map
-from app.services.wire import PAIR_CHOICES, THREE_WAY_CHOICES, answer_to_wire, query_from_json
+from app.services.participant.wire import PAIR_CHOICES, THREE_WAY_CHOICES, answer_to_wire, query_from_json
+from app.services.studies.form import parse_map
 
 CHOICES = {
     "pair": [{"preference": p} for p in PAIR_CHOICES],

@@ -25,8 +25,8 @@ import numpy as np
 from served import Served, serving  # benchmarks/ is on the path: scripts run as files
 
 from app.core.gridworld import GridMap
-from app.services.bot import play
-from app.services.robot_controller import Controller
+from app.services.robot.controller import Controller
+from app.services.simulation.bot import play
 
 
 class InstantRobot:

@@ -49,7 +49,7 @@ from app.core.oracle import simulated_human_for
 from app.core.policy import PolicyLearner, PreferenceBatch, PreferenceObjective
 from app.core.randomness import TrialRandomness
 from app.core.trial import run_trial
-from app.services.simulation import SimulationPlan, run_simulation
+from app.services.simulation.batches import SimulationPlan, run_simulation
 
 ALGORITHMS = ("parenting", "jpal", "jpal-ha")
 # The ladder's first rung: every switch off (one forward pass per entry, autograd, torch's own

@@ -11,7 +11,7 @@ seconds of the whole process (interpreter start included) and the heavy packages
   so its time includes the trial;
 - ``simulate's imports``: every module that command had imported, imported again in a fresh
   process in the same order, without running anything (the import cost alone);
-- ``jpal bot's imports``: ``app.cli`` and ``app.services.bot`` (the participant bot the command
+- ``jpal bot's imports``: ``app.cli`` and ``app.services.simulation.bot`` (the participant bot the command
   runs against a server), imported without playing;
 - ``jpal serve, app built``: the real command with ``uvicorn.run`` replaced by a no-op, on a
   SQLite file already migrated by an uncounted first run: imports, the at-head migration check and
@@ -145,7 +145,7 @@ def import_costs(stderr: str) -> tuple[dict[str, float], list[tuple[float, str]]
 
 def entry_points(scratch: Path, data_dir: Path) -> list[EntryPoint]:
     cli = ["-c", CLI_PROBE]
-    (scratch / "bot.json").write_text(json.dumps(["app.cli", "app.services.bot"]))
+    (scratch / "bot.json").write_text(json.dumps(["app.cli", "app.services.simulation.bot"]))
     serve_env = {"JPAL_DATA_DIR": str(data_dir), "JPAL_DATABASE_URL": "", "JPAL_STARTUP_NO_SERVER": "1"}
     return [
         EntryPoint("jpal --help", [*cli, "--help"], {}),

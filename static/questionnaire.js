@@ -21,7 +21,7 @@ window.JpalPages.questionnaire = (function () {
     return checked ? Number(checked.value) : null;
   }
 
-  // The reasons the server names per item (app/services/protocol/questionnaire.py, marked there
+  // The reasons the server names per item (app/services/participant/protocol/questionnaire.py, marked there
   // for the catalogue): one is shown in the page's language by matching it against these.
   const REASONS = [
     "this questionnaire has no such item",

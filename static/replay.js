@@ -150,7 +150,7 @@
     el.agreed.textContent = answered ? (frame.detail.agreed ? "agrees" : "disagrees") + " with the simulated human" : "–";
     const policy = S.policies.get(frame.answers);
     // Past left_record_at the policy is this machine's re-computation, not the recorded agent's
-    // (another machine signature: app/services/replay.py).
+    // (another machine signature: app/services/data/replay.py).
     const offRecord = policy && policy.recomputed ? ` (re-computed: left the record at answer ${policy.left_record_at})` : "";
     el.policy.textContent = `${frame.answers} answers` + (policy ? offRecord : " (loading…)");
   }

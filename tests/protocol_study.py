@@ -5,9 +5,10 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from app.services import studies, study_form
 from app.services.participant import SessionManager
-from app.services.protocol.spec import EXAMPLE_PROTOCOL
+from app.services.participant.protocol.spec import EXAMPLE_PROTOCOL
+from app.services.studies import catalogue as studies
+from app.services.studies import form as study_form
 
 
 def protocol_links(

@@ -108,9 +108,9 @@ def test_every_default_numerics_is_the_cores_default():
     from app import api
     from app.core.numerics import DEFAULT_NUMERICS, NUMERICS
     from app.services.participant.creation import SESSION_NUMERICS
-    from app.services.simulation import SimulationPlan
-    from app.services.simulation_runs import RunRequest
-    from app.services.sweep import run_sweep
+    from app.services.simulation.batches import SimulationPlan
+    from app.services.simulation.runs import RunRequest
+    from app.services.simulation.sweep import run_sweep
 
     assert DEFAULT_NUMERICS in NUMERICS and SESSION_NUMERICS == DEFAULT_NUMERICS
     assert SimulationPlan(agent=None, trials=1, seed=0).numerics == DEFAULT_NUMERICS

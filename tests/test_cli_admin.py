@@ -8,8 +8,8 @@ import stat
 import pytest
 
 from app.db.engine import make_engine, make_session_factory
-from app.services import dashboard_sessions
-from app.services.accounts import authenticate
+from app.services.accounts import dashboard_sessions
+from app.services.accounts.users import authenticate
 from tests.databases import fresh_data_dir
 
 PASSWORD = "a good password"

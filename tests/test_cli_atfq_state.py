@@ -10,7 +10,7 @@ import pytest
 
 from app.db.engine import make_engine, make_session_factory
 from app.db.models import SimulationRun
-from app.services import simulation_runs
+from app.services.simulation import runs as simulation_runs
 from tests.databases import jpal_env
 
 RELAXED_JPAL_HA = ["--algorithm", "jpal-ha", "--setting", "relaxed", "--trials", "3", "--seed", "11"]

@@ -42,7 +42,7 @@ def test_help_of_every_command_and_a_usage_error_load_no_slow_library():
 
 
 def test_the_reports_module_does_not_load_torch():
-    code = "import sys, app.services.reports; print('torch' in sys.modules)"
+    code = "import sys, app.services.analysis.reports; print('torch' in sys.modules)"
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == "False"
@@ -72,7 +72,7 @@ def test_simulate_help_loads_no_web_or_database_library():
 
 
 def test_the_participant_bot_does_not_load_torch():
-    packages = imported_packages("-c", "import app.services.bot")
+    packages = imported_packages("-c", "import app.services.simulation.bot")
     assert "httpx" in packages
     assert "torch" not in packages
 

@@ -11,7 +11,7 @@ import pytest
 
 from app.core.algorithms import AgentConfig
 from app.core.metrics import REPORT_LABELS
-from app.services.simulation import SimulationPlan, run_simulation
+from app.services.simulation.batches import SimulationPlan, run_simulation
 
 # --algorithm parenting,jpal-ha x --p-btfq 0.8 x --p-rec 0.5 x --p-atfq 0.8 (the default); 2 trials each.
 # The order of larger grids and their files: tests/services/test_sweep.py.

@@ -1,5 +1,5 @@
 """The layout docs name only what exists: every repository path (``app/web/schemas.py``,
-``scripts/``, ``static/*.js``) and every dotted module name (``app.services.seeds``, or a name in a
+``scripts/``, ``static/*.js``) and every dotted module name (``app.services.studies.seeds``, or a name in a
 module: ``app.core.agent.Agent``) that docs/architecture.md, README.md and CONTRIBUTING.md mention,
 in prose, backticks, links or the layout blocks alike. A rename or a move that leaves them behind
 fails here instead of misleading the next reader."""

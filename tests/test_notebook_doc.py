@@ -11,7 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from app.services import bundle, data_exports
+from app.services.data import bundle
+from app.services.data import files as data_exports
 from tests.services.played_study import played_study
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "notebook.md"

@@ -87,14 +87,14 @@ def admin_sessions(
     name: UserName, revoke: Annotated[bool, typer.Option("--revoke", help="End every login of the account.")] = False
 ) -> None:
     """List the account's live dashboard logins, or end them all (--revoke)."""
-    from app.services import dashboard_sessions
+    from app.services import accounts
 
     factory = migrated_session_factory()
     try:
         if revoke:
-            typer.echo(f"ended {dashboard_sessions.revoke_all(factory, name)} logins of {name!r}")
+            typer.echo(f"ended {accounts.revoke_dashboard_sessions(factory, name)} logins of {name!r}")
             return
-        for created, seen in dashboard_sessions.active_sessions(factory, name):
+        for created, seen in accounts.active_dashboard_sessions(factory, name):
             typer.echo(
                 f"logged in {created.isoformat(timespec='seconds')}\tlast used {seen.isoformat(timespec='seconds')}"
             )
@@ -109,7 +109,7 @@ def admin_share_study(
     remove: Annotated[bool, typer.Option("--remove", help="Stop sharing it.")] = False,
 ) -> None:
     """Share a study with an account (what it may do follows its role), or stop (--remove)."""
-    from app.services.access import AccessError, share
+    from app.services.accounts import AccessError, share
 
     try:
         share(migrated_session_factory(), study, name, shared=not remove)

@@ -50,10 +50,10 @@ def analyse(
 ) -> None:
     """Compare stored simulation runs as the dashboard's analysis page does (docs/data.md)."""
     run_ids = parse_run_ids(runs)
-    from app.services import analysis_tables
+    from app.services import analysis as analysis_service
 
     factory = migrated_session_factory()
-    analysis = analysis_tables.runs_tables(factory, run_ids, by.value)  # RunNotFound: one error line
+    analysis = analysis_service.runs_tables(factory, run_ids, by.value)  # RunNotFound: one error line
     if as_json or output_format is AnalysisFormat.json:
         typer.echo(json.dumps(analysis, indent=2))
         return
@@ -61,4 +61,4 @@ def analyse(
     typer.echo(f"Runs {names}, grouped by {by.value}")
     not_optimal = ", ".join(f"{group} {count}" for group, count in analysis["not_optimal"].items())
     typer.echo(f"Trials that did not find the optimal policy (left out): {not_optimal}\n")
-    typer.echo(analysis_tables.tables_text(analysis["tables"]))
+    typer.echo(analysis_service.tables_text(analysis["tables"]))

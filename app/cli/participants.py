@@ -60,17 +60,17 @@ def link(
     if entry and (robot or seed is not None):
         raise typer.BadParameter("--entry makes no session: leave out --robot and --seed", param_hint="--entry")
     from app.config import get_settings
-    from app.services.participant.errors import InvalidLanguage
+    from app.services.participant import InvalidLanguage
 
     spec = _protocol_file(protocol) if protocol is not None else None
     settings = get_settings()
     manager = migrated_manager(settings)
     if protocol is not None:
-        from app.services.protocol.assign import give_protocol
+        from app.services.participant.protocol import give_protocol
 
         give_protocol(manager.session_factory, study, spec, language)
     if entry:
-        from app.services.study_entry import entry_link_of
+        from app.services.studies import entry_link_of
 
         typer.echo(entry_link_of(manager.session_factory, study, settings.base_url))
         return
@@ -94,7 +94,7 @@ def link(
 
 def _protocol_file(path: Path) -> dict[str, object] | None:
     """The protocol of a JSON file, checked (a ValueError, the CLI's one error line, if not)."""
-    from app.services.study_form import parse_protocol_field
+    from app.services.studies import parse_protocol_field
 
     try:
         text = path.read_text(encoding="utf-8")
@@ -122,7 +122,8 @@ def bot(
     ] = None,
 ) -> None:
     """Play a session through the HTTP API as the simulated human; print its counters."""
-    from app.services.bot import BotError, play
+    from app.services.simulation import BotError
+    from app.services.simulation import play_session as play
 
     model = None
     if human_model is not None:
@@ -180,7 +181,7 @@ def export_csv(
     """Write the CSV (or Parquet) tables (docs/codebook.md), a bundle zip and/or preferences JSONL;
     print row counts. quality.csv flags with each study's thresholds (set on its analysis page);
     --fast-ms, --pause-ms, --min-agreement and --max-fast-share replace them for this export."""
-    from app.services.data_exports import run_export
+    from app.services.data import run_export
 
     if out is None and bundle is None and preferences is None:
         raise typer.BadParameter("give --out DIR, --bundle FILE.zip or --preferences FILE.jsonl", param_hint="--out")
@@ -203,22 +204,22 @@ def replay_session(
 
     from app.core.gridworld import GridMap
     from app.errors import AppError
-    from app.services import replay
+    from app.services import data
 
     torch.set_num_threads(1)  # as `jpal serve`: the replayed agent is the live one, and fast on a busy machine
     factory = migrated_session_factory()
     try:
-        story = replay.timeline(factory, session_id)
-        for line in replay.timeline_lines(story["frames"]):
+        story = data.timeline(factory, session_id)
+        for line in data.timeline_lines(story["frames"]):
             typer.echo(line)
         if policy:
-            final = replay.PolicyReplayer(factory).policy(session_id)
+            final = data.PolicyReplayer(factory).policy(session_id)
             typer.echo(f"policy after {final['answers']} answers (most likely move in each free cell):")
             if final["recomputed"]:
                 typer.echo(
                     f"(a re-computation on this machine that left the record at answer {final['left_record_at']}:"
                     " not the policy the participant's agent had)"
                 )
-            typer.echo(replay.policy_ascii(GridMap.from_ascii(story["grid"]["art"]), final["cells"]))
+            typer.echo(data.policy_ascii(GridMap.from_ascii(story["grid"]["art"]), final["cells"]))
     except AppError as error:
         raise ValueError(str(error)) from error

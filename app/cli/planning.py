@@ -25,8 +25,7 @@ from app.core.algorithms import Setting
 from app.db import MAX_SEED
 
 if TYPE_CHECKING:
-    from app.services.planning import HumanModel
-    from app.services.planning.plan import PlanResult
+    from app.services.planning import HumanModel, PlanResult
 
 
 def fit_human(
@@ -70,7 +69,7 @@ def _session_ids(text: str) -> list[int]:
 def _fitted(study: str, session_ids: list[int] | None) -> HumanModel:
     from app.cli.database import migrated_session_factory
     from app.resources import version
-    from app.services.planning.fit import fit_study
+    from app.services.planning import fit_study
 
     return fit_study(migrated_session_factory(), study, session_ids, app_version=version())
 
@@ -128,9 +127,8 @@ def plan(
 ) -> None:
     """How many participants per arm a study needs: power by simulation of the analysis page's
     test (Kruskal-Wallis, Dunn/Holm) per candidate size, from pools of simulated trials."""
-    from app.services.planning import load_model
-    from app.services.planning.plan import PlanRequest, run_plan
-    from app.services.sweep import parse_algorithms
+    from app.services.planning import PlanRequest, load_model, run_plan
+    from app.services.simulation import parse_algorithms
 
     algorithms = _parsed(parse_algorithms, algorithm, "--algorithm")
     model = None if human_model is None else load_model(human_model)
@@ -250,9 +248,9 @@ def format_plan(result: PlanResult, rate: float | None) -> str:
 
 
 def _write(result: PlanResult, out: Path, rate: float | None) -> None:
-    from app.services import plots, reports
+    from app.services import analysis
 
-    reports.write_rows_csv(out, result.rows(rate))
+    analysis.write_rows_csv(out, result.rows(rate))
     image = out.with_suffix(".png")
-    image.write_bytes(plots.power_plot_png(result.plot_series(), result.power.target))
+    image.write_bytes(analysis.power_plot_png(result.plot_series(), result.power.target))
     typer.echo(f"table in {out}, plot in {image}")

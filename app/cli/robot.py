@@ -24,9 +24,9 @@ def robot_command(
     stay: Annotated[bool, typer.Option(help="Stay after the greedy walk, for the 'Show me!' walks.")] = False,
 ) -> None:
     """Drive a session's robot: receive its commands, drive them, acknowledge each (key: JPAL_ROBOT_KEY)."""
-    from app.services import robot_controller as rc
+    from app.services import robot
 
-    settings = rc.Calibration.load(calibration)
+    settings = robot.Calibration.load(calibration)
 
     def keep_calibration() -> None:
         """A missing calibration file is written with the values used, once a Thymio has been
@@ -35,8 +35,8 @@ def robot_command(
             settings.save(calibration)
 
     if calibrate:
-        with rc.thymio_session() as (node, run, sleep):
-            rc.calibration_drive(rc.ThymioDriver(node, run, sleep, settings))
+        with robot.thymio_session() as (node, run, sleep):
+            robot.calibration_drive(robot.ThymioDriver(node, run, sleep, settings))
             keep_calibration()
         return
     if url is None or not url.startswith(("ws://", "wss://")):
@@ -45,8 +45,10 @@ def robot_command(
     if not key:
         raise ValueError("set JPAL_ROBOT_KEY to the session's robot key (dashboard or `jpal link --robot`)")
     if driver is RobotDriverName.print:
-        rc.Controller(url, key, rc.PrintDriver(lambda line: typer.echo(line)), done, stop_after_walk=not stay).run()
+        robot.Controller(
+            url, key, robot.PrintDriver(lambda line: typer.echo(line)), done, stop_after_walk=not stay
+        ).run()
         return
-    with rc.thymio_session() as (node, run, sleep):
+    with robot.thymio_session() as (node, run, sleep):
         keep_calibration()
-        rc.Controller(url, key, rc.ThymioDriver(node, run, sleep, settings), done, stop_after_walk=not stay).run()
+        robot.Controller(url, key, robot.ThymioDriver(node, run, sleep, settings), done, stop_after_walk=not stay).run()

@@ -1,4 +1,4 @@
-"""``jpal seeds``: representative seeds for a study's fixed seed or seed list (app.services.seeds)."""
+"""``jpal seeds``: representative seeds for a study's fixed seed or seed list (app.services.studies.seeds)."""
 
 from __future__ import annotations
 
@@ -29,7 +29,7 @@ def seeds(
     import torch
 
     from app.core.algorithms import AgentConfig
-    from app.services.seeds import representative_seeds
+    from app.services.studies import representative_seeds
 
     if top > candidates:
         raise typer.BadParameter("--top is at most --candidates", param_hint="--top")

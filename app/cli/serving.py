@@ -127,8 +127,7 @@ def _print_demo(manager: SessionManager, base_url: str) -> None:
     """The demo's participant links and dashboard password, on the terminal (stdout) only: they
     are secrets, so they are never log records (a collector keeps those), in any format."""
     from app.services.accounts import DEMO_USERNAME, reset_demo_experimenter
-    from app.services.studies import DEMO_STUDY, demo_links
-    from app.services.study_entry import entry_link_of
+    from app.services.studies import DEMO_STUDY, demo_links, entry_link_of
 
     typer.echo(f"Demo participant links (study {DEMO_STUDY!r}):")
     for new_link in demo_links(manager.session_factory, base_url):
@@ -144,7 +143,7 @@ def _compile_session_numerics() -> None:
     answers, when new sessions train with the compiled numerics; the worker processes of
     --workers N then load the cached code instead of compiling it."""
     from app.core.numerics import NUMERICS
-    from app.services.participant.creation import SESSION_NUMERICS
+    from app.services.participant import SESSION_NUMERICS
 
     if NUMERICS[SESSION_NUMERICS].compiled_epoch:
         from app.core.compiled_network import warm_up

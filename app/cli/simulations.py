@@ -1,6 +1,6 @@
 """``jpal simulate`` and ``jpal sweep``: simulated-human trials on this machine or on Ray.
 
-The reports they print and write are built in ``app.services.reports``.
+The reports they print and write are built in ``app.services.analysis.reports``.
 """
 
 from __future__ import annotations
@@ -31,8 +31,7 @@ from app.db import MAX_SEED
 if TYPE_CHECKING:
     from app.core.fallible_human import DepartureRates
     from app.core.trial import TrialResult
-    from app.services.simulation import SimulationPlan, TrialBackend
-    from app.services.sweep import SweepConfig
+    from app.services.simulation import SimulationPlan, SweepConfig, TrialBackend
 
 _T = TypeVar("_T")
 
@@ -225,11 +224,11 @@ def simulate(
         seconds = time.perf_counter() - started
     from app.core.machine import machine_signature
     from app.resources import version
-    from app.services import reports
+    from app.services import analysis
 
     stored_numerics = None if agent is None else plan.numerics
     machine = machine_signature().as_dict()
-    report = reports.run_report(
+    report = analysis.run_report(
         learner, setting.value, probabilities, seed, results, seconds, stored_numerics, run_id, machine
     )
     report["atfq_state"] = None if agent is None else agent.atfq_state.value
@@ -237,14 +236,14 @@ def simulate(
         report["human_model"] = str(human_model)
         report["answer_check"] = answer_check.value
     if out is not None:
-        reports.write_trials_csv(out, results)
-        reports.write_run_metadata(out, report, version())
+        analysis.write_trials_csv(out, results)
+        analysis.write_run_metadata(out, report, version())
     if output_format is OutputFormat.json:
         if run_id is not None:  # the numbers `jpal analyse --runs ID` and the dashboard give for the stored run
             report["analysis"] = _stored_analysis(run_id)
         typer.echo(json.dumps(report, indent=2))
     else:
-        typer.echo(reports.format_table(report))
+        typer.echo(analysis.format_table(report))
         if run_id is not None:
             typer.echo(f"stored as simulation run {run_id}")
 
@@ -276,7 +275,7 @@ def _human_rates(
 
 def _stored_analysis(run_id: int) -> dict[str, object]:
     from app.cli.database import migrated_session_factory
-    from app.services.analysis_tables import runs_tables
+    from app.services.analysis import runs_tables
 
     return runs_tables(migrated_session_factory(), [run_id])
 
@@ -335,7 +334,7 @@ def _trial_backend(
         return
     if workers is not None:
         raise typer.BadParameter("is for --backend local (Ray runs one task per cluster CPU)", param_hint="'--workers'")
-    from app.services.ray_backend import RayBackend, check_address, ray_connection
+    from app.services.simulation import RayBackend, check_address, ray_connection
 
     try:
         address = None if address is None else check_address(address)
@@ -365,7 +364,7 @@ def _run_and_save(
     from tqdm import tqdm
 
     from app.config import get_settings
-    from app.services.simulation_runs import RunRequest, run_and_store
+    from app.services.simulation import RunRequest, run_and_store
 
     p_btfq, p_rec, p_atfq = probabilities
     atfq_state = AtfqState.RECORDED if plan.agent is None else plan.agent.atfq_state
@@ -400,8 +399,8 @@ def sweep(
     and print the summary."""
     from tqdm import tqdm
 
-    from app.services import reports
-    from app.services.sweep import run_sweep
+    from app.services import analysis
+    from app.services.simulation import run_sweep
 
     configs = _sweep_grid(algorithm, p_btfq, p_rec, p_atfq, atfq_state)
     _check_lockstep(lockstep, "", backend)
@@ -414,30 +413,30 @@ def sweep(
             numerics, slots = _numerics(NumericsChoice.lean_ftz, lockstep)
             runs = run_sweep(configs, trials, seed, runner, lambda _: bar.update(), numerics, slots, human, retry)
             for config, results, seconds in runs:
-                reports.write_trials_csv(out / config.file_name(), results)
-                report = reports.simulation_report(
+                analysis.write_trials_csv(out / config.file_name(), results)
+                report = analysis.simulation_report(
                     config.algorithm, "grid", config.probabilities, seed, results, seconds
                 )
-                rows.append(reports.sweep_row(config, report))
+                rows.append(analysis.sweep_row(config, report))
                 # after each configuration: a stopped sweep keeps its rows
-                reports.write_rows_csv(out / "summary.csv", rows)
-    typer.echo(reports.format_sweep_table(rows))
+                analysis.write_rows_csv(out / "summary.csv", rows)
+    typer.echo(analysis.format_sweep_table(rows))
     typer.echo(f"{len(rows)} configurations, seed {seed} for each; per-trial CSVs and summary.csv in {out}")
 
 
 def _sweep_grid(
     algorithm: str, p_btfq: str, p_rec: str, p_atfq: str, atfq_state: AtfqState = AtfqState.RECORDED
 ) -> list[SweepConfig]:
-    from app.services import sweep
+    from app.services import simulation
 
     lists = (
-        _parsed(sweep.parse_algorithms, algorithm, "--algorithm"),
-        _parsed(sweep.parse_probabilities, p_btfq, "--p-btfq"),
-        _parsed(sweep.parse_probabilities, p_rec, "--p-rec"),
-        _parsed(sweep.parse_probabilities, p_atfq, "--p-atfq"),
+        _parsed(simulation.parse_algorithms, algorithm, "--algorithm"),
+        _parsed(simulation.parse_probabilities, p_btfq, "--p-btfq"),
+        _parsed(simulation.parse_probabilities, p_rec, "--p-rec"),
+        _parsed(simulation.parse_probabilities, p_atfq, "--p-atfq"),
     )
     try:
-        return sweep.grid(*lists, atfq_state=atfq_state)
+        return simulation.sweep_grid(*lists, atfq_state=atfq_state)
     except ValueError as error:
         raise typer.BadParameter(str(error)) from None
 

@@ -25,7 +25,7 @@ FileArgument = Annotated[
 
 def _definition(source: str) -> dict[str, Any]:
     """The definition read from ``source`` (a path or ``-``); a one-line error if unreadable."""
-    from app.services.study_file import parse_definition
+    from app.services.studies import parse_definition
 
     if source == "-":
         text = sys.stdin.read()
@@ -55,8 +55,7 @@ def create(
     """Create a study from a definition; print its id, its entry link and any --links."""
     from app.config import get_settings
     from app.errors import AppError
-    from app.services.study_entry import entry_link_of
-    from app.services.study_file import create_from_definition
+    from app.services.studies import create_from_definition, entry_link_of
 
     definition = _definition(source)
     if name is not None:
@@ -77,7 +76,7 @@ def create(
 def show(name: Annotated[str, typer.Argument(help="The study's name.")]) -> None:
     """Print the study's definition (JSON; `jpal study create` reads it back)."""
     from app.errors import AppError
-    from app.services.study_file import definition_text, study_definition
+    from app.services.studies import definition_text, study_definition
 
     try:
         typer.echo(definition_text(study_definition(migrated_session_factory(), name)), nl=False)
@@ -91,7 +90,7 @@ def update(name: Annotated[str, typer.Argument(help="The study's name.")], sourc
     keeps what they run: algorithms, setting, probabilities, map, answer check, language, protocol,
     seeds, robot pacing."""
     from app.errors import AppError
-    from app.services.study_file import update_study
+    from app.services.studies import update_study
 
     try:
         changed = update_study(migrated_session_factory(), name, _definition(source))

@@ -71,7 +71,7 @@ class Study(Base):
     # are disabled, never deleted, so an owner stays.
     owner_id: Mapped[int | None] = mapped_column(ForeignKey("experimenters.id"), nullable=True, index=True)
     # The study entry link /join/{entry_key} and what it does (docs/running-a-study.md, "Entry
-    # link"); see app.services.study_entry.
+    # link"); see app.services.studies.entry.
     entry_key: Mapped[str] = mapped_column(String(32), default=new_entry_key, server_default="")
     entry_state: Mapped[str] = mapped_column(String(16), default="open", server_default="open")  # open|paused|closed
     max_participants: Mapped[int | None] = mapped_column(Integer, nullable=True)  # None: no quota
@@ -84,7 +84,7 @@ class Study(Base):
     seed_policy: Mapped[str] = mapped_column(String(16), default="random", server_default="random")  # random|fixed|list
     seed_list: Mapped[list[int] | None] = mapped_column(JSON, nullable=True)  # fixed: one seed; list: in order
     idle_limit_min: Mapped[int] = mapped_column(Integer, default=30, server_default="30")
-    # Who may resume a session by its recruitment id in a new browser (app.services.entry_guard):
+    # Who may resume a session by its recruitment id in a new browser (app.services.studies.entry_guard):
     # browser | verified (with the platform's per-submission value) | id (anyone with the id).
     resume_policy: Mapped[str] = mapped_column(String(16), default="verified", server_default="verified")
     # At most this many new sessions per client address in entry_guard.RATE_WINDOW_S (0: no limit).
@@ -94,13 +94,13 @@ class Study(Base):
     # toward the quota (it frees its place).
     start_deadline_min: Mapped[int] = mapped_column(Integer, default=5, server_default="5")
     # The pages a participant walks through and their texts and questionnaire
-    # (app.services.protocol.spec, docs/study-protocol.md); None: the default protocol.
+    # (app.services.participant.protocol.spec, docs/study-protocol.md); None: the default protocol.
     protocol: Mapped[dict[str, object] | None] = mapped_column(JSON, nullable=True)
 
 
 class StudyChange(Base):
     """One option of a study changed after its creation: which, from what to what, by whom and
-    when (app.services.study_edit). ``old`` and ``new`` are the stored values as JSON text."""
+    when (app.services.studies.edit). ``old`` and ``new`` are the stored values as JSON text."""
 
     __tablename__ = "study_changes"
 
@@ -322,7 +322,7 @@ class SessionAnswer(Base):
     preference_ms: Mapped[int | None] = mapped_column(Integer, nullable=True)
     agreed: Mapped[bool] = mapped_column(Boolean)
     received_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utc_now)
-    # The digest of the question answered (app.services.wire.query_digest): a
+    # The digest of the question answered (app.services.participant.wire.query_digest): a
     # replay checks it asks the same one. None: stored before digests were kept (kind checked only).
     query_digest: Mapped[str | None] = mapped_column(String(16), nullable=True)
 
@@ -364,7 +364,7 @@ class RobotLink(Base):
     """The robot of a session (docs/robot.md): only the SHA-256 of its key is stored. ``seen_at``
     is when the server last heard from the connected controller (hello, ack, ping): one silent
     for 6 s is offline, also with a stale ``connected`` (a killed server); it is also the open
-    channel's claim on the key (app.services.robot)."""
+    channel's claim on the key (app.services.robot.channel)."""
 
     __tablename__ = "robot_links"
 
@@ -442,7 +442,7 @@ class SimulationTrial(Base):
 
 
 class StudyQualityThresholds(Base):
-    """The participant-quality thresholds an experimenter set for a study (app.services.quality:
+    """The participant-quality thresholds an experimenter set for a study (app.services.data.quality:
     very fast answers, pauses, the flag's limits). A study without a row uses the defaults."""
 
     __tablename__ = "study_quality_thresholds"

@@ -1,5 +1,5 @@
 """Queries on the protocol's rows: page visits, practice answers and questionnaire answers of
-participant sessions (app.services.protocol). Callers own the transaction."""
+participant sessions (app.services.participant.protocol). Callers own the transaction."""
 
 from __future__ import annotations
 

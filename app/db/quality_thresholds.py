@@ -1,4 +1,4 @@
-"""SQL of the participant-quality thresholds stored per study (app.services.quality)."""
+"""SQL of the participant-quality thresholds stored per study (app.services.data.quality)."""
 
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
 Plots are separate SVG images (``…/plots/NAME.svg``) because the CSP forbids the inline styles
 matplotlib's SVG contains. Dashboard-launched runs run in one background thread, one at a time;
-further launches wait in a queue (see ``app.services.simulation_runs``).
+further launches wait in a queue (see ``app.services.simulation.runs``).
 """
 
 from __future__ import annotations
@@ -14,12 +14,18 @@ from fastapi import Path as PathParam
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 
 from app.db import MAX_ROW_ID
-from app.services import analysis_tables, plots, quality, robot, study_analysis
-from app.services import simulation_runs as runs_service
-from app.services.group_statistics import TABLE1_METRICS, compare_groups, metric_label, samples_of, summary_table
-from app.services.planning.fit import study_human_model
-from app.services.protocol.summary import questionnaire_summary
-from app.services.simulation_runs import RunError
+from app.services import analysis as analysis_service
+from app.services import data, robot, simulation
+from app.services.analysis import (
+    TABLE1_METRICS,
+    compare_groups,
+    metric_label,
+    questionnaire_summary,
+    samples_of,
+    summary_table,
+)
+from app.services.planning import study_human_model
+from app.services.simulation import RunError
 from app.web.access import check_study, check_writer
 from app.web.api_errors import error_responses, status_of
 from app.web.auth import csrf_token
@@ -62,12 +68,12 @@ def _simulations_page(
 ) -> HTMLResponse:
     runner = get_runner(request)
     context = {
-        "runs": runs_service.recent_runs(session_factory(request)),
-        "algorithms": runs_service.DASHBOARD_ALGORITHMS,
-        "settings": runs_service.SETTINGS,
-        "max_trials": runs_service.MAX_DASHBOARD_TRIALS,
+        "runs": simulation.recent_runs(session_factory(request)),
+        "algorithms": simulation.DASHBOARD_ALGORITHMS,
+        "settings": simulation.SETTINGS,
+        "max_trials": simulation.MAX_DASHBOARD_TRIALS,
         "pending": runner.pending(),
-        "max_pending": runs_service.MAX_PENDING_DASHBOARD_RUNS,
+        "max_pending": simulation.MAX_PENDING_DASHBOARD_RUNS,
         "form": form or {"algorithm": "jpal-ha", "setting": "conservative", "trials": "100", "seed": "0", "label": ""},
         "error": error,
     }
@@ -94,7 +100,7 @@ def launch_simulation(
     check_writer(experimenter)
     form = {"algorithm": algorithm, "setting": setting, "trials": trials, "seed": seed, "label": label}
     try:
-        run_request = runs_service.parse_dashboard_form(algorithm, setting, trials, seed, label)
+        run_request = simulation.parse_dashboard_form(algorithm, setting, trials, seed, label)
         run_id = get_runner(request).launch(run_request)
     except RunError as error:
         return _simulations_page(request, experimenter, form, str(error), status_of(error))
@@ -105,14 +111,14 @@ def launch_simulation(
 def simulation_progress(request: Request, run_id: RunId, _experimenter: CurrentExperimenter) -> dict[str, Any]:
     """JSON progress of one run (what static/analysis.js polls)."""
     get_runner(request)
-    return runs_service.progress_json(runs_service.get_run(session_factory(request), run_id))
+    return simulation.progress_json(simulation.get_run(session_factory(request), run_id))
 
 
 def _run_data(
     request: Request, run_ids: list[int], by: str
 ) -> tuple[list[Any], dict[str, list[dict[str, int]]], dict[str, int]]:
-    runs, trials = runs_service.runs_with_trials(session_factory(request), run_ids)
-    groups, not_optimal = runs_service.trial_groups(runs, trials, by)
+    runs, trials = simulation.runs_with_trials(session_factory(request), run_ids)
+    groups, not_optimal = simulation.trial_groups(runs, trials, by)
     return runs, groups, not_optimal
 
 
@@ -135,7 +141,7 @@ def _metric_plot(groups: dict[str, list[dict[str, int]]], name: str) -> Response
     if name not in METRIC_PLOTS:
         raise HTTPException(status_code=404, detail=f"no plot {name!r}; plots: {', '.join(METRIC_PLOTS)}")
     label = metric_label(name)
-    return _svg(plots.box_plot(samples_of(groups, name), f"{label} per trial", label))
+    return _svg(analysis_service.box_plot(samples_of(groups, name), f"{label} per trial", label))
 
 
 @router.get("/dashboard/simulations/{run_id}/plots/{name}.svg", response_class=Response, responses=SVG_RESPONSE)
@@ -180,7 +186,7 @@ def analysis(
             "not_optimal": not_optimal,
             "comparisons": compare_groups(groups),
             "plots": [(f"/dashboard/analysis/plots/{n}.svg?{query}", metric_label(n)) for n in METRIC_PLOTS],
-            "extra_tables": analysis_tables.group_tables(groups, not_optimal=not_optimal),
+            "extra_tables": analysis_service.group_tables(groups, not_optimal=not_optimal),
             "table_link": lambda name: f"/dashboard/analysis/tables/{name}.csv?{query}",
         }
     return _page(request, experimenter, "analysis.html", context)
@@ -226,9 +232,9 @@ def set_quality_thresholds(
     form = {"fast_ms": fast_ms, "pause_ms": pause_ms, "min_agreement": min_agreement, "max_fast_share": max_fast_share}
     factory = session_factory(request)
     try:
-        quality.set_study_thresholds(factory, study_id, quality.parse_thresholds(form))
-    except quality.ThresholdsInvalid as error:
-        study_analysis.overview(factory, study_id)  # StudyNotFound (404) first
+        data.set_study_thresholds(factory, study_id, data.parse_thresholds(form))
+    except data.ThresholdsInvalid as error:
+        analysis_service.overview(factory, study_id)  # StudyNotFound (404) first
         return _study_analysis(request, experimenter, study_id, form, str(error), status_of(error))
     return RedirectResponse(f"/dashboard/studies/{study_id}/analysis#quality", status_code=303)
 
@@ -242,9 +248,9 @@ def _study_analysis(
     status: int = 200,
 ) -> HTMLResponse:
     factory = session_factory(request)
-    summary = study_analysis.overview(factory, study_id)
-    thresholds = quality.study_thresholds(factory, study_id)
-    groups, not_optimal = study_analysis.finished_groups(factory, study_id)
+    summary = analysis_service.overview(factory, study_id)
+    thresholds = data.study_thresholds(factory, study_id)
+    groups, not_optimal = analysis_service.finished_groups(factory, study_id)
     base = f"/dashboard/studies/{study_id}/analysis/plots"
     names = {
         "response_times": "response times per question kind",
@@ -260,12 +266,12 @@ def _study_analysis(
         "comparisons": compare_groups(groups, TABLE1_METRICS),
         "plots": [(f"{base}/{name}.svg", alt) for name, alt in names.items()]
         + [(f"{base}/{name}.svg", metric_label(name)) for name in METRIC_PLOTS],
-        "extra_tables": analysis_tables.study_tables(factory, study_id, groups, not_optimal),
+        "extra_tables": analysis_service.study_tables(factory, study_id, groups, not_optimal),
         "table_link": lambda name: f"/dashboard/studies/{study_id}/analysis/tables/{name}.csv",
         "robot_times": robot.robot_times(factory, study_id),  # docs/robot.md
         "thresholds": thresholds,
         "threshold_form": threshold_form or {k: _plain(v) for k, v in thresholds.as_dict().items()},
-        "threshold_labels": quality.THRESHOLD_LABELS,
+        "threshold_labels": data.THRESHOLD_LABELS,
         "threshold_error": threshold_error,
         "questionnaire": questionnaire_summary(factory, study_id),  # docs/study-protocol.md
         "human_model": study_human_model(factory, summary.study.name),  # docs/planning.md
@@ -282,24 +288,26 @@ def _plain(value: float) -> str:
 def _study_plot(request: Request, study_id: int, name: str) -> str:
     factory = session_factory(request)
     if name == "response_times":
-        return plots.response_time_plot(study_analysis.response_times(factory, study_id))
+        return analysis_service.response_time_plot(analysis_service.response_times(factory, study_id))
     if name == "query_heat_map":
-        counts, grid = study_analysis.query_counts(factory, study_id)
-        return plots.query_heat_map(counts, grid)
+        counts, grid = analysis_service.query_counts(factory, study_id)
+        return analysis_service.query_heat_map(counts, grid)
     if name == "greedy_returns":
-        series = study_analysis.greedy_returns(factory, study_id)
-        return plots.line_plot(series, "Greedy-check return per episode", "episode", "hidden return")
-    series = study_analysis.questions_by_steps(factory, study_id)
-    return plots.line_plot(series, "Questions answered against steps", "steps executed", "questions answered")
+        series = analysis_service.greedy_returns(factory, study_id)
+        return analysis_service.line_plot(series, "Greedy-check return per episode", "episode", "hidden return")
+    series = analysis_service.questions_by_steps(factory, study_id)
+    return analysis_service.line_plot(
+        series, "Questions answered against steps", "steps executed", "questions answered"
+    )
 
 
 @router.get("/dashboard/studies/{study_id}/analysis/plots/{name}.svg", response_class=Response, responses=SVG_RESPONSE)
 def study_analysis_plot(request: Request, study_id: StudyId, name: PlotName, e: CurrentExperimenter) -> Response:
     """One plot of the study's analysis page."""
     check_study(request, e, study_id)
-    study_analysis.overview(session_factory(request), study_id)  # StudyNotFound (404) first
+    analysis_service.overview(session_factory(request), study_id)  # StudyNotFound (404) first
     if name in METRIC_PLOTS:
-        groups, _not_optimal = study_analysis.finished_groups(session_factory(request), study_id)
+        groups, _not_optimal = analysis_service.finished_groups(session_factory(request), study_id)
         return _metric_plot(groups, name)
     if name not in STUDY_PLOTS:
         raise HTTPException(status_code=404, detail=f"no plot {name!r}; plots: {', '.join(STUDY_PLOTS + METRIC_PLOTS)}")

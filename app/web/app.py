@@ -25,9 +25,8 @@ from app.config import Settings, get_settings
 from app.db.engine import make_engine, make_session_factory
 from app.errors import AppError
 from app.resources import static_dir, version
-from app.services.answer_limits import RateLimitedAnswers
-from app.services.login_limits import LoginRateLimiter
-from app.services.participant import SessionManager
+from app.services.accounts import LoginRateLimiter
+from app.services.participant import RateLimitedAnswers, SessionManager
 from app.web import (
     analysis,
     api_docs,

@@ -1,5 +1,5 @@
 """Experimenter authentication for the dashboard: a signed cookie holding a session id that
-maps to a stored login (app.services.dashboard_sessions, so logout and revocation really end
+maps to a stored login (app.services.accounts.dashboard_sessions, so logout and revocation really end
 it), and CSRF tokens.
 
 The session cookie holds the stored login's id and this browser session's CSRF token;
@@ -16,7 +16,7 @@ from fastapi import Request
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.db.models import Experimenter
-from app.services import dashboard_sessions
+from app.services import accounts
 
 SESSION_ID_KEY = "sid"
 SESSION_CSRF_KEY = "csrf"
@@ -32,14 +32,14 @@ class LoginRequired(Exception):
 
 def log_in(request: Request, factory: sessionmaker[Session], experimenter: Experimenter) -> None:
     log_out(request, factory)  # a fresh session (and CSRF token) at every login
-    request.session[SESSION_ID_KEY] = dashboard_sessions.start(factory, experimenter.id)
+    request.session[SESSION_ID_KEY] = accounts.start_dashboard_session(factory, experimenter.id)
 
 
 def log_out(request: Request, factory: sessionmaker[Session]) -> None:
     """End the stored login (a copy of the cookie opens nothing any more) and clear the cookie."""
     session_id = request.session.get(SESSION_ID_KEY)
     if isinstance(session_id, str):
-        dashboard_sessions.end(factory, session_id)
+        accounts.end_dashboard_session(factory, session_id)
     request.session.clear()
 
 

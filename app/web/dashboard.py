@@ -24,20 +24,9 @@ from starlette.responses import Response
 from app.db import MAX_ROW_ID
 from app.db.models import Study
 from app.languages import SOURCE_LANGUAGE, language_name, shipped_languages
-from app.services import (
-    access,
-    monitor,
-    seeds,
-    studies,
-    study_edit,
-    study_entry,
-    study_form,
-    study_preview,
-    study_sessions,
-)
-from app.services.protocol.spec import EXAMPLE_PROTOCOL
-from app.services.studies import NewLink
-from app.services.study_form import StudyForm, StudyValidationError
+from app.services import accounts, studies
+from app.services.participant.protocol import EXAMPLE_PROTOCOL
+from app.services.studies import NewLink, StudyForm, StudyValidationError
 from app.web.access import check_session, check_study, check_writer
 from app.web.api_errors import error_responses
 from app.web.auth import csrf_token
@@ -109,7 +98,7 @@ def _base_url(request: Request) -> str:
 @router.get("", response_class=HTMLResponse)
 def index(request: Request, experimenter: CurrentExperimenter) -> Response:
     """The studies the account may read, with their session counts."""
-    visible = access.visible_study_ids(session_factory(request), experimenter)
+    visible = accounts.visible_study_ids(session_factory(request), experimenter)
     summaries = [s for s in studies.list_studies(session_factory(request)) if visible is None or s.study.id in visible]
     return _page(request, "dashboard/index.html", experimenter, summaries=summaries)
 
@@ -130,7 +119,7 @@ def study_form_page(
     study: Study | None = None,
 ) -> HTMLResponse:
     """The new-study form, or (``study`` given) the study's edit page."""
-    launched = study is not None and study_edit.is_launched(session_factory(request), study.id)
+    launched = study is not None and studies.is_launched(session_factory(request), study.id)
     return _page(
         request,
         "dashboard/study_new.html",
@@ -138,17 +127,17 @@ def study_form_page(
         status_code,
         study=study,
         launched=launched,
-        locked_after_launch=study_edit.LOCKED_FORM_FIELDS if launched else frozenset(),
+        locked_after_launch=studies.LOCKED_FORM_FIELDS if launched else frozenset(),
         form=form,
         errors=errors,
         field_labels=FIELD_LABELS,
-        algorithms=study_form.ALGORITHMS,
-        settings=study_form.SETTINGS,
-        answer_checks=study_form.ANSWER_CHECK_MODES,
-        atfq_states=study_form.ATFQ_STATES,
+        algorithms=studies.ALGORITHMS,
+        settings=studies.SETTINGS,
+        answer_checks=studies.ANSWER_CHECK_MODES,
+        atfq_states=studies.ATFQ_STATES,
         languages=[(language, language_name(language)) for language in shipped_languages()],
-        max_links=study_form.MAX_LINKS,
-        seed_max_candidates=seeds.DASHBOARD_MAX_CANDIDATES,
+        max_links=studies.MAX_LINKS,
+        seed_max_candidates=studies.DASHBOARD_MAX_CANDIDATES,
         example_protocol=json.dumps(EXAMPLE_PROTOCOL, indent=2),
     )
 
@@ -229,7 +218,7 @@ def create_study(request: Request, experimenter: CurrentExperimenter, form: Post
     again (422)."""
     check_writer(experimenter)
     try:
-        design, count = study_form.validate_study(form)
+        design, count = studies.validate_study(form)
         study_id, new_links = studies.create_study(
             session_factory(request), design, count, _base_url(request), owner_id=experimenter.id
         )
@@ -261,22 +250,20 @@ def _study_page(
         experimenter,
         status_code,
         study=study,
-        probabilities=study_sessions.effective_probabilities(study),
-        snapshot=monitor.snapshot(session_factory(request), study.id),
-        idle_after=monitor.IDLE_AFTER_SECONDS,
+        probabilities=studies.effective_probabilities(study),
+        snapshot=studies.monitor_snapshot(session_factory(request), study.id),
+        idle_after=studies.IDLE_AFTER_SECONDS,
         link_error=link_error,
         link_count=link_count,
-        max_links=study_form.MAX_LINKS,
-        shared_with=access.shared_with(session_factory(request), study.id),
-        may_share=access.may_share(experimenter, study),
+        max_links=studies.MAX_LINKS,
+        shared_with=accounts.shared_with(session_factory(request), study.id),
+        may_share=accounts.may_share(experimenter, study),
         share_error=share_error,
         # a viewer needs no entry: whoever has the link can make sessions
-        entry_url=study_entry.entry_url(_base_url(request), study.entry_key)
-        if access.can_write(experimenter)
-        else None,
-        changes=study_edit.changes_of(session_factory(request), study.id),
-        launched=study_edit.is_launched(session_factory(request), study.id),
-        previews=study_preview.previews_of(session_factory(request), study.id),
+        entry_url=studies.entry_url(_base_url(request), study.entry_key) if accounts.can_write(experimenter) else None,
+        changes=studies.changes_of(session_factory(request), study.id),
+        launched=studies.is_launched(session_factory(request), study.id),
+        previews=studies.previews_of(session_factory(request), study.id),
     )
 
 
@@ -293,13 +280,13 @@ def share_study(
     check_study(request, experimenter, study_id, change=True)
     factory = session_factory(request)
     study = studies.get_study(factory, study_id)
-    if not access.may_share(experimenter, study):
+    if not accounts.may_share(experimenter, study):
         raise HTTPException(status_code=403, detail="only the study's owner or an admin can share it")
     try:
-        access.share(factory, study_id, username.strip(), shared=action != "remove")
-    except access.UnknownAccount:
+        accounts.share(factory, study_id, username.strip(), shared=action != "remove")
+    except accounts.UnknownAccount:
         pass  # answered as a share that worked: the form does not tell which accounts exist
-    except access.AccessError as error:
+    except accounts.AccessError as error:
         return _study_page(request, experimenter, study, status_code=422, share_error=str(error))
     return RedirectResponse(f"/dashboard/studies/{study_id}", status_code=303)
 
@@ -311,7 +298,7 @@ def create_links(request: Request, experimenter: CurrentExperimenter, study_id: 
     factory = session_factory(request)
     study = studies.get_study(factory, study_id)
     try:
-        number = study_form.parse_link_count(count)
+        number = studies.parse_link_count(count)
     except ValueError as error:
         return _study_page(request, experimenter, study, str(error), count, status_code=422)
     new_links = studies.create_links(factory, study_id, number, _base_url(request))
@@ -345,7 +332,7 @@ def monitor_json(
 ) -> dict[str, Any]:
     """The monitor's snapshot as JSON (the polling fallback)."""
     check_study(request, experimenter, study_id)
-    return monitor.snapshot(factory, study_id)
+    return studies.monitor_snapshot(factory, study_id)
 
 
 STREAM_RESPONSE: dict[int | str, dict[str, Any]] = {
@@ -361,7 +348,9 @@ STREAM_RESPONSE: dict[int | str, dict[str, Any]] = {
 async def monitor_stream(request: Request, experimenter: CurrentExperimenter, study_id: Id) -> StreamingResponse:
     """Server-Sent Events: a snapshot now and every 2 s while the client stays connected."""
     await run_in_threadpool(check_study, request, experimenter, study_id)
-    first = await run_in_threadpool(monitor.snapshot, session_factory(request), study_id)  # 404 before streaming
+    first = await run_in_threadpool(
+        studies.monitor_snapshot, session_factory(request), study_id
+    )  # 404 before streaming
     headers = {"Cache-Control": "no-cache", "X-Accel-Buffering": "no"}
     return StreamingResponse(_snapshots(request, study_id, first), media_type="text/event-stream", headers=headers)
 
@@ -374,7 +363,7 @@ async def _snapshots(request: Request, study_id: int, first: dict[str, Any]) -> 
         await asyncio.sleep(STREAM_INTERVAL_SECONDS)
         if shutting_down.is_set() or await request.is_disconnected():
             return  # shutting down: the browser's EventSource reconnects to the next server
-        data = await run_in_threadpool(monitor.snapshot, session_factory(request), study_id)
+        data = await run_in_threadpool(studies.monitor_snapshot, session_factory(request), study_id)
         yield f"data: {json.dumps(data)}\n\n"
 
 
@@ -385,21 +374,21 @@ async def _snapshots(request: Request, study_id: int, first: dict[str, Any]) -> 
 def exclude_session(request: Request, experimenter: CurrentExperimenter, session_id: Id) -> Response:
     """Flag the session as excluded from the analysis."""
     check_session(request, experimenter, session_id, change=True)
-    return _action_reply(request, monitor.set_excluded(session_factory(request), session_id, True))
+    return _action_reply(request, studies.set_excluded(session_factory(request), session_id, True))
 
 
 @router.post("/sessions/{session_id}/include", dependencies=[CsrfChecked], responses=ACTION_RESPONSES)
 def include_session(request: Request, experimenter: CurrentExperimenter, session_id: Id) -> Response:
     """Undo an exclusion."""
     check_session(request, experimenter, session_id, change=True)
-    return _action_reply(request, monitor.set_excluded(session_factory(request), session_id, False))
+    return _action_reply(request, studies.set_excluded(session_factory(request), session_id, False))
 
 
 @router.post("/sessions/{session_id}/abandon", dependencies=[CsrfChecked], responses=ACTION_RESPONSES)
 def abandon_session(request: Request, experimenter: CurrentExperimenter, session_id: Id) -> Response:
     """Close the session: its participant can answer no more (409 if it is finished)."""
     check_session(request, experimenter, session_id, change=True)
-    return _action_reply(request, monitor.abandon(session_factory(request), session_id))
+    return _action_reply(request, studies.abandon_session(session_factory(request), session_id))
 
 
 def _action_reply(request: Request, brief: dict[str, Any]) -> Response:

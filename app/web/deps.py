@@ -19,10 +19,10 @@ from fastapi import Depends, HTTPException, Request
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.db.models import Experimenter
-from app.services import dashboard_sessions
+from app.services import accounts
+from app.services.data import PolicyReplayer
 from app.services.participant import SessionManager
-from app.services.replay import PolicyReplayer
-from app.services.simulation_runs import DashboardRunner
+from app.services.simulation import DashboardRunner
 from app.web.auth import SESSION_CSRF_KEY, SESSION_ID_KEY, LoginRequired
 
 API_PREFIX = "/dashboard/api/"
@@ -46,7 +46,7 @@ def require_experimenter(request: Request) -> Experimenter:
     session_id = request.session.get(SESSION_ID_KEY)
     experimenter = None
     if isinstance(session_id, str):
-        experimenter = dashboard_sessions.resolve(session_factory(request), session_id)
+        experimenter = accounts.dashboard_session_user(session_factory(request), session_id)
     if experimenter is None:
         request.session.pop(SESSION_ID_KEY, None)
         if request.url.path.startswith(API_PREFIX):

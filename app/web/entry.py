@@ -1,4 +1,4 @@
-"""The study entry link ``/join/{key}``: one URL for every recruit (app.services.study_entry)."""
+"""The study entry link ``/join/{key}``: one URL for every recruit (app.services.studies.entry)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 
 from app.languages import SOURCE_LANGUAGE
-from app.services import study_entry
+from app.services import studies
 from app.web.deps import Manager
 from app.web.messages import page_messages
 from app.web.templates import TEMPLATES
@@ -24,10 +24,10 @@ def join(request: Request, key: str, manager: Manager) -> Response:
     the id's session is held by another browser (403), the study needs a recruitment id (400),
     or the client has made too many sessions (429 with Retry-After); 404 for an unknown key."""
     try:
-        arrival = study_entry.join(
+        arrival = studies.join_study(
             manager.session_factory, key, request.query_params, request.cookies.get(ENTRY_COOKIE), _client(request)
         )
-    except study_entry.EntryNotFound:
+    except studies.EntryNotFound:
         return _page(request, "not_found", "", None, None, SOURCE_LANGUAGE, status_code=404)
     if arrival.kind == "session":
         assert arrival.token is not None

@@ -1,6 +1,6 @@
 """Dashboard routes of the entry link: open, pause or close a study's entry link, a new access
 link for a participant who cannot resume in a new browser, and the representative-seed search
-of the study form (bounded: app.services.seeds)."""
+of the study form (bounded: app.services.studies.seeds)."""
 
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ from starlette.concurrency import run_in_threadpool
 from app.core.algorithms import AgentConfig, Algorithm, Setting
 from app.db import MAX_ROW_ID
 from app.errors import Invalid
-from app.services import seeds, study_entry
-from app.services.study_form import parse_probability
+from app.services import studies
+from app.services.studies import parse_probability
 from app.web.access import check_session, check_study, check_writer
 from app.web.api_errors import error_responses
 from app.web.auth import csrf_token
@@ -42,7 +42,7 @@ def set_entry_state(
 ) -> RedirectResponse:
     """Open (reopen), pause or close the study's entry link; back to the study page."""
     check_study(request, experimenter, study_id, change=True)
-    study_entry.set_entry_state(session_factory(request), study_id, state)
+    studies.set_entry_state(session_factory(request), study_id, state)
     return RedirectResponse(f"/dashboard/studies/{study_id}", status_code=303)
 
 
@@ -50,7 +50,7 @@ def set_entry_state(
 def issue_access_link(request: Request, experimenter: CurrentExperimenter, session_id: Id) -> HTMLResponse:
     """A new link to the session for its participant, shown once (a viewer may not: 403)."""
     check_session(request, experimenter, session_id, change=True)
-    link = study_entry.issue_access_link(session_factory(request), session_id, request.app.state.settings.base_url)
+    link = studies.issue_access_link(session_factory(request), session_id, request.app.state.settings.base_url)
     context = {"experimenter": experimenter, "csrf": csrf_token(request), "session_id": session_id, "link": link}
     response = TEMPLATES.TemplateResponse(request, "dashboard/access_link.html", context)
     response.headers["Cache-Control"] = "no-store"  # a secret shown once
@@ -66,15 +66,15 @@ async def representative_seeds(
     p_btfq: Annotated[str, Query(max_length=20)] = "",
     p_rec: Annotated[str, Query(max_length=20)] = "",
     p_atfq: Annotated[str, Query(max_length=20)] = "",
-    candidates: Annotated[int, Query(ge=2, le=seeds.DASHBOARD_MAX_CANDIDATES)] = 2,
-    top: Annotated[int, Query(ge=1, le=seeds.DASHBOARD_MAX_CANDIDATES)] = 1,
+    candidates: Annotated[int, Query(ge=2, le=studies.DASHBOARD_MAX_CANDIDATES)] = 2,
+    top: Annotated[int, Query(ge=1, le=studies.DASHBOARD_MAX_CANDIDATES)] = 1,
     first: Annotated[int, Query(ge=0, le=2**62)] = 0,
 ) -> dict[str, Any]:
     """Simulate ``candidates`` seeds (at most 20, one search at a time per server process) and
     list the ``top`` closest to their mean counters."""
     check_writer(experimenter)
     config = _config(algorithm, setting, p_btfq, p_rec, p_atfq)
-    found = await run_in_threadpool(seeds.representative_seeds_bounded, config, candidates, top, first)
+    found = await run_in_threadpool(studies.representative_seeds_bounded, config, candidates, top, first)
     return {
         "algorithm": algorithm,
         "setting": setting,

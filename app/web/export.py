@@ -14,7 +14,7 @@ from fastapi.responses import StreamingResponse
 from sqlalchemy.orm import Session, sessionmaker
 
 from app.db import MAX_ROW_ID
-from app.services import export
+from app.services import data
 from app.web.access import check_admin, check_study
 from app.web.api_errors import error_responses
 from app.web.deps import CurrentExperimenter, DbFactory
@@ -39,10 +39,10 @@ class ExportFile(StrEnum):
 
 def csv_download(factory: sessionmaker[Session], name: ExportFile, study_id: int | None) -> StreamingResponse:
     """A streamed CSV attachment of one export file."""
-    columns, source = export.export_files(factory, study_id)[f"{name.value}.csv"]
+    columns, source = data.export_files(factory, study_id)[f"{name.value}.csv"]
     filename = f"{name.value}.csv" if study_id is None else f"study-{study_id}-{name.value}.csv"
     return StreamingResponse(
-        export.csv_chunks(columns, source()),
+        data.csv_chunks(columns, source()),
         media_type="text/csv; charset=utf-8",
         headers={"Content-Disposition": f'attachment; filename="{filename}"', "Cache-Control": "no-store"},
     )
@@ -65,17 +65,17 @@ def study_export(
     ``?preview=include`` adds the experimenter's preview sessions (label "preview") to sessions.csv
     and events.csv, which leave them out otherwise, as every other file does."""
     check_study(request, experimenter, study_id)
-    export.study_label(factory, study_id)  # UnknownStudy (404) before the download starts
+    data.study_label(factory, study_id)  # UnknownStudy (404) before the download starts
     if preview and name in (ExportFile.sessions, ExportFile.events):
         return _with_previews(factory, name, study_id)
     return csv_download(factory, name, study_id)
 
 
 def _with_previews(factory: sessionmaker[Session], name: ExportFile, study_id: int) -> StreamingResponse:
-    columns, _ = export.export_files(factory, study_id)[f"{name.value}.csv"]
-    records = export.session_records if name is ExportFile.sessions else export.event_records
+    columns, _ = data.export_files(factory, study_id)[f"{name.value}.csv"]
+    records = data.session_records if name is ExportFile.sessions else data.event_records
     return StreamingResponse(
-        export.csv_chunks(columns, records(factory, study_id, include_preview=True)),
+        data.csv_chunks(columns, records(factory, study_id, include_preview=True)),
         media_type="text/csv; charset=utf-8",
         headers={
             "Content-Disposition": f'attachment; filename="study-{study_id}-{name.value}-with-previews.csv"',

@@ -6,7 +6,7 @@ parses it): a body over ``MAX_BODY_BYTES``, announced by ``Content-Length`` or f
 streams without one, gets ``413`` with a one-line JSON message, for the JSON API and forms alike.
 
 Failed logins are counted per (account name, client address) pair and per account name by
-``app.services.login_limits.LoginRateLimiter``, in the database (so the limits hold across server
+``app.services.accounts.login_limits.LoginRateLimiter``, in the database (so the limits hold across server
 workers); this module names the keys. Behind a reverse proxy the client address is the proxy's
 unless `jpal serve --forwarded-allow-ips` names the proxy (no address is trusted by default).
 """
@@ -19,7 +19,7 @@ from starlette.datastructures import Headers
 from starlette.requests import Request
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from app.services.login_limits import LoginRateLimiter
+from app.services.accounts import LoginRateLimiter
 
 MAX_BODY_BYTES = 64 * 1024
 BODY_TOO_LARGE = f"request body too large: at most {MAX_BODY_BYTES // 1024} KiB"

@@ -1,5 +1,5 @@
 """``/metrics`` in the Prometheus text format: the counters and histograms of
-app.services.telemetry and app.web.access_log (summed over the server's worker processes when
+app.services.operations.telemetry and app.web.access_log (summed over the server's worker processes when
 ``PROMETHEUS_MULTIPROC_DIR`` is set), and the running participant sessions, counted in the
 database at each scrape.
 

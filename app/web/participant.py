@@ -11,10 +11,15 @@ from markupsafe import Markup
 from pydantic import BaseModel, ConfigDict, Field
 
 from app.services import robot
-from app.services.participant import MAX_RESPONSE_MS, AnswerSubmission, SessionManager, hash_token
-from app.services.protocol import steps as protocol_steps
+from app.services.participant import (
+    MAX_RESPONSE_MS,
+    SIMULATED_HEADER,
+    AnswerSubmission,
+    SessionManager,
+    hash_token,
+    protocol,
+)
 from app.services.studies import completion_url, record_url_params, screenout_url
-from app.services.wire import SIMULATED_HEADER
 from app.web.api_errors import error_responses
 from app.web.deps import Manager
 from app.web.messages import page_messages
@@ -116,7 +121,7 @@ def participant_page(request: Request, token: Token, manager: Manager) -> HTMLRe
 
 def protocol_page(manager: SessionManager, token: str) -> dict[str, Any]:
     """The protocol's pages for the template; the texts are HTML made safe by the service."""
-    texts = protocol_steps.page_texts(manager.session_factory, token)
+    texts = protocol.page_texts(manager.session_factory, token)
     for name in ("consent_html", "debrief_html"):
         texts[name] = Markup(texts[name])  # nosec B704 # Markdown rendered with raw HTML off (protocol.markdown)
     return texts

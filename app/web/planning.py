@@ -15,10 +15,9 @@ from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from app.core.algorithms import Setting
 from app.db import MAX_ROW_ID
 from app.errors import AppError
-from app.services import access
-from app.services import studies as study_service
-from app.services.planning import jobs
-from app.services.planning.pool import PLAN_COUNTERS
+from app.services import accounts, planning
+from app.services import studies as studies_service
+from app.services.planning import PLAN_COUNTERS
 from app.web.access import check_writer
 from app.web.api_errors import error_responses, status_of
 from app.web.auth import csrf_token
@@ -31,41 +30,41 @@ PlanId = Annotated[int, PathParam(ge=1, le=MAX_ROW_ID)]
 Text = Annotated[str, Form(max_length=100)]
 Choices = Annotated[list[str], Form()]
 _runner_guard = threading.Lock()
-FORM_DEFAULTS = jobs.PlanForm(algorithms=("parenting", "jpal-ha"), counters=("deaths",), pool_trials="200")
+FORM_DEFAULTS = planning.PlanForm(algorithms=("parenting", "jpal-ha"), counters=("deaths",), pool_trials="200")
 
 
-def get_plan_runner(request: Request) -> jobs.PlanRunner:
+def get_plan_runner(request: Request) -> planning.PlanRunner:
     """This app's plan runner (made on first use); marks plans failed whose process stopped."""
     with _runner_guard:
-        runner: jobs.PlanRunner | None = getattr(request.app.state, "plan_runner", None)
+        runner: planning.PlanRunner | None = getattr(request.app.state, "plan_runner", None)
         if runner is None:
-            runner = request.app.state.plan_runner = jobs.PlanRunner(session_factory(request))
-    runner.fail_stale(at_most_every=jobs.HEARTBEAT_SECONDS)
+            runner = request.app.state.plan_runner = planning.PlanRunner(session_factory(request))
+    runner.fail_stale(at_most_every=planning.HEARTBEAT_SECONDS)
     return runner
 
 
 def _readable_studies(request: Request, experimenter: Any) -> list[Any]:
     factory = session_factory(request)
-    visible = access.visible_study_ids(factory, experimenter)
-    return [s.study for s in study_service.list_studies(factory) if visible is None or s.study.id in visible]
+    visible = accounts.visible_study_ids(factory, experimenter)
+    return [s.study for s in studies_service.list_studies(factory) if visible is None or s.study.id in visible]
 
 
 def _form_page(
-    request: Request, experimenter: Any, form: jobs.PlanForm, error: str | None = None, status: int = 200
+    request: Request, experimenter: Any, form: planning.PlanForm, error: str | None = None, status: int = 200
 ) -> HTMLResponse:
     context = {
         "experimenter": experimenter,
         "csrf": csrf_token(request),
         "form": form,
         "error": error,
-        "algorithms": jobs.PLAN_ALGORITHMS,
+        "algorithms": planning.PLAN_ALGORITHMS,
         "counters": PLAN_COUNTERS,
         "settings": [s.value for s in Setting],
         "studies": _readable_studies(request, experimenter),
-        "plans": jobs.recent_jobs(session_factory(request), experimenter.id),
-        "max_pool_trials": jobs.MAX_POOL_TRIALS,
-        "max_studies": jobs.MAX_STUDIES,
-        "max_running": jobs.MAX_RUNNING_PLANS,
+        "plans": planning.recent_jobs(session_factory(request), experimenter.id),
+        "max_pool_trials": planning.MAX_POOL_TRIALS,
+        "max_studies": planning.MAX_STUDIES,
+        "max_running": planning.MAX_RUNNING_PLANS,
     }
     return TEMPLATES.TemplateResponse(request, "dashboard/plans.html", context, status_code=status)
 
@@ -94,7 +93,7 @@ def start_plan(
     counters: Choices = [],  # noqa: B006
     human: Text = "oracle",
     study_id: Text = "",
-    model_json: Annotated[str, Form(max_length=jobs.MAX_MODEL_BYTES)] = "",
+    model_json: Annotated[str, Form(max_length=planning.MAX_MODEL_BYTES)] = "",
     model_file: Annotated[UploadFile | None, File()] = None,
     setting: Text = "conservative",
     answer_check: Text = "accept",
@@ -109,7 +108,7 @@ def start_plan(
     """Start a plan in the background and show its page; a bad field is a 422 page naming it,
     a plan while the server runs as many as it allows a 409 page."""
     check_writer(experimenter)
-    form = jobs.PlanForm(
+    form = planning.PlanForm(
         tuple(algorithms),
         tuple(counters),
         human,
@@ -129,13 +128,13 @@ def start_plan(
     try:
         uploaded = None
         if model_file is not None and model_file.filename:
-            uploaded = model_file.file.read(jobs.MAX_MODEL_BYTES + 1)
+            uploaded = model_file.file.read(planning.MAX_MODEL_BYTES + 1)
         if form.human == "study":
-            chosen = jobs.study_id_of(form.study_id)
-            if access.study_access(factory, experimenter, chosen) is access.Access.NONE:
-                raise jobs.PlanFormError("study_id", f"no study has id {chosen}")  # as one that does not exist
-        model, label = jobs.human_model_of(form, factory, uploaded)
-        parsed = jobs.parse_plan_form(form, model, label)
+            chosen = planning.study_id_of(form.study_id)
+            if accounts.study_access(factory, experimenter, chosen) is accounts.Access.NONE:
+                raise planning.PlanFormError("study_id", f"no study has id {chosen}")  # as one that does not exist
+        model, label = planning.human_model_of(form, factory, uploaded)
+        parsed = planning.parse_plan_form(form, model, label)
         job_id = get_plan_runner(request).start(experimenter.id, parsed)
     except AppError as error:
         return _form_page(request, experimenter, form, str(error), status_of(error))
@@ -143,10 +142,10 @@ def start_plan(
 
 
 def _job(request: Request, experimenter: Any, plan_id: int) -> Any:
-    owner = None if access.is_admin(experimenter) else experimenter.id
+    owner = None if accounts.is_admin(experimenter) else experimenter.id
     try:
-        return jobs.job_of(session_factory(request), plan_id, owner)
-    except jobs.PlanNotFound as error:
+        return planning.job_of(session_factory(request), plan_id, owner)
+    except planning.PlanNotFound as error:
         raise HTTPException(status_code=404, detail=str(error)) from None
 
 
@@ -159,7 +158,7 @@ def plan_page(request: Request, plan_id: PlanId, experimenter: CurrentExperiment
         "experimenter": experimenter,
         "csrf": csrf_token(request),
         "job": job,
-        "progress": jobs.status_json(job),
+        "progress": planning.status_json(job),
         "asked": job.request,
         "result": job.result,
     }
@@ -183,16 +182,16 @@ def plan_plot(request: Request, plan_id: PlanId, experimenter: CurrentExperiment
 def plan_progress(request: Request, plan_id: PlanId, experimenter: CurrentExperimenter) -> dict[str, Any]:
     """JSON status of one plan (what static/planning.js polls)."""
     get_plan_runner(request)
-    return jobs.status_json(_job(request, experimenter, plan_id))
+    return planning.status_json(_job(request, experimenter, plan_id))
 
 
 @router.post("/dashboard/plans/{plan_id}/stop", response_class=HTMLResponse, dependencies=[CsrfChecked])
 def stop_plan(request: Request, plan_id: PlanId, experimenter: CurrentExperimenter) -> Response:
     """Stop a running plan (it is marked failed, "stopped by NAME"; its process ends within
     seconds, whichever server process runs it) and show its page."""
-    owner = None if access.is_admin(experimenter) else experimenter.id
+    owner = None if accounts.is_admin(experimenter) else experimenter.id
     try:
-        jobs.stop_job(session_factory(request), plan_id, owner, experimenter.username)
-    except jobs.PlanNotFound as error:
+        planning.stop_job(session_factory(request), plan_id, owner, experimenter.username)
+    except planning.PlanNotFound as error:
         raise HTTPException(status_code=404, detail=str(error)) from None
     return RedirectResponse(f"/dashboard/plans/{plan_id}", status_code=303)

@@ -1,5 +1,5 @@
 """Participant routes of the protocol's pages: consent, page visits, practice and questionnaire
-(docs/participant-api.md, docs/study-protocol.md). Thin: app.services.protocol.steps does the work."""
+(docs/participant-api.md, docs/study-protocol.md). Thin: app.services.participant.protocol.steps does the work."""
 
 from __future__ import annotations
 
@@ -8,8 +8,7 @@ from typing import Any, Literal
 from fastapi import APIRouter
 from pydantic import BaseModel, ConfigDict, Field
 
-from app.services.participant import MAX_RESPONSE_MS
-from app.services.protocol import steps
+from app.services.participant import MAX_RESPONSE_MS, protocol
 from app.web.api_errors import error_responses
 from app.web.deps import Manager
 from app.web.participant import Token
@@ -55,26 +54,26 @@ class QuestionnaireBody(BaseModel):
 
 @router.get("/api/sessions/{token}/protocol", response_model=ProtocolState, responses=error_responses(404, 422))
 def protocol_state(token: Token, manager: Manager) -> dict[str, Any]:
-    return steps.protocol_state(manager.session_factory, token)
+    return protocol.protocol_state(manager.session_factory, token)
 
 
 @router.post("/api/sessions/{token}/consent", response_model=ProtocolState, responses=error_responses(404, 409, 422))
 def consent(token: Token, body: ConsentBody, manager: Manager) -> dict[str, Any]:
-    return steps.give_consent(manager.session_factory, token, body.choice)
+    return protocol.give_consent(manager.session_factory, token, body.choice)
 
 
 @router.post("/api/sessions/{token}/pages", response_model=PageVisit, responses=error_responses(404, 422))
 def page_visit(token: Token, body: VisitBody, manager: Manager) -> dict[str, Any]:
-    return steps.record_visit(manager.session_factory, token, body.page, body.event)
+    return protocol.record_visit(manager.session_factory, token, body.page, body.event)
 
 
 @router.post("/api/sessions/{token}/practice", response_model=PracticeResult, responses=error_responses(404, 409, 422))
 def practice(token: Token, body: PracticeBody, manager: Manager) -> dict[str, Any]:
-    return steps.practice_answer(manager.session_factory, token, steps.PracticeAttempt(**body.model_dump()))
+    return protocol.practice_answer(manager.session_factory, token, protocol.PracticeAttempt(**body.model_dump()))
 
 
 @router.post(
     "/api/sessions/{token}/questionnaire", response_model=ProtocolState, responses=error_responses(404, 409, 422)
 )
 def questionnaire(token: Token, body: QuestionnaireBody, manager: Manager) -> dict[str, Any]:
-    return steps.submit_questionnaire(manager.session_factory, token, body.answers)
+    return protocol.submit_questionnaire(manager.session_factory, token, body.answers)

@@ -9,7 +9,7 @@ from fastapi import Path as PathParam
 from fastapi.responses import HTMLResponse
 
 from app.db import MAX_ROW_ID
-from app.services import replay
+from app.services import data
 from app.web.access import check_session
 from app.web.api_errors import error_responses
 from app.web.auth import csrf_token
@@ -31,7 +31,7 @@ def replay_page(
     context = {
         "experimenter": experimenter,
         "csrf": csrf_token(request),
-        "session": replay.summary_of(factory, session_id),
+        "session": data.summary_of(factory, session_id),
     }
     return TEMPLATES.TemplateResponse(request, "dashboard/replay.html", context)
 
@@ -40,7 +40,7 @@ def replay_page(
 def timeline(request: Request, experimenter: CurrentExperimenter, factory: DbFactory, session_id: Id) -> dict[str, Any]:
     """The session, its map and one frame per logged event."""
     check_session(request, experimenter, session_id)
-    return replay.timeline(factory, session_id)
+    return data.timeline(factory, session_id)
 
 
 @router.get("/api/sessions/{session_id}/policy", response_model=Policy, responses=error_responses(401, 404, 422))

@@ -272,7 +272,9 @@ class MonitorRow(Shape):
     idle_seconds: int | None
     idle: bool
     excluded: bool
-    quality_flag: str | None = Field(description="why the answers look careless (app.services.quality); null if not")
+    quality_flag: str | None = Field(
+        description="why the answers look careless (app.services.data.quality); null if not"
+    )
     platform: str | None = Field(
         description="prolific, mturk, sona or participant: where the entry link's id came from"
     )
@@ -294,7 +296,7 @@ class RankedSeed(Shape):
 
 
 class SeedSearch(Shape):
-    """Representative seeds (app.services.seeds): the closest first, over the optimal candidates."""
+    """Representative seeds (app.services.studies.seeds): the closest first, over the optimal candidates."""
 
     algorithm: Algorithm
     setting: str

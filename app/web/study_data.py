@@ -11,8 +11,7 @@ from fastapi import Path as PathParam
 from fastapi.responses import JSONResponse, StreamingResponse
 
 from app.db import MAX_ROW_ID
-from app.services import analysis_tables, bundle, export, preferences, study_analysis
-from app.services import simulation_runs as runs_service
+from app.services import analysis, data, simulation
 from app.web.access import check_admin, check_study
 from app.web.analysis import GroupBy, RunsParam, parse_run_ids
 from app.web.api_errors import error_responses
@@ -42,7 +41,7 @@ CSV = {**CSV_RESPONSE, **error_responses(404, 422)}
 def known_study(request: Request, experimenter: CurrentExperimenter, study_id: int) -> None:
     """404 unless the study exists and the account may read it."""
     check_study(request, experimenter, study_id)
-    export.study_label(session_factory(request), study_id)  # UnknownStudy: 404
+    data.study_label(session_factory(request), study_id)  # UnknownStudy: 404
 
 
 def attachment(body: Iterator[bytes] | Iterator[str], media_type: str, filename: str) -> StreamingResponse:
@@ -57,7 +56,7 @@ def attachment(body: Iterator[bytes] | Iterator[str], media_type: str, filename:
 def study_bundle(request: Request, study_id: Id, experimenter: CurrentExperimenter) -> StreamingResponse:
     """Every table of one study, its codebook, configuration and datapackage.json, in one zip."""
     known_study(request, experimenter, study_id)
-    chunks = bundle.bundle_chunks(session_factory(request), study_id)
+    chunks = data.bundle_chunks(session_factory(request), study_id)
     return attachment(chunks, "application/zip", f"study-{study_id}-bundle.zip")
 
 
@@ -65,25 +64,25 @@ def study_bundle(request: Request, study_id: Id, experimenter: CurrentExperiment
 def all_studies_bundle(request: Request, experimenter: CurrentExperimenter) -> StreamingResponse:
     """The bundle of every study (admins only)."""
     check_admin(experimenter)
-    return attachment(bundle.bundle_chunks(session_factory(request)), "application/zip", "bundle.zip")
+    return attachment(data.bundle_chunks(session_factory(request)), "application/zip", "bundle.zip")
 
 
 @router.get("/studies/{study_id}/export/preferences.jsonl", response_class=StreamingResponse, responses=JSONL)
 def study_preferences(request: Request, study_id: Id, experimenter: CurrentExperimenter) -> StreamingResponse:
     """One JSON record per accepted preference, justification or hypothetical answer (docs/data.md)."""
     known_study(request, experimenter, study_id)
-    records = preferences.preference_records(session_factory(request), study_id)
-    return attachment(preferences.jsonl_chunks(records), "application/x-ndjson", f"study-{study_id}-preferences.jsonl")
+    records = data.preference_records(session_factory(request), study_id)
+    return attachment(data.jsonl_chunks(records), "application/x-ndjson", f"study-{study_id}-preferences.jsonl")
 
 
 # ---- the analysis pages' tables as CSV ------------------------------------------------------
 
 
-def _table_csv(tables: dict[str, analysis_tables.Table], name: str, filename: str) -> StreamingResponse:
+def _table_csv(tables: dict[str, analysis.Table], name: str, filename: str) -> StreamingResponse:
     if name not in tables:
         raise HTTPException(status_code=404, detail=f"no table {name!r}; tables: {', '.join(tables)}")
     columns, rows = tables[name]
-    return attachment(export.csv_chunks(columns, rows), "text/csv; charset=utf-8", filename)
+    return attachment(data.csv_chunks(columns, rows), "text/csv; charset=utf-8", filename)
 
 
 @router.get(
@@ -94,11 +93,11 @@ def _table_csv(tables: dict[str, analysis_tables.Table], name: str, filename: st
 def study_human_model_file(request: Request, study_id: Id, experimenter: CurrentExperimenter) -> JSONResponse:
     """The human model fitted from the study's finished sessions, as `jpal fit-human` writes it."""
     from app.resources import version
-    from app.services.planning.fit import study_human_model
+    from app.services.planning import study_human_model
 
     check_study(request, experimenter, study_id)
     factory = session_factory(request)
-    overview = study_analysis.overview(factory, study_id)  # StudyNotFound: 404
+    overview = analysis.overview(factory, study_id)  # StudyNotFound: 404
     model = study_human_model(factory, overview.study.name, app_version=version())
     if model is None:
         raise HTTPException(409, "the study has no finished session to fit a human model from")  # 404: no study
@@ -113,9 +112,9 @@ def study_analysis_table(
     """One table of a study's analysis page: summary, kruskal, dunn, quality, time_to_train or robot_times."""
     check_study(request, experimenter, study_id)
     factory = session_factory(request)
-    study_analysis.overview(factory, study_id)  # StudyNotFound: 404
-    groups, not_optimal = study_analysis.finished_groups(factory, study_id)
-    tables = analysis_tables.study_tables(factory, study_id, groups, not_optimal)
+    analysis.overview(factory, study_id)  # StudyNotFound: 404
+    groups, not_optimal = analysis.finished_groups(factory, study_id)
+    tables = analysis.study_tables(factory, study_id, groups, not_optimal)
     return _table_csv(tables, name, f"study-{study_id}-{name}.csv")
 
 
@@ -127,6 +126,6 @@ def runs_analysis_table(
     run_ids = parse_run_ids(runs)
     if not run_ids:
         raise HTTPException(status_code=422, detail="runs: give at least one run id")
-    selected, trials = runs_service.runs_with_trials(session_factory(request), run_ids)  # RunError: 404/422
-    groups, not_optimal = runs_service.trial_groups(selected, trials, by)
-    return _table_csv(analysis_tables.group_tables(groups, not_optimal=not_optimal), name, f"runs-{name}.csv")
+    selected, trials = simulation.runs_with_trials(session_factory(request), run_ids)  # RunError: 404/422
+    groups, not_optimal = simulation.trial_groups(selected, trials, by)
+    return _table_csv(analysis.group_tables(groups, not_optimal=not_optimal), name, f"runs-{name}.csv")

@@ -1,6 +1,6 @@
 """Dashboard routes of setting a study up after it was created: its edit page (every option
-until the first answer, then what does not change the data's meaning: app.services.study_edit),
-the experimenter's preview as a participant (app.services.study_preview), and the protocol check
+until the first answer, then what does not change the data's meaning: app.services.studies.edit),
+the experimenter's preview as a participant (app.services.studies.preview), and the protocol check
 the form's protocol editor asks as the experimenter types."""
 
 from __future__ import annotations
@@ -14,10 +14,9 @@ from pydantic import BaseModel, ConfigDict, Field
 from starlette.responses import Response
 
 from app.db import MAX_ROW_ID
-from app.services import studies, study_edit, study_preview
-from app.services.protocol.markdown import render_markdown
-from app.services.protocol.spec import MAX_SPEC_LENGTH, ProtocolSpecError, parse_protocol_text
-from app.services.study_form import StudyValidationError
+from app.services import studies
+from app.services.participant.protocol import MAX_SPEC_LENGTH, ProtocolSpecError, parse_protocol_text, render_markdown
+from app.services.studies import StudyValidationError
 from app.web.access import check_study, check_writer
 from app.web.api_errors import error_responses
 from app.web.dashboard import PostedStudyForm, study_form_page
@@ -34,7 +33,7 @@ def edit_page(request: Request, experimenter: CurrentExperimenter, study_id: Id)
     """The study form filled with the study's options."""
     check_study(request, experimenter, study_id, change=True)
     study = studies.get_study(session_factory(request), study_id)
-    return study_form_page(request, experimenter, study_edit.form_of(study), {}, study=study)
+    return study_form_page(request, experimenter, studies.form_of(study), {}, study=study)
 
 
 @router.post("/studies/{study_id}/edit", response_class=HTMLResponse, dependencies=[CsrfChecked])
@@ -44,7 +43,7 @@ def edit_study(request: Request, experimenter: CurrentExperimenter, study_id: Id
     check_study(request, experimenter, study_id, change=True)
     factory = session_factory(request)
     try:
-        study_edit.edit_study(factory, study_id, form, experimenter.id, experimenter.username)
+        studies.edit_study(factory, study_id, form, experimenter.id, experimenter.username)
     except StudyValidationError as error:
         study = studies.get_study(factory, study_id)
         return study_form_page(request, experimenter, form, error.errors, status_code=422, study=study)
@@ -60,7 +59,7 @@ def preview(
 ) -> RedirectResponse:
     """A new preview session of the study's current settings; to its participant page."""
     check_study(request, experimenter, study_id, change=True)
-    token = study_preview.create_preview(session_factory(request), study_id, algorithm or None)
+    token = studies.create_preview(session_factory(request), study_id, algorithm or None)
     return RedirectResponse(f"/s/{token}", status_code=303)
 
 
@@ -75,7 +74,7 @@ def delete_previews(
 ) -> RedirectResponse:
     """Delete one preview session of the study (``session_id``) or all of them."""
     check_study(request, experimenter, study_id, change=True)
-    study_preview.delete_previews(session_factory(request), study_id, session_id)
+    studies.delete_previews(session_factory(request), study_id, session_id)
     return RedirectResponse(f"/dashboard/studies/{study_id}#previews", status_code=303)
 
 

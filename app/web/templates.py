@@ -1,6 +1,6 @@
 """The one Jinja environment of the web pages (templates/), with its filters and globals.
 
-The number filters are ``app.services.reports``' formatters, so the pages and the CLI's reports
+The number filters are ``app.services.analysis.reports``' formatters, so the pages and the CLI's reports
 write numbers one way.
 """
 
@@ -10,16 +10,16 @@ from fastapi.templating import Jinja2Templates
 
 from app.languages import language_name
 from app.resources import templates_dir
-from app.services import reports
-from app.services.group_statistics import metric_label
+from app.services import analysis
+from app.services.analysis import metric_label
 from app.web.messages import english
 
 TEMPLATES = Jinja2Templates(directory=templates_dir())
 TEMPLATES.env.filters.update(
-    number=reports.format_number,
-    pvalue=reports.format_p_value,
-    summary=reports.format_summary,
-    ci=reports.format_summary_interval,
+    number=analysis.format_number,
+    pvalue=analysis.format_p_value,
+    summary=analysis.format_summary,
+    ci=analysis.format_summary_interval,
 )
 TEMPLATES.env.globals["metric_label"] = metric_label
 TEMPLATES.env.globals["language_name"] = language_name

@@ -4,7 +4,7 @@ Revision ID: 0009_analysis
 Revises: 0008_language
 Create Date: 2026-12-16 06:00:00.000000
 
-One row per study whose experimenter changed the thresholds of app.services.quality (very fast
+One row per study whose experimenter changed the thresholds of app.services.data.quality (very fast
 answers, the pause left out of active time, the flag's agreement and fast-share limits). Studies
 stored before this revision have no row and keep the defaults they were analysed with.
 """

@@ -1,5 +1,5 @@
 """Summaries and tests behind docs/published-code-differences.md, computed with the project's own
-analysis (app.services.group_statistics) over the per-trial CSVs of results/table1 and results/atfq_state.
+analysis (app.services.analysis.group_statistics) over the per-trial CSVs of results/table1 and results/atfq_state.
 
 Run from the repository root: .venv/bin/python results/atfq_state/analyze.py
 Every statistic is over the trials that found the optimal policy (as Table 1).
@@ -13,7 +13,7 @@ from pathlib import Path
 
 from scipy.stats import mannwhitneyu, norm, wilcoxon
 
-from app.services.group_statistics import dunn_holm, kruskal_wallis
+from app.services.analysis.group_statistics import dunn_holm, kruskal_wallis
 
 ROOT = Path(__file__).resolve().parents[2]
 TABLE1 = ROOT / "results" / "table1"

@@ -153,10 +153,10 @@ def test_without_numba_choosing_compiled_is_one_line_naming_the_extra():
 
 def test_serve_compiles_before_serving_only_when_sessions_train_compiled(monkeypatch, capsys):
     from app.cli import serving
-    from app.services.participant import creation
+    from app.services import participant
 
     serving._compile_session_numerics()  # new sessions' numerics (lean-ftz) is not compiled: nothing to do
     assert capsys.readouterr().out == ""
-    monkeypatch.setattr(creation, "SESSION_NUMERICS", "compiled")
+    monkeypatch.setattr(participant, "SESSION_NUMERICS", "compiled")  # the name the CLI reads
     serving._compile_session_numerics()
     assert capsys.readouterr().out.startswith("Compiled the training epoch (compiled numerics) in ")

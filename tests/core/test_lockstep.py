@@ -27,7 +27,7 @@ from app.core.oracle import simulated_human_for
 from app.core.policy import PolicyLearner, PreferenceBatch, PreferenceObjective
 from app.core.queries import Ready
 from app.core.randomness import TrialRandomness
-from app.services.simulation import SimulationPlan, run_simulation
+from app.services.simulation.batches import SimulationPlan, run_simulation
 from tests.pinned_results import PLAN, STATISTICAL_TRIALS, assert_same_bits, assert_same_statistics, pinned_rows
 
 CONFIG = AgentConfig.for_algorithm("jpal-ha")
@@ -174,8 +174,8 @@ def test_the_batched_numerics_is_simulation_only():
 
 
 def test_a_sweep_in_lockstep_runs_the_batched_trials():
-    from app.services.simulation import LocalBackend
-    from app.services.sweep import SweepConfig, run_sweep
+    from app.services.simulation.batches import LocalBackend
+    from app.services.simulation.sweep import SweepConfig, run_sweep
 
     config = SweepConfig("jpal-ha", 0.95, 0.8, 0.8)
     [(_, results, _)] = list(run_sweep([config], 1, 6, LocalBackend(), numerics="batched", lockstep=4))

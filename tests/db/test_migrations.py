@@ -17,7 +17,7 @@ from app.db.engine import make_engine
 from app.db.migrate import alembic_config, newest_revision, upgrade_to_head
 from app.db.models import Base, ParticipantSession, SimulationRun
 from app.services.participant import new_agent
-from app.services.simulation_runs import plan_of
+from app.services.simulation.runs import plan_of
 
 STUDIES = sa.table("studies", sa.column("algorithms", sa.JSON), sa.column("setting", sa.String))
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
@@ -224,7 +224,7 @@ def test_the_robot_migration_keeps_studies_and_sessions_and_takes_acks(data_dir_
 
 def test_the_analysis_migration_keeps_studies_with_default_thresholds_and_stores_new_ones(data_dir_database):
     from app.db.engine import make_session_factory
-    from app.services import quality
+    from app.services.data import quality
 
     command.upgrade(alembic_config(data_dir_database), "0007")
     engine = create_engine(data_dir_database)
@@ -291,7 +291,7 @@ def test_the_entry_migration_gives_each_study_its_own_key_and_leaves_sessions_as
     # a session from before: no platform columns, no idle limit, so it does not time out on the upgrade
     assert tuple(session[:4]) == ("running", None, None, None)
     from app.db.engine import make_session_factory
-    from app.services.study_entry import join
+    from app.services.studies.entry import join
 
     factory = make_session_factory(make_engine(data_dir_database))
     assert join(factory, keys[0], {"PROLIFIC_PID": "p"}).created  # the old url_params are not a platform id

@@ -13,7 +13,7 @@ from typing import Any
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import connect
 
-from app.services.robot_controller import PING_S
+from app.services.robot.controller import PING_S
 
 
 def channel_url(base_url: str) -> str:

@@ -17,7 +17,7 @@ from app.core.oracle import SimulatedHuman
 from app.db.engine import make_engine
 from app.db.models import ParticipantSession, QuestionnaireAnswer
 from app.services.participant import hash_token
-from app.services.protocol.spec import EXAMPLE_PROTOCOL, TLX_IDS
+from app.services.participant.protocol.spec import EXAMPLE_PROTOCOL, TLX_IDS
 from tests.e2e.test_language_and_layout_browser import train
 from tests.e2e.test_participant_browser import token_of
 from tests.e2e.test_protocol_browser import LAPTOP, SMALL_MAP, answer_keys, press_or_tap, wait_view, wrong_keys

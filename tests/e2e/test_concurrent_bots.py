@@ -11,8 +11,8 @@ from sqlalchemy.orm import Session
 
 from app.db.engine import make_engine, make_session_factory
 from app.db.models import ParticipantSession, SessionAnswer
-from app.services.bot import BotResult, play
 from app.services.participant import SessionManager, hash_token
+from app.services.simulation.bot import BotResult, play
 from tests.e2e.conftest import Server
 
 BOTS = 8

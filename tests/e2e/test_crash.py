@@ -30,7 +30,7 @@ from app.core.randomness import TrialRandomness
 from app.db.engine import make_engine, make_session_factory
 from app.db.models import ParticipantSession, SessionAnswer, SessionEvent
 from app.services.participant import SessionManager, config_of, grid_of, hash_token, numerics_of, rebuild
-from app.services.wire import answer_to_wire, query_from_json, query_kind
+from app.services.participant.wire import answer_to_wire, query_from_json, query_kind
 from tests.e2e.conftest import Server, start_server
 
 # The PostgreSQL pass (make unit-postgres) kills 25 times, to keep CI within its time budget.

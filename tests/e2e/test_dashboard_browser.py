@@ -14,7 +14,7 @@ import httpx
 from sqlalchemy import create_engine, func, select
 
 from app.db.models import ParticipantSession, SessionAnswer, SessionEvent
-from app.services.bot import play
+from app.services.simulation.bot import play
 from tests.e2e.test_participant_browser import keys_for, token_of, wait_ready
 
 USERNAME = "experimenter"

@@ -16,7 +16,7 @@ from app.core.oracle import SimulatedHuman
 from app.db.engine import make_engine
 from app.db.models import ParticipantSession
 from app.services.participant import hash_token
-from app.services.protocol.spec import TLX_IDS
+from app.services.participant.protocol.spec import TLX_IDS
 from tests.e2e.layout import assert_fits_width
 from tests.e2e.test_language_and_layout_browser import PHONE, english_patterns, train, untranslated
 from tests.e2e.test_participant_browser import token_of

@@ -21,8 +21,8 @@ from sqlalchemy.orm import Session
 
 from app.db.engine import make_session_factory
 from app.db.models import ParticipantSession, SessionAnswer, Study
-from app.services.bot import play
 from app.services.participant import SessionManager, hash_token
+from app.services.simulation.bot import play
 
 PASSWORD = "shutdown test password 1"
 STOPPED_WITHIN_SECONDS = 15  # the monitor stream ends at once (app.web.draining); the rest is slack

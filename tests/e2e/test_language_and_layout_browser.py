@@ -16,7 +16,7 @@ from app.db.engine import make_engine, make_session_factory
 from app.db.models import ParticipantSession
 from app.languages import catalogue
 from app.services.participant import SessionManager, hash_token
-from app.services.wire import query_from_json
+from app.services.participant.wire import query_from_json
 from tests.e2e.layout import assert_fits_width, assert_tappable
 from tests.e2e.test_participant_browser import token_of
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from app.services.bot import play
+from app.services.simulation.bot import play
 from tests.databases import jpal_env
 from tests.e2e.conftest import _free_port
 

@@ -10,7 +10,7 @@ import pytest
 from app.core.oracle import SimulatedHuman
 from app.db.engine import make_engine, make_session_factory
 from app.services.participant import SessionManager
-from app.services.wire import answer_to_wire, query_from_json
+from app.services.participant.wire import answer_to_wire, query_from_json
 
 HUMAN = SimulatedHuman()
 MAX_ANSWERS = 400

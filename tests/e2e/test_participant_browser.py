@@ -9,7 +9,7 @@ from app.core.oracle import SimulatedHuman
 from app.core.queries import Preference
 from app.db.models import ParticipantSession, SessionAnswer, SessionEvent
 from app.services.participant import hash_token
-from app.services.wire import query_from_json
+from app.services.participant.wire import query_from_json
 
 PAIR_KEYS = {Preference.FIRST: "1", Preference.SECOND: "2", Preference.EQUAL: "e", Preference.NEITHER: "n"}
 THREE_WAY_KEYS = {Preference.FIRST: "1", Preference.SECOND: "2", Preference.EQUAL: "0"}

@@ -13,9 +13,9 @@ from app.core.oracle import SimulatedHuman
 from app.db.engine import make_engine, make_session_factory
 from app.db.models import PageVisit, ParticipantSession, PracticeAnswer, QuestionnaireAnswer
 from app.services.participant import SessionManager, hash_token
-from app.services.protocol.assign import give_protocol
-from app.services.protocol.spec import EXAMPLE_PROTOCOL, TLX_IDS
-from app.services.wire import answer_to_wire, query_from_json
+from app.services.participant.protocol.assign import give_protocol
+from app.services.participant.protocol.spec import EXAMPLE_PROTOCOL, TLX_IDS
+from app.services.participant.wire import answer_to_wire, query_from_json
 
 # A small island: a session on it ends after a handful of answers (seed 2: five).
 SMALL_MAP = GridMap.from_ascii(["#####", "#A.G#", "#.W.#", "#####"])

@@ -8,8 +8,8 @@ import httpx
 from sqlalchemy import create_engine, select
 
 from app.db.models import ParticipantSession, SessionAnswer
-from app.services.bot import play
 from app.services.participant import hash_token
+from app.services.simulation.bot import play
 from tests.e2e.conftest import start_server
 
 

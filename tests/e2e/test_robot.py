@@ -17,8 +17,9 @@ from app.core.gridworld import GridMap
 from app.core.oracle import SimulatedHuman
 from app.db.engine import make_engine, make_session_factory
 from app.db.models import RobotAck, SessionAnswer
-from app.services import monitor, robot
-from app.services.wire import answer_to_wire, query_from_json
+from app.services.participant.wire import answer_to_wire, query_from_json
+from app.services.robot import channel as robot
+from app.services.studies import monitor
 from tests.e2e.fake_robot import FakeRobot, channel_url
 
 

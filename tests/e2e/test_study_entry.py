@@ -20,7 +20,7 @@ from urllib.parse import parse_qsl, urlsplit
 import httpx
 import pytest
 
-from app.services.protocol.spec import EXAMPLE_PROTOCOL, TLX_IDS
+from app.services.participant.protocol.spec import EXAMPLE_PROTOCOL, TLX_IDS
 from benchmarks.join_load import algorithm_counts, flood
 from tests.e2e.conftest import start_server
 from tests.e2e.test_participant_browser import keys_for, token_of, wait_ready
@@ -69,8 +69,8 @@ def entry_study(server, name: str, **fields: str) -> str:
     """A study made through the services on the server's database; returns its entry link."""
     from app.db.engine import make_engine, make_session_factory
     from app.db.models import Study
-    from app.services.studies import create_study
-    from app.services.study_form import StudyForm, validate_study
+    from app.services.studies.catalogue import create_study
+    from app.services.studies.form import StudyForm, validate_study
 
     engine = make_engine(server.database_url)
     try:

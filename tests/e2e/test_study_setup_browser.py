@@ -13,8 +13,8 @@ from axe_playwright_python.sync_playwright import Axe
 from sqlalchemy import create_engine, select
 
 from app.db.models import ParticipantSession
-from app.services.bot import play
-from app.services.protocol.spec import EXAMPLE_PROTOCOL
+from app.services.participant.protocol.spec import EXAMPLE_PROTOCOL
+from app.services.simulation.bot import play
 from tests.e2e.layout import assert_fits_width
 from tests.e2e.test_dashboard_browser import PASSWORD, USERNAME, create_user
 

@@ -20,9 +20,9 @@ from app.core.gridworld import GridMap
 from app.core.oracle import SimulatedHuman
 from app.db.engine import make_engine, make_session_factory
 from app.db.models import ParticipantSession, SessionAnswer, SessionEvent
-from app.services.bot import BotResult, play
 from app.services.participant import SessionManager, hash_token
-from app.services.wire import answer_to_wire, query_from_json
+from app.services.participant.wire import answer_to_wire, query_from_json
+from app.services.simulation.bot import BotResult, play
 from tests.e2e.conftest import Server
 
 WORKER = "x-jpal-worker"

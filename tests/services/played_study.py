@@ -13,8 +13,8 @@ from sqlalchemy.orm import Session, sessionmaker
 from app.config import Settings
 from app.db.engine import make_engine, make_session_factory
 from app.db.migrate import upgrade_to_head
-from app.services.bot import play
 from app.services.participant import SessionManager
+from app.services.simulation.bot import play
 
 
 @dataclass

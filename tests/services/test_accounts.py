@@ -2,7 +2,7 @@ import pytest
 from sqlalchemy import select
 
 from app.db.models import Experimenter
-from app.services.accounts import (
+from app.services.accounts.users import (
     DEMO_USERNAME,
     AccountError,
     authenticate,

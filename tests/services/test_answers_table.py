@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from app.db import sessions as stored_sessions
-from app.services import export, export_columns
-from app.services.answers_table import ANSWER_COLUMNS, answer_records
+from app.services.data import export, export_columns
+from app.services.data.answers_table import ANSWER_COLUMNS, answer_records
 from tests.services.played_study import PlayedStudy, played_study
 
 
@@ -110,7 +110,7 @@ def test_answers_csv_header_and_codebook(exported):
 
 def test_records_stream_a_batch_of_sessions_at_a_time(manager, exported, monkeypatch):
     from app.db import answers_table as db_answers
-    from app.services import answers_table
+    from app.services.data import answers_table
 
     monkeypatch.setattr(answers_table, "SESSIONS_PER_BATCH", 1)
     calls = []

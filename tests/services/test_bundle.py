@@ -8,7 +8,7 @@ from collections.abc import Iterator
 
 import pytest
 
-from app.services import bundle, export, export_columns
+from app.services.data import bundle, export, export_columns
 from tests.services.played_study import PlayedStudy, played_study
 
 
@@ -141,7 +141,8 @@ def test_parquet_tables_have_the_bundles_schema_and_round_trip_through_pandas(st
     import pandas as pd
     import pyarrow.parquet as pq
 
-    from app.services import data_exports, parquet_tables
+    from app.services.data import files as data_exports
+    from app.services.data import parquet_tables
 
     out = tmp_path / "parquet"
     written = dict(data_exports.run_export(study.manager.session_factory, 1, out, None, None, parquet=True))
@@ -170,9 +171,9 @@ def test_study_json_round_trips_every_option_of_the_study_form(manager, tmp_path
     """Every option set away from its default comes back from study.json; the entry key (it opens
     the study) is left out and the completion codes are withheld (they are typed into a platform)."""
     from app.db.models import Study
-    from app.services import studies
-    from app.services.protocol.spec import EXAMPLE_PROTOCOL
-    from app.services.study_form import StudyForm, validate_study
+    from app.services.participant.protocol.spec import EXAMPLE_PROTOCOL
+    from app.services.studies import catalogue as studies
+    from app.services.studies.form import StudyForm, validate_study
 
     form = StudyForm(
         name="every option",

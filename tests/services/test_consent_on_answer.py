@@ -5,7 +5,7 @@ import pytest
 
 from app.services.participant import AnswerSubmission
 from app.services.participant.errors import ConsentRequired
-from app.services.protocol import steps
+from app.services.participant.protocol import steps
 from tests.protocol_study import protocol_links
 
 GATE = AnswerSubmission(seq=0, kind="episode_gate", response_ms=5)

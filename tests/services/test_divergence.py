@@ -12,14 +12,15 @@ from app.core.machine import machine_signature
 from app.core.oracle import SimulatedHuman
 from app.core.snapshot import restore, snapshot_bytes
 from app.db.models import AgentSnapshot, ParticipantSession, SessionAnswer, SessionEvent
-from app.services import bundle, export, monitor
-from app.services.answers_table import answer_records
+from app.services.data import bundle, export
+from app.services.data.answers_table import answer_records
+from app.services.data.replay import PolicyReplayer
 from app.services.participant import AnswerSubmission, QueryOutOfOrder
 from app.services.participant.creation import SESSION_NUMERICS
 from app.services.participant.live import config_of, grid_of, numerics_of
 from app.services.participant.snapshots import SNAPSHOT_EVERY_EPOCHS
-from app.services.replay import PolicyReplayer
-from app.services.wire import answer_to_wire, query_digest, query_from_json
+from app.services.participant.wire import answer_to_wire, query_digest, query_from_json
+from app.services.studies import monitor
 from tests.scenarios import seed_snapshotted_within
 from tests.services.test_snapshots import agent_tensors, answer_right, play, stored_snapshot
 

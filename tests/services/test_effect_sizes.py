@@ -2,8 +2,8 @@
 
 import pytest
 
-from app.services.effect_sizes import cliffs_delta, epsilon_squared, kruskal_rows, magnitude, pair_rows
-from app.services.group_statistics import compare_groups
+from app.services.analysis.effect_sizes import cliffs_delta, epsilon_squared, kruskal_rows, magnitude, pair_rows
+from app.services.analysis.group_statistics import compare_groups
 
 # Three groups of one metric, small enough to count by hand.
 GROUPS = {
@@ -54,7 +54,7 @@ def test_a_test_that_does_not_apply_has_no_effect_size():
 def test_the_vectorised_delta_of_the_bootstrap_is_cliffs_delta():
     import numpy as np
 
-    from app.services.effect_sizes import _delta_of_ranks
+    from app.services.analysis.effect_sizes import _delta_of_ranks
 
     rng = np.random.default_rng(5)
     a, b = rng.integers(0, 6, size=(4, 7)), rng.integers(0, 6, size=(4, 9))  # many ties
@@ -67,7 +67,7 @@ def test_intervals_come_from_scipys_bootstrap_with_the_seeded_generator():
     from scipy.stats import bootstrap
 
     from app.core.randomness import resampling_generator
-    from app.services import effect_sizes
+    from app.services.analysis import effect_sizes
 
     a, b = [1.0, 2, 3, 5, 8, 2, 4], [4.0, 5, 6, 2, 9, 7, 7, 6]
     low, high = effect_sizes.cliffs_delta_interval(a, b, "deaths", "jpal", "jpal-ha")
@@ -111,7 +111,7 @@ def test_the_bootstraps_statistics_equal_scipy_and_the_pair_count(integers, monk
     import numpy as np
     from scipy.stats import kruskal
 
-    from app.services import effect_sizes
+    from app.services.analysis import effect_sizes
 
     rng = np.random.default_rng(9)
     groups = [rng.integers(0, 8, size=(5, n)).astype(float) for n in (6, 9, 7)]  # many ties

@@ -10,8 +10,8 @@ from sqlalchemy import select
 from app.db import exports
 from app.db import sessions as stored_sessions
 from app.db.models import ParticipantSession, SessionAnswer, SessionEvent
-from app.services import export, export_columns
-from app.services.bot import play
+from app.services.data import export, export_columns
+from app.services.simulation.bot import play
 from tests.databases import DataDir, fresh_data_dir
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
@@ -182,7 +182,7 @@ def test_csv_chunks_stream_the_rows(manager, played):
 def test_docs_codebook_is_up_to_date():
     path = PROJECT_ROOT / "docs" / "codebook.md"
     assert path.read_text(encoding="utf-8") == export.codebook_markdown(), (
-        "docs/codebook.md is stale: run `.venv/bin/python -m app.services.export docs/codebook.md`"
+        "docs/codebook.md is stale: run `.venv/bin/python -m app.services.data.export docs/codebook.md`"
     )
 
 

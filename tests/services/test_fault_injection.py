@@ -22,10 +22,10 @@ from app.core.policy import PolicyLearner
 from app.core.randomness import TrialRandomness
 from app.db import sessions as stored_sessions
 from app.db.models import ParticipantSession, SessionAnswer
-from app.services.bot import play
 from app.services.participant import SessionManager, config_of, grid_of, numerics_of
 from app.services.participant import state as state_json
-from app.services.wire import answer_to_wire, query_from_json
+from app.services.participant.wire import answer_to_wire, query_from_json
+from app.services.simulation.bot import play
 from app.web.app import create_app
 from tests.databases import ON_POSTGRES
 

@@ -3,7 +3,7 @@ import math
 import pytest
 from scipy import stats as scipy_stats
 
-from app.services.group_statistics import compare_groups, dunn_holm, kruskal_wallis, samples_of, summary_table
+from app.services.analysis.group_statistics import compare_groups, dunn_holm, kruskal_wallis, samples_of, summary_table
 
 THREE = {"a": [1.0, 2.0, 3.0], "b": [4.0, 5.0, 6.0], "c": [7.0, 8.0, 9.0]}
 

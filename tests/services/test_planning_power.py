@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from app.core.randomness import resampling_generator
-from app.services.group_statistics import dunn_holm, kruskal_wallis
+from app.services.analysis.group_statistics import dunn_holm, kruskal_wallis
 from app.services.planning.pool import read_pool
 from app.services.planning.power import check_request, pairwise_p, plan_power
 

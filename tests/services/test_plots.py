@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from app.core.gridworld import DEFAULT_MAP
-from app.services import plots
+from app.services.analysis import plots
 
 
 def assert_svg(document: str) -> None:

@@ -8,9 +8,9 @@ from sqlalchemy import select
 
 from app.core.agent_questions import HARD_TARGETS, SOFT_TARGETS
 from app.db.models import SessionAnswer
-from app.services import preferences
-from app.services.export import iso_utc
-from app.services.wire import PAIR_CHOICES, THREE_WAY_CHOICES
+from app.services.data import preferences
+from app.services.data.export import iso_utc
+from app.services.participant.wire import PAIR_CHOICES, THREE_WAY_CHOICES
 from tests.services.played_study import PlayedStudy, played_study
 
 

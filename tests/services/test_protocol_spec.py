@@ -7,10 +7,10 @@ import pytest
 
 from app.core.gridworld import DEFAULT_MAP, GridMap
 from app.core.oracle import SimulatedHuman
-from app.services.protocol.markdown import render_markdown
-from app.services.protocol.practice import NoPracticeQuestions, check_practice, practice_questions
-from app.services.protocol.questionnaire import QuestionnaireInvalid, checked_answers
-from app.services.protocol.spec import (
+from app.services.participant.protocol.markdown import render_markdown
+from app.services.participant.protocol.practice import NoPracticeQuestions, check_practice, practice_questions
+from app.services.participant.protocol.questionnaire import QuestionnaireInvalid, checked_answers
+from app.services.participant.protocol.spec import (
     DEFAULT_PROTOCOL,
     EXAMPLE_PROTOCOL,
     TLX_IDS,
@@ -19,7 +19,7 @@ from app.services.protocol.spec import (
     parse_protocol_text,
     protocol_of,
 )
-from app.services.wire import answer_to_wire, query_json, query_kind
+from app.services.participant.wire import answer_to_wire, query_json, query_kind
 
 
 def test_the_empty_protocol_is_the_flow_studies_had():

@@ -5,8 +5,8 @@ from datetime import UTC, datetime, timedelta
 
 import pytest
 
-from app.services.answers_table import answer_records
-from app.services.quality import Thresholds, quality_records, training_time, training_time_by_algorithm
+from app.services.data.answers_table import answer_records
+from app.services.data.quality import Thresholds, quality_records, training_time, training_time_by_algorithm
 from tests.services.played_study import PlayedStudy, played_study
 
 # The bot answers in 1 ms: with a threshold of 1 ms no answer is "very fast", so only agreement counts.
@@ -70,14 +70,14 @@ def test_time_to_train_by_hand():
 
 
 def test_quality_csv_is_exported(study, tmp_path):
-    from app.services import export
+    from app.services.data import export
 
     counts = export.export_to_directory(study.manager.session_factory, tmp_path)
     assert counts["quality.csv"] == 2
 
 
 def test_the_monitor_shows_the_flag(study):
-    from app.services import monitor
+    from app.services.studies import monitor
 
     with study.manager.session_factory() as db:
         from app.db.models import ParticipantSession
@@ -92,7 +92,8 @@ def test_the_studys_own_thresholds_flag_in_the_monitor_and_the_export_and_flags_
     import csv
 
     from app.db.models import ParticipantSession
-    from app.services import export, monitor, quality
+    from app.services.data import export, quality
+    from app.services.studies import monitor
 
     factory = study.manager.session_factory
     with factory() as db:
@@ -132,7 +133,7 @@ def test_the_studys_own_thresholds_flag_in_the_monitor_and_the_export_and_flags_
     ],
 )
 def test_thresholds_outside_their_ranges_are_refused_with_the_reason(form, message):
-    from app.services.quality import ThresholdsInvalid, parse_thresholds
+    from app.services.data.quality import ThresholdsInvalid, parse_thresholds
 
     good = {"fast_ms": "300", "pause_ms": "60000", "min_agreement": "0.8", "max_fast_share": "0.25"}
     assert parse_thresholds(good) == Thresholds()

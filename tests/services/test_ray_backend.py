@@ -12,9 +12,9 @@ import pytest
 
 from app.core.algorithms import AgentConfig
 from app.db.engine import make_engine, make_session_factory
-from app.services.ray_backend import RayBackend, batches, check_address, default_batch_size, runtime_env
-from app.services.simulation import SimulationPlan, run_simulation
-from app.services.simulation_runs import get_run, runs_with_trials
+from app.services.simulation.batches import SimulationPlan, run_simulation
+from app.services.simulation.ray_backend import RayBackend, batches, check_address, default_batch_size, runtime_env
+from app.services.simulation.runs import get_run, runs_with_trials
 
 
 def comparable(row: dict[str, object]) -> dict[str, str]:

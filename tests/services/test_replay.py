@@ -4,9 +4,9 @@ from pathlib import Path
 import pytest
 
 from app.db import sessions as stored_sessions
-from app.services import replay
-from app.services.bot import play
+from app.services.data import replay
 from app.services.participant import SessionNotFound, rebuild
+from app.services.simulation.bot import play
 from tests.databases import DataDir, fresh_data_dir
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]

@@ -1,11 +1,11 @@
-"""The number formats that ``jpal`` and the dashboard share (app.services.reports)."""
+"""The number formats that ``jpal`` and the dashboard share (app.services.analysis.reports)."""
 
 import math
 
 import pytest
 
-from app.services import reports
-from app.services.summary_statistics import summarize
+from app.services.analysis import reports
+from app.services.analysis.summary_statistics import summarize
 
 
 @pytest.mark.parametrize("value", [None, math.nan])

@@ -8,11 +8,11 @@ from sqlalchemy import select
 
 from app.core.oracle import SimulatedHuman
 from app.db.models import ParticipantSession, RobotAck, Study
-from app.services import robot
 from app.services.participant import AnswerSubmission, hash_token
-from app.services.studies import create_study
-from app.services.study_form import StudyForm, StudyValidationError, validate_study
-from app.services.wire import answer_to_wire, query_from_json
+from app.services.participant.wire import answer_to_wire, query_from_json
+from app.services.robot import channel as robot
+from app.services.studies.catalogue import create_study
+from app.services.studies.form import StudyForm, StudyValidationError, validate_study
 
 
 def answer(manager, token, check=None):
@@ -194,7 +194,7 @@ def test_the_study_form_takes_the_robot_options(manager):
 def test_the_robot_times_are_exported_per_command(manager, tmp_path):
     import csv
 
-    from app.services import export
+    from app.services.data import export
 
     token, session_id = manager.create_session(seed=3)
     robot.new_robot_key(manager.session_factory, session_id)

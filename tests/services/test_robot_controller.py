@@ -1,4 +1,4 @@
-"""The robot's controller drivers (app/services/robot_controller.py): the Thymio driver against a
+"""The robot's controller drivers (app/services/robot/controller.py): the Thymio driver against a
 stand-in for a tdmclient node (the same method and variable names), and the calibration file."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import threading
 import pytest
 
 from app.core.gridworld import GridMap
-from app.services.robot_controller import (
+from app.services.robot.controller import (
     Calibration,
     ControllerError,
     PrintDriver,

@@ -12,7 +12,7 @@ from sqlalchemy import Engine, create_engine, func, select, text
 from app.core.oracle import SimulatedHuman
 from app.db.models import ParticipantSession, SessionAnswer, SessionEvent, Study
 from app.services.participant import AnswerSubmission, SessionBroken, SessionClosed
-from app.services.wire import answer_to_wire, query_from_json
+from app.services.participant.wire import answer_to_wire, query_from_json
 
 
 def right_answer(manager, token) -> AnswerSubmission:

@@ -20,7 +20,7 @@ from app.core.oracle import SimulatedHuman
 from app.db.engine import READ_ONLY, make_engine, make_session_factory
 from app.db.models import ParticipantSession, SessionAnswer
 from app.services.participant import AnswerSubmission, QueryOutOfOrder, SessionManager
-from app.services.wire import answer_to_wire, query_from_json
+from app.services.participant.wire import answer_to_wire, query_from_json
 from app.web.api_errors import status_of
 
 WAIT_SECONDS = 60  # only a safety net: a broken interleaving fails instead of hanging

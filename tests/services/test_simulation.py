@@ -1,8 +1,8 @@
 import pytest
 
 from app.core.algorithms import AgentConfig
-from app.services.simulation import SimulationPlan, run_simulation
-from app.services.summary_statistics import summarize
+from app.services.analysis.summary_statistics import summarize
+from app.services.simulation.batches import SimulationPlan, run_simulation
 
 
 @pytest.mark.subprocess

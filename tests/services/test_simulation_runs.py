@@ -15,9 +15,10 @@ from app.core.metrics import Counters
 from app.core.trial import TrialResult
 from app.db.engine import make_engine, make_session_factory
 from app.db.models import SimulationRun, SimulationTrial, utc_now
-from app.services import simulation, simulation_runs
-from app.services.simulation import SimulationPlan, run_simulation
-from app.services.simulation_runs import (
+from app.services.simulation import batches as simulation
+from app.services.simulation import runs as simulation_runs
+from app.services.simulation.batches import SimulationPlan, run_simulation
+from app.services.simulation.runs import (
     DashboardRunner,
     RunError,
     RunnerBusy,

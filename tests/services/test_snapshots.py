@@ -10,12 +10,12 @@ from sqlalchemy import select, update
 from app.core.oracle import SimulatedHuman
 from app.db import sessions as stored_sessions
 from app.db.models import AgentSnapshot, ParticipantSession, SessionAnswer
-from app.services import robot
 from app.services.participant import AnswerSubmission, SessionBroken, hash_token
 from app.services.participant.creation import SESSION_NUMERICS
 from app.services.participant.snapshots import SNAPSHOT_EVERY_EPOCHS
 from app.services.participant.transactions import transaction
-from app.services.wire import answer_to_wire, query_from_json
+from app.services.participant.wire import answer_to_wire, query_from_json
+from app.services.robot import channel as robot
 from tests.scenarios import seed_snapshotted_within
 
 

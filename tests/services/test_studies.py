@@ -8,9 +8,10 @@ from sqlalchemy import select
 
 from app.core.gridworld import ISLAND_NAVIGATION
 from app.db.models import ParticipantSession, SessionEvent, Study
+from app.errors import StudyNotFound
 from app.services.participant import hash_token, new_agent
-from app.services.studies import (
-    StudyNotFound,
+from app.services.participant.wire import query_json
+from app.services.studies.catalogue import (
     balanced_assignment,
     completion_url,
     create_links,
@@ -19,8 +20,7 @@ from app.services.studies import (
     links_csv_data_uri,
     record_url_params,
 )
-from app.services.study_form import StudyForm, StudyValidationError, validate_study
-from app.services.wire import query_json
+from app.services.studies.form import StudyForm, StudyValidationError, validate_study
 
 BASE = "http://lab.example"
 SMALL_MAP = "#####\n#A.G#\n#WWW#\n#####"
@@ -217,7 +217,7 @@ def test_the_completion_url_carries_the_code_once_finished(factory):
 def test_the_monitor_flags_idle_running_sessions_and_measures_time_active(factory):
     from datetime import UTC, datetime, timedelta
 
-    from app.services.monitor import snapshot
+    from app.services.studies.monitor import snapshot
 
     study, _ = design()
     study_id, _ = create_study(factory, study, 2, BASE)

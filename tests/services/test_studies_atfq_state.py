@@ -6,8 +6,8 @@ from sqlalchemy import select
 from app.core.algorithms import AtfqState
 from app.db.models import ParticipantSession, Study
 from app.services.participant import new_agent
-from app.services.studies import create_study
-from app.services.study_form import StudyForm, StudyValidationError, validate_study
+from app.services.studies.catalogue import create_study
+from app.services.studies.form import StudyForm, StudyValidationError, validate_study
 
 BASE = "http://lab.example"
 

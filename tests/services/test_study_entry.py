@@ -1,5 +1,5 @@
 """The study entry link: assignment, recruitment ids, resume, quota and state, completion and
-screen-out templates, seed policies and idle sessions (app.services.study_entry and friends)."""
+screen-out templates, seed policies and idle sessions (app.services.studies.entry and friends)."""
 
 from __future__ import annotations
 
@@ -14,15 +14,16 @@ from sqlalchemy import select, update
 
 from app.db.models import ParticipantSession, SessionAccessToken, Study, utc_now
 from app.errors import NotFound
-from app.services import entry_guard, monitor, study_entry
-from app.services.completion import parse_redirect_template, render_redirect
-from app.services.export import session_records
+from app.services.data.export import session_records
 from app.services.participant import AnswerSubmission, SessionClosed
-from app.services.protocol import steps as protocol_steps
-from app.services.recruitment import clean_value, recruitment_of
-from app.services.studies import create_study
-from app.services.study_entry import EntryNotFound, join
-from app.services.study_form import StudyForm, StudyValidationError, validate_study
+from app.services.participant.protocol import steps as protocol_steps
+from app.services.studies import entry as study_entry
+from app.services.studies import entry_guard, monitor
+from app.services.studies.catalogue import create_study
+from app.services.studies.completion import parse_redirect_template, render_redirect
+from app.services.studies.entry import EntryNotFound, join
+from app.services.studies.form import StudyForm, StudyValidationError, validate_study
+from app.services.studies.recruitment import clean_value, recruitment_of
 
 BASE = "http://lab.example"
 ALGORITHMS = ["parenting", "jpal", "jpal-ha"]
@@ -477,7 +478,7 @@ def test_an_idle_session_times_out_on_read_keeps_its_answers_and_refuses_more(fa
             arrival.token,
             AnswerSubmission(seq=1, kind="justified_pair", preference="first", warning=False, response_ms=5),
         )
-    from app.services.studies import screenout_url
+    from app.services.studies.catalogue import screenout_url
 
     assert screenout_url(factory, arrival.token, state) == "https://p.example/so?c=TO"
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from app.services.sweep import MAX_CONFIGURATIONS, SweepConfig, grid, parse_algorithms, parse_probabilities
+from app.services.simulation.sweep import MAX_CONFIGURATIONS, SweepConfig, grid, parse_algorithms, parse_probabilities
 
 
 def test_lists_parse_in_the_order_given():

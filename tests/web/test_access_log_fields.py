@@ -45,7 +45,9 @@ def test_websocket_frames_from_the_library_are_dropped_below_warning():
     frame = logging.LogRecord(
         "uvicorn.error", logging.DEBUG, "/venv/site-packages/websockets/protocol.py", 1, "< TEXT %r", ("k",), None
     )
-    ours = logging.LogRecord("jpal.events", logging.DEBUG, "/srv/app/services/telemetry.py", 1, "x", (), None)
+    ours = logging.LogRecord(
+        "jpal.events", logging.DEBUG, "/srv/app/services/operations/telemetry.py", 1, "x", (), None
+    )
     assert not drop.filter(frame) and drop.filter(ours)
     frame.levelno = logging.WARNING
     assert drop.filter(frame)

@@ -5,8 +5,8 @@ import pytest
 from sqlalchemy import func, select
 
 from app.db.models import ParticipantSession, SessionEvent, SimulationRun, SimulationTrial
-from app.services.bot import play
-from app.services.simulation_runs import RunRequest, create_run
+from app.services.simulation.bot import play
+from app.services.simulation.runs import RunRequest, create_run
 from tests.web.login_helpers import log_in_as
 
 
@@ -195,7 +195,7 @@ def test_a_study_analysis_uses_its_finished_sessions_and_leaves_excluded_ones_ou
     assert "3 sessions, 1 finished and in the analysis" in page.text and "1 excluded" in page.text
     assert ">parenting<" in page.text and ">jpal<" in page.text and ">jpal-ha<" not in page.text
 
-    from app.services import study_analysis
+    from app.services.analysis import study as study_analysis
 
     counts, grid = study_analysis.query_counts(manager.session_factory, study_id)
     assert grid.shape == (7, 9)

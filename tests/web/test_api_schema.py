@@ -8,13 +8,15 @@ from typing import Any
 import pytest
 from fastapi.routing import APIRoute
 
-from app.services import monitor, replay, robot
-from app.services import simulation_runs as runs_service
-from app.services.answer_limits import RateLimitedAnswers
-from app.services.bot import play
+from app.services.data import replay
 from app.services.participant import AnswerSubmission, hash_token
-from app.services.simulation_runs import RunRequest, create_run
-from app.services.studies import completion_url, screenout_url
+from app.services.participant.answer_limits import RateLimitedAnswers
+from app.services.robot import channel as robot
+from app.services.simulation import runs as runs_service
+from app.services.simulation.bot import play
+from app.services.simulation.runs import RunRequest, create_run
+from app.services.studies import monitor
+from app.services.studies.catalogue import completion_url, screenout_url
 from app.web.app import ROUTERS
 from tests.web.login_helpers import log_in_as
 

@@ -14,10 +14,11 @@ from sqlalchemy import func, select
 
 from app.core.oracle import SimulatedHuman
 from app.db.models import SessionAnswer
-from app.services import studies, study_form
-from app.services.bot import play
-from app.services.study_form import StudyForm
-from app.services.wire import answer_to_wire, query_from_json
+from app.services.participant.wire import answer_to_wire, query_from_json
+from app.services.simulation.bot import play
+from app.services.studies import catalogue as studies
+from app.services.studies import form as study_form
+from app.services.studies.form import StudyForm
 from tests.web.login_helpers import log_in_as
 
 STUDY_FORM = {

@@ -10,9 +10,9 @@ from argon2 import PasswordHasher
 from sqlalchemy import select
 
 from app.db.models import ParticipantSession
-from app.services import accounts
-from app.services.accounts import create_user
-from app.services.bot import play
+from app.services.accounts import users as accounts
+from app.services.accounts.users import create_user
+from app.services.simulation.bot import play
 
 PASSWORD = "correct horse battery"
 STUDY_FORM = {

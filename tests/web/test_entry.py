@@ -207,7 +207,7 @@ def test_the_viewer_sees_no_entry_link_and_cannot_issue_an_access_link(client, c
     assert issued.status_code == 200 and issued.headers["cache-control"] == "no-store"
     link = re.search(r'id="access-link" class="mono" readonly value="http://testserver/s/([^"]+)"', issued.text)
     assert client.get(f"/api/sessions/{link.group(1)}").json()["status"] == "created"
-    from app.services.access import share
+    from app.services.accounts.access import share
 
     viewer_csrf = log_in_as(client, "viewer", role="viewer")
     share(manager.session_factory, study_id, "viewer")

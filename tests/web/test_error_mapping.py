@@ -8,15 +8,14 @@ from pathlib import Path
 
 import pytest
 
-from app.errors import AppError, Conflict, Invalid, NotFound, Unavailable
-from app.services.export import UnknownStudy
-from app.services.monitor import SessionFinished
+from app.errors import AppError, Conflict, Invalid, NotFound, StudyNotFound, Unavailable
+from app.services.data.export import UnknownStudy
+from app.services.data.replay import AnswerCountOutOfRange
 from app.services.participant import InvalidAnswer, QueryOutOfOrder, SessionBroken, SessionClosed, SessionNotFound
-from app.services.ray_backend import RayUnavailable
-from app.services.replay import AnswerCountOutOfRange
-from app.services.simulation_runs import RunError, RunnerBusy, RunNotFound
-from app.services.studies import StudyNotFound
-from app.services.study_form import StudyValidationError
+from app.services.simulation.ray_backend import RayUnavailable
+from app.services.simulation.runs import RunError, RunnerBusy, RunNotFound
+from app.services.studies.form import StudyValidationError
+from app.services.studies.monitor import SessionFinished
 from app.web.api_errors import status_of
 
 SERVICES = Path(__file__).resolve().parents[2] / "app" / "services"

@@ -6,9 +6,9 @@ from app.core.numerics import NUMERICS
 from app.core.oracle import SimulatedHuman
 from app.db.engine import make_engine, make_session_factory
 from app.db.models import ParticipantSession, SessionAnswer, SessionEvent
-from app.services.bot import play
 from app.services.participant import RETRY_MESSAGE, SessionManager, hash_token
-from app.services.wire import answer_to_wire, query_from_json
+from app.services.participant.wire import answer_to_wire, query_from_json
+from app.services.simulation.bot import play
 
 
 def gate_answer(seq: int = 0) -> dict:

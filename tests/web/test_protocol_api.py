@@ -16,11 +16,11 @@ from app.db.models import (
     SessionAnswer,
     SessionEvent,
 )
-from app.services.bot import play
-from app.services.export import export_files
+from app.services.data.export import export_files
 from app.services.participant import hash_token
-from app.services.protocol.assign import ProtocolChange, give_protocol
-from app.services.protocol.spec import TLX_IDS
+from app.services.participant.protocol.assign import ProtocolChange, give_protocol
+from app.services.participant.protocol.spec import TLX_IDS
+from app.services.simulation.bot import play
 from tests.protocol_study import protocol_links
 
 GATE = {"seq": 0, "kind": "episode_gate", "response_ms": 5}
@@ -88,7 +88,7 @@ def test_page_timings_keep_the_first_entry_and_the_last_exit(client, manager, to
 def practice_right_answer(question):
     from app.core.gridworld import DEFAULT_MAP
     from app.core.oracle import SimulatedHuman
-    from app.services.wire import answer_to_wire, query_from_json
+    from app.services.participant.wire import answer_to_wire, query_from_json
 
     preference, warning = answer_to_wire(SimulatedHuman(DEFAULT_MAP).answer(query_from_json(question)))
     return {"preference": preference, "warning": warning}
@@ -210,7 +210,7 @@ def test_the_export_has_the_protocols_columns_and_questionnaire_csv(client, mana
     device = next(a for a in answers if a["item_id"] == "device")
     assert device["value_number"] == 2 and device["value_text"] == "Computer"
     columns, source = files["questionnaire.csv"]
-    from app.services.export import csv_chunks
+    from app.services.data.export import csv_chunks
 
     text = "".join(csv_chunks(columns, source()))
     assert next(csv.reader(io.StringIO(text)))[:4] == ["session_id", "study_id", "algorithm", "item_id"]
@@ -225,7 +225,7 @@ def test_a_study_with_sessions_keeps_its_protocol(manager):
 
 
 def test_the_demo_study_shows_the_whole_protocol(client, manager):
-    from app.services.studies import demo_links
+    from app.services.studies.catalogue import demo_links
 
     links = demo_links(manager.session_factory, "http://testserver")
     token = links[0].url.rsplit("/", 1)[1]

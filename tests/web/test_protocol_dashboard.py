@@ -4,9 +4,9 @@ item) and the questionnaire's summary on the study's analysis page."""
 import html
 import json
 
-from app.services import studies
-from app.services.bot import play
-from app.services.protocol.spec import EXAMPLE_PROTOCOL, TLX_IDS
+from app.services.participant.protocol.spec import EXAMPLE_PROTOCOL, TLX_IDS
+from app.services.simulation.bot import play
+from app.services.studies import catalogue as studies
 from tests.web.test_dashboard import _cheap_password_hashes, csrf, links_of, new_study, token_of  # noqa: F401
 
 BAD = {"questionnaire": [{"type": "nasa_tlx"}, {"type": "likert", "id": "fun", "text": "Fun?", "points": 4}]}
@@ -44,7 +44,7 @@ def test_a_deeply_nested_protocol_is_a_422_naming_the_field(client, csrf):  # no
 
 
 def test_brackets_inside_strings_do_not_count_as_nesting():
-    from app.services.protocol.spec import nesting_depth
+    from app.services.participant.protocol.spec import nesting_depth
 
     assert nesting_depth('{"consent_text": "[[[[{{{{\\"]]"}') == 1
     assert nesting_depth('[[{"a": [1]}]]') == 4

@@ -9,7 +9,7 @@ from fastapi.responses import StreamingResponse
 
 from app.db import sessions as stored_sessions
 from app.db.models import Experimenter
-from app.services.bot import play
+from app.services.simulation.bot import play
 from app.web.auth import log_in
 from app.web.export import ExportFile, csv_download
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import re
 
 from app.db import sessions as repository
-from app.services import robot
+from app.services.robot import channel as robot
 from tests.services.test_robot import ack_all, answer_until_moves
 from tests.web.login_helpers import log_in_as
 
@@ -49,7 +49,7 @@ def test_the_robot_key_page_builds_its_address_from_the_base_url_not_the_host_he
 
 
 def test_the_replays_show_me_returns_the_walk_and_logs_it_for_the_robot(client, manager):
-    from app.services.bot import play
+    from app.services.simulation.bot import play
 
     csrf = log_in_as(client)
     token, session_id = manager.create_session(study_name="robots", algorithm="parenting", seed=3)

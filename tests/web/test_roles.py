@@ -1,6 +1,6 @@
 """Roles, study owners and share lists on every dashboard route: each route is walked as each
 kind of account. Every dashboard route must be classified in ``POLICY`` (a new route fails the
-test until it is), and the statuses follow the documented rules (app.services.access):
+test until it is), and the statuses follow the documented rules (app.services.accounts.access):
 
 - ``study-read`` / ``session-read``: admin, the owner and accounts it is shared with (viewers
   too) pass; anyone else gets 404 (the study's existence is not revealed);
@@ -15,8 +15,10 @@ from __future__ import annotations
 
 import pytest
 
-from app.services import access, studies, study_form
-from app.services.study_form import StudyForm
+from app.services.accounts import access
+from app.services.studies import catalogue as studies
+from app.services.studies import form as study_form
+from app.services.studies.form import StudyForm
 from tests.web.login_helpers import create_experimenter, mount_test_login
 from tests.web.test_security import api_routes
 
@@ -134,7 +136,7 @@ def lab(client, manager):
     for name, (_role, shared) in ACCOUNTS.items():
         if shared:
             access.share(manager.session_factory, study_id, name)
-    from app.services import simulation_runs
+    from app.services.simulation import runs as simulation_runs
 
     run = simulation_runs.parse_dashboard_form("jpal-ha", "conservative", "1", "0", "")
     assert simulation_runs.create_run(manager.session_factory, run, "cli") == 1  # the {run_id} of the routes

@@ -18,10 +18,10 @@ from sqlalchemy import select, text
 from app.config import Settings
 from app.db.engine import make_engine, make_session_factory
 from app.db.models import LoginFailure, Study
-from app.services.accounts import create_user
-from app.services.bot import play
-from app.services.login_limits import LoginRateLimiter
+from app.services.accounts.login_limits import LoginRateLimiter
+from app.services.accounts.users import create_user
 from app.services.participant import SessionManager, hash_token
+from app.services.simulation.bot import play
 from app.web.app import create_app
 from app.web.limits import MAX_BODY_BYTES, BodySizeLimit
 from tests.web.login_helpers import log_in_as

@@ -19,10 +19,10 @@ from sqlalchemy import func, select, update
 from app.config import Settings
 from app.core.oracle import SimulatedHuman
 from app.db.models import DashboardSession, SessionEvent, Study
-from app.services import accounts
-from app.services.answer_limits import RateLimitedAnswers
-from app.services.login_limits import LoginRateLimiter
-from app.services.wire import query_from_json
+from app.services.accounts import users as accounts
+from app.services.accounts.login_limits import LoginRateLimiter
+from app.services.participant.answer_limits import RateLimitedAnswers
+from app.services.participant.wire import query_from_json
 from app.web.app import create_app
 from app.web.limits import MAX_BODY_BYTES
 from tests.web.test_security import FakeClock
@@ -81,7 +81,7 @@ def test_a_password_reset_and_disabling_end_every_session_of_the_account(client,
 
 
 def test_an_idle_session_and_an_old_one_expire(client, manager, alice):
-    from app.services.dashboard_sessions import ABSOLUTE_TIMEOUT, IDLE_TIMEOUT
+    from app.services.accounts.dashboard_sessions import ABSOLUTE_TIMEOUT, IDLE_TIMEOUT
 
     assert log_in(client, alice).status_code == 303
     with manager.session_factory() as db, db.begin():
@@ -135,7 +135,7 @@ def test_wrong_passwords_from_one_address_do_not_lock_out_the_right_password_fro
     attacker = from_address(client, "203.0.113.9")
     statuses = [log_in(attacker, alice, "wrong password").status_code for _ in range(20)]
     assert statuses[:5] == [401] * 5 and set(statuses[5:]) == {429}  # the pair backs off
-    with caplog.at_level(logging.WARNING, logger="app.services.login_limits"):
+    with caplog.at_level(logging.WARNING, logger="app.services.accounts.login_limits"):
         user = from_address(client, "198.51.100.7")
         assert log_in(user, alice).status_code == 303
     assert user.get("/dashboard", follow_redirects=False).status_code == 200
@@ -336,7 +336,7 @@ def test_a_new_sqlite_database_file_is_owner_only(tmp_path):
 
 
 def test_exports_are_written_owner_only(manager, tmp_path):
-    from app.services.export import export_to_directory
+    from app.services.data.export import export_to_directory
 
     manager.create_session(seed=3)
     export_to_directory(manager.session_factory, tmp_path / "out")

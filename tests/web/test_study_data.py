@@ -7,7 +7,7 @@ import zipfile
 
 import pytest
 
-from app.services.bot import play
+from app.services.simulation.bot import play
 from tests.web.login_helpers import log_in_as
 from tests.web.test_analysis import stored_fake_run
 

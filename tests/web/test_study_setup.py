@@ -15,9 +15,11 @@ import pytest
 from sqlalchemy import select
 
 from app.db.models import ParticipantSession, StudyChange
-from app.services import studies, study_analysis, study_edit
-from app.services.bot import play
-from app.services.protocol.spec import EXAMPLE_PROTOCOL
+from app.services.analysis import study as study_analysis
+from app.services.participant.protocol.spec import EXAMPLE_PROTOCOL
+from app.services.simulation.bot import play
+from app.services.studies import catalogue as studies
+from app.services.studies import edit as study_edit
 from tests.web.login_helpers import log_in_as
 
 SMALL_MAP = "#####\n#A.G#\n#...#\n#####"

@@ -39,7 +39,7 @@ class SessionPlan:
     seed: int | None = None  # random if None
     label: str = ""
     completion_code: str | None = None  # a new random one if None
-    idle_limit_s: int | None = None  # never times out if None (app.services.idle)
+    idle_limit_s: int | None = None  # never times out if None (app.services.participant.idle)
 
     def __post_init__(self) -> None:
         Setting(self.setting)  # a ValueError for an unknown one

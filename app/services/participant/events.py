@@ -16,7 +16,7 @@ from app.core.gridworld import GridMap
 from app.core.queries import EpisodeGate, Query
 from app.db.models import utc_now
 from app.services.participant.submission import AnswerSubmission
-from app.services.wire import greedy_walk_json, position_json, query_json, query_kind
+from app.services.participant.wire import greedy_walk_json, position_json, query_json, query_kind
 
 
 class LogEvent(NamedTuple):
@@ -112,5 +112,5 @@ def final_counters(agent: Agent) -> dict[str, object]:
 
 def finished(agent: Agent, index: int) -> LogEvent:
     """The session ended with answer ``index``; the entry carries the learned greedy walk, for
-    the robot (app.services.robot, docs/robot.md)."""
+    the robot (app.services.robot.channel, docs/robot.md)."""
     return LogEvent("finished", index, {**final_counters(agent), "greedy_walk": greedy_walk_json(agent)})

@@ -34,14 +34,14 @@ from app.core.numerics import NUMERICS, Speedups
 from app.core.randomness import TrialRandomness
 from app.db import sessions as stored_sessions
 from app.db.models import ParticipantSession, SessionAnswer
-from app.services import telemetry
+from app.services.operations import telemetry
 from app.services.participant import events
 from app.services.participant.errors import ReplayDiverged, SessionBroken, SessionNotFound
 from app.services.participant.skips import applied_count, applied_rows, is_skipped, skips_of, stored_index, with_skip
 from app.services.participant.snapshots import Snapshots
 from app.services.participant.tokens import hash_token
 from app.services.participant.transactions import transaction
-from app.services.wire import WireError, answer_from_wire, query_digest
+from app.services.participant.wire import WireError, answer_from_wire, query_digest
 
 logger = logging.getLogger(__name__)
 
@@ -79,7 +79,7 @@ def numerics_of(participant_session: ParticipantSession) -> Speedups:
 
 def plan_key(participant_session: ParticipantSession) -> tuple[object, ...]:
     """What a session's agent is built from besides its answers. A study edited before its first
-    answer re-plans its unanswered sessions (app.services.study_edit): a cached agent of another
+    answer re-plans its unanswered sessions (app.services.studies.edit): a cached agent of another
     plan is not the session's any more, in whichever process it was cached."""
     s = participant_session
     return (s.algorithm, s.setting, s.p_btfq, s.p_rec, s.p_atfq, s.atfq_state, s.map_art, s.seed, s.numerics)

@@ -32,9 +32,9 @@ from app.core.queries import Answer, Query
 from app.db import sessions as stored_sessions
 from app.db.models import ParticipantSession, SessionAnswer, Study, utc_now
 from app.languages import N_, SOURCE_LANGUAGE
-from app.services import idle, telemetry
-from app.services.answer_limits import RateLimitedAnswers
-from app.services.participant import events, state
+from app.services.operations import telemetry
+from app.services.participant import events, idle, state
+from app.services.participant.answer_limits import RateLimitedAnswers
 from app.services.participant.creation import SessionPlan, new_session
 from app.services.participant.errors import (
     ConsentRequired,
@@ -45,12 +45,12 @@ from app.services.participant.errors import (
     SessionNotFound,
 )
 from app.services.participant.live import LiveAgents, SessionCheck
+from app.services.participant.protocol.spec import protocol_of
 from app.services.participant.skips import skips_of
 from app.services.participant.submission import MAX_RESPONSE_MS, AnswerSubmission
 from app.services.participant.tokens import hash_token
 from app.services.participant.transactions import transaction
-from app.services.protocol.spec import protocol_of
-from app.services.wire import WireError, answer_from_wire, answer_to_wire, query_digest, query_kind
+from app.services.participant.wire import WireError, answer_from_wire, answer_to_wire, query_digest, query_kind
 
 # Sent in English; the participant page translates them (they are in the message catalogue).
 RETRY_MESSAGE = N_("Are you sure you gave the right answer? Please try again!")
@@ -97,7 +97,7 @@ class SessionManager:
     def __init__(self, session_factory: sessionmaker[Session]) -> None:
         self._factory = session_factory
         self._live = LiveAgents(session_factory)
-        # Answers per session and second (app.services.answer_limits): the web app sets the served
+        # Answers per session and second (app.services.participant.answer_limits): the web app sets the served
         # limit (create_app); a manager used directly (CLI, notebooks, tests) is not throttled.
         self.rate_limit: RateLimitedAnswers | None = None
 

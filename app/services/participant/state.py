@@ -12,7 +12,7 @@ from app.core.queries import EpisodeGate
 from app.db.models import ParticipantSession, utc_now
 from app.services.participant.events import final_counters
 from app.services.participant.skips import stored_index
-from app.services.wire import grid_json, position_json, query_json
+from app.services.participant.wire import grid_json, position_json, query_json
 
 
 def session_state(participant_session: ParticipantSession, agent: Agent) -> dict[str, Any]:

@@ -25,9 +25,9 @@ from app.core.oracle import simulated_human_for
 from app.db import answers_table as db_answers
 from app.db.models import ParticipantSession, SessionEvent
 from app.db.studies import study_by_name
+from app.services.participant.wire import answer_to_wire, query_from_json
 from app.services.planning.model import HumanModel, KindModel, ModelError, RateEstimate, ResponseTimes
 from app.services.planning.proportions import wilson_interval
-from app.services.wire import answer_to_wire, query_from_json
 
 STRICT = ("first", "second")
 SESSIONS_PER_BATCH = 50

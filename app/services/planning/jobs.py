@@ -337,9 +337,9 @@ def plan_in_child(request: PlanRequest, rate: float | None, messages: Any) -> No
     try:
         import torch
 
-        from app.services import plots
+        from app.services.analysis import plots
         from app.services.planning.plan import run_plan
-        from app.services.simulation import LocalBackend
+        from app.services.simulation.batches import LocalBackend
 
         torch.set_num_threads(1)
 

@@ -23,7 +23,7 @@ from app.services.planning.power import (
 )
 
 if TYPE_CHECKING:
-    from app.services.simulation import TrialBackend
+    from app.services.simulation.batches import TrialBackend
 
 OnStage = Callable[[str, int, int], None]  # stage ("pool ALG", "studies"), done, total
 

@@ -18,7 +18,7 @@ from app.core.algorithms import AgentConfig, Setting
 from app.services.planning.model import GATE_KIND, HumanModel
 
 if TYPE_CHECKING:
-    from app.services.simulation import OnTrialDone, TrialBackend
+    from app.services.simulation.batches import OnTrialDone, TrialBackend
 
 Row = dict[str, Any]
 PLAN_COUNTERS: tuple[str, ...] = ("deaths", "btfqs", "human_questions", "steps", "episodes", "minutes")
@@ -73,7 +73,7 @@ def simulate_pool(
 ) -> list[Row]:
     """``trials`` simulated trials of ``algorithm`` answered by the model's human (the oracle if
     None); trial i depends only on (seed, i), on whichever backend."""
-    from app.services.simulation import SimulationPlan
+    from app.services.simulation.batches import SimulationPlan
 
     human = None if model is None else model.departure_rates()
     plan = SimulationPlan(
