@@ -66,13 +66,15 @@ def imports_of(path: Path) -> tuple[str, ...]:
 
 
 def package_of(module: str) -> str | None:
-    """The services package of ``app.services.X...`` (None for other modules)."""
+    """The services package of ``app.services.X...`` (None for other modules, and for what
+    ``app.services`` itself defines: ``lazy_exports``)."""
     parts = module.split(".")
-    if parts[:2] != ["app", "services"] or len(parts) < 3:
+    if parts[:2] != ["app", "services"] or len(parts) < 3 or parts[2] not in packages():
         return None
     return parts[2]
 
 
+@cache
 def packages() -> list[str]:
     return sorted(path.name for path in SERVICES.iterdir() if (path / "__init__.py").exists())
 

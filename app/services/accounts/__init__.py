@@ -9,8 +9,9 @@ here.
 
 from __future__ import annotations
 
-from importlib import import_module
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from app.services import lazy_exports
 
 if TYPE_CHECKING:
     from app.services.accounts.access import Access as Access
@@ -40,7 +41,7 @@ if TYPE_CHECKING:
     from app.services.accounts.users import reset_demo_experimenter as reset_demo_experimenter
     from app.services.accounts.users import reset_password as reset_password
 
-# each submodule and the public names it gives the package
+# each submodule and the public names it gives the package (loaded when first asked for)
 _EXPORTS: dict[str, tuple[str, ...]] = {
     "access": (
         "Access",
@@ -83,18 +84,7 @@ _SOURCE_NAMES = {
     "revoke_dashboard_sessions": "revoke_all",
     "start_dashboard_session": "start",
 }
-_HOMES = {name: module for module, names in _EXPORTS.items() for name in names}
-
-
-def __getattr__(name: str) -> Any:
-    # loaded when first asked for: a command that needs one of these modules does not import
-    # the others (and their libraries: torch, SciPy, matplotlib, httpx)
-    home = _HOMES.get(name)
-    if home is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(import_module(f"{__name__}.{home}"), _SOURCE_NAMES.get(name, name))
-    globals()[name] = value
-    return value
+__getattr__ = lazy_exports(__name__, _EXPORTS, _SOURCE_NAMES)
 
 
 __all__ = [

@@ -13,8 +13,9 @@ it knows no HTTP. The web and the CLI use only the names exported here.
 
 from __future__ import annotations
 
-from importlib import import_module
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from app.services import lazy_exports
 
 if TYPE_CHECKING:
     from app.services.analysis.group_statistics import TABLE1_METRICS as TABLE1_METRICS
@@ -52,7 +53,7 @@ if TYPE_CHECKING:
     from app.services.analysis.tables import study_tables as study_tables
     from app.services.analysis.tables import tables_text as tables_text
 
-# each submodule and the public names it gives the package
+# each submodule and the public names it gives the package (loaded when first asked for)
 _EXPORTS: dict[str, tuple[str, ...]] = {
     "group_statistics": (
         "TABLE1_METRICS",
@@ -99,18 +100,7 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
         "tables_text",
     ),
 }
-_HOMES = {name: module for module, names in _EXPORTS.items() for name in names}
-
-
-def __getattr__(name: str) -> Any:
-    # loaded when first asked for: a command that needs one of these modules does not import
-    # the others (and their libraries: torch, SciPy, matplotlib, httpx)
-    home = _HOMES.get(name)
-    if home is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(import_module(f"{__name__}.{home}"), name)
-    globals()[name] = value
-    return value
+__getattr__ = lazy_exports(__name__, _EXPORTS)
 
 
 __all__ = [

@@ -18,8 +18,9 @@ and the CLI use only the names exported here.
 
 from __future__ import annotations
 
-from importlib import import_module
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from app.services import lazy_exports
 
 if TYPE_CHECKING:
     from app.services.data.bundle import bundle_chunks as bundle_chunks
@@ -42,7 +43,7 @@ if TYPE_CHECKING:
     from app.services.data.replay import timeline as timeline
     from app.services.data.replay import timeline_lines as timeline_lines
 
-# each submodule and the public names it gives the package
+# each submodule and the public names it gives the package (loaded when first asked for)
 _EXPORTS: dict[str, tuple[str, ...]] = {
     "bundle": ("bundle_chunks",),
     "export": (
@@ -72,18 +73,7 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
         "timeline_lines",
     ),
 }
-_HOMES = {name: module for module, names in _EXPORTS.items() for name in names}
-
-
-def __getattr__(name: str) -> Any:
-    # loaded when first asked for: a command that needs one of these modules does not import
-    # the others (and their libraries: torch, SciPy, matplotlib, httpx)
-    home = _HOMES.get(name)
-    if home is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(import_module(f"{__name__}.{home}"), name)
-    globals()[name] = value
-    return value
+__getattr__ = lazy_exports(__name__, _EXPORTS)
 
 
 __all__ = [

@@ -1,6 +1,6 @@
 """What a lab server tells its operator: the app's events as log lines and its Prometheus
 metrics (``telemetry``).
 
-It may import ``app.db``; it knows no HTTP. The web and the CLI use only the names exported
-here.
+It may import ``app.db``; it knows no HTTP. The other services call it; the web reads what it
+recorded through prometheus_client (app.web.metrics), so it exports nothing.
 """

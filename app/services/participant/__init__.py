@@ -26,8 +26,9 @@ agent, and with it torch, for seconds of nothing.
 
 from __future__ import annotations
 
-from importlib import import_module
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from app.services import lazy_exports
 
 if TYPE_CHECKING:
     from app.services.participant.answer_limits import RateLimitedAnswers as RateLimitedAnswers
@@ -55,7 +56,7 @@ if TYPE_CHECKING:
     from app.services.participant.tokens import new_token as new_token
     from app.services.participant.wire import SIMULATED_HEADER as SIMULATED_HEADER
 
-# each submodule and the public names it gives the package
+# each submodule and the public names it gives the package (loaded when first asked for)
 _EXPORTS: dict[str, tuple[str, ...]] = {
     "answer_limits": ("RateLimitedAnswers",),
     "creation": (
@@ -94,18 +95,7 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     ),
     "wire": ("SIMULATED_HEADER",),
 }
-_HOMES = {name: module for module, names in _EXPORTS.items() for name in names}
-
-
-def __getattr__(name: str) -> Any:
-    # loaded when first asked for: a command that needs one of these modules does not import
-    # the others (and their libraries: torch, SciPy, matplotlib, httpx)
-    home = _HOMES.get(name)
-    if home is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(import_module(f"{__name__}.{home}"), name)
-    globals()[name] = value
-    return value
+__getattr__ = lazy_exports(__name__, _EXPORTS)
 
 
 __all__ = [

@@ -17,8 +17,9 @@ imports ``plan``, and the dashboard (``app.web.planning``) ``jobs``.
 
 from __future__ import annotations
 
-from importlib import import_module
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from app.services import lazy_exports
 
 if TYPE_CHECKING:
     from app.services.planning.fit import fit_study as fit_study
@@ -55,7 +56,7 @@ if TYPE_CHECKING:
     from app.services.planning.plan import run_plan as run_plan
     from app.services.planning.pool import PLAN_COUNTERS as PLAN_COUNTERS
 
-# each submodule and the public names it gives the package
+# each submodule and the public names it gives the package (loaded when first asked for)
 _EXPORTS: dict[str, tuple[str, ...]] = {
     "fit": (
         "fit_study",
@@ -99,18 +100,7 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     ),
     "pool": ("PLAN_COUNTERS",),
 }
-_HOMES = {name: module for module, names in _EXPORTS.items() for name in names}
-
-
-def __getattr__(name: str) -> Any:
-    # loaded when first asked for: a command that needs one of these modules does not import
-    # the others (and their libraries: torch, SciPy, matplotlib, httpx)
-    home = _HOMES.get(name)
-    if home is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(import_module(f"{__name__}.{home}"), name)
-    globals()[name] = value
-    return value
+__getattr__ = lazy_exports(__name__, _EXPORTS)
 
 
 __all__ = [

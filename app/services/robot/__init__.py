@@ -9,8 +9,9 @@ The web and the CLI use only the names exported here.
 
 from __future__ import annotations
 
-from importlib import import_module
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from app.services import lazy_exports
 
 if TYPE_CHECKING:
     from app.services.robot.channel import OFFLINE_AFTER_S as OFFLINE_AFTER_S
@@ -41,7 +42,7 @@ if TYPE_CHECKING:
     from app.services.robot.controller import calibration_drive as calibration_drive
     from app.services.robot.controller import thymio_session as thymio_session
 
-# each submodule and the public names it gives the package
+# each submodule and the public names it gives the package (loaded when first asked for)
 _EXPORTS: dict[str, tuple[str, ...]] = {
     "channel": (
         "AnswerShown",
@@ -75,18 +76,7 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
         "thymio_session",
     ),
 }
-_HOMES = {name: module for module, names in _EXPORTS.items() for name in names}
-
-
-def __getattr__(name: str) -> Any:
-    # loaded when first asked for: a command that needs one of these modules does not import
-    # the others (and their libraries: torch, SciPy, matplotlib, httpx)
-    home = _HOMES.get(name)
-    if home is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(import_module(f"{__name__}.{home}"), name)
-    globals()[name] = value
-    return value
+__getattr__ = lazy_exports(__name__, _EXPORTS)
 
 
 __all__ = [

@@ -10,8 +10,9 @@ CLI use only the names exported here.
 
 from __future__ import annotations
 
-from importlib import import_module
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from app.services import lazy_exports
 
 if TYPE_CHECKING:
     from app.services.simulation.batches import LocalBackend as LocalBackend
@@ -42,7 +43,7 @@ if TYPE_CHECKING:
     from app.services.simulation.sweep import parse_probabilities as parse_probabilities
     from app.services.simulation.sweep import run_sweep as run_sweep
 
-# each submodule and the public names it gives the package
+# each submodule and the public names it gives the package (loaded when first asked for)
 _EXPORTS: dict[str, tuple[str, ...]] = {
     "batches": (
         "LocalBackend",
@@ -84,18 +85,7 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
 }
 # exported under a name that says what it does: the name in its module
 _SOURCE_NAMES = {"play_session": "play", "sweep_grid": "grid"}
-_HOMES = {name: module for module, names in _EXPORTS.items() for name in names}
-
-
-def __getattr__(name: str) -> Any:
-    # loaded when first asked for: a command that needs one of these modules does not import
-    # the others (and their libraries: torch, SciPy, matplotlib, httpx)
-    home = _HOMES.get(name)
-    if home is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(import_module(f"{__name__}.{home}"), _SOURCE_NAMES.get(name, name))
-    globals()[name] = value
-    return value
+__getattr__ = lazy_exports(__name__, _EXPORTS, _SOURCE_NAMES)
 
 
 __all__ = [

@@ -22,8 +22,9 @@ It may import ``app.core``, ``app.db`` and the packages ``participant`` (with it
 
 from __future__ import annotations
 
-from importlib import import_module
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from app.services import lazy_exports
 
 if TYPE_CHECKING:
     from app.services.studies.catalogue import DEMO_STUDY as DEMO_STUDY
@@ -76,7 +77,7 @@ if TYPE_CHECKING:
     from app.services.studies.seeds import representative_seeds_bounded as representative_seeds_bounded
     from app.services.studies.sessions import effective_probabilities as effective_probabilities
 
-# each submodule and the public names it gives the package
+# each submodule and the public names it gives the package (loaded when first asked for)
 _EXPORTS: dict[str, tuple[str, ...]] = {
     "catalogue": (
         "DEMO_STUDY",
@@ -146,18 +147,7 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
 }
 # exported under a name that says what it does: the name in its module
 _SOURCE_NAMES = {"abandon_session": "abandon", "join_study": "join", "monitor_snapshot": "snapshot"}
-_HOMES = {name: module for module, names in _EXPORTS.items() for name in names}
-
-
-def __getattr__(name: str) -> Any:
-    # loaded when first asked for: a command that needs one of these modules does not import
-    # the others (and their libraries: torch, SciPy, matplotlib, httpx)
-    home = _HOMES.get(name)
-    if home is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(import_module(f"{__name__}.{home}"), _SOURCE_NAMES.get(name, name))
-    globals()[name] = value
-    return value
+__getattr__ = lazy_exports(__name__, _EXPORTS, _SOURCE_NAMES)
 
 
 __all__ = [

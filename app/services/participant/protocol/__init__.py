@@ -19,8 +19,9 @@ other: the answer path refuses answers before consent, and the pages read the se
 
 from __future__ import annotations
 
-from importlib import import_module
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from app.services import lazy_exports
 
 if TYPE_CHECKING:
     from app.services.participant.protocol.assign import give_protocol as give_protocol
@@ -37,7 +38,7 @@ if TYPE_CHECKING:
     from app.services.participant.protocol.steps import record_visit as record_visit
     from app.services.participant.protocol.steps import submit_questionnaire as submit_questionnaire
 
-# each submodule and the public names it gives the package
+# each submodule and the public names it gives the package (loaded when first asked for)
 _EXPORTS: dict[str, tuple[str, ...]] = {
     "assign": ("give_protocol",),
     "markdown": ("render_markdown",),
@@ -57,18 +58,7 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
         "submit_questionnaire",
     ),
 }
-_HOMES = {name: module for module, names in _EXPORTS.items() for name in names}
-
-
-def __getattr__(name: str) -> Any:
-    # loaded when first asked for: a command that needs one of these modules does not import
-    # the others (and their libraries: torch, SciPy, matplotlib, httpx)
-    home = _HOMES.get(name)
-    if home is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(import_module(f"{__name__}.{home}"), name)
-    globals()[name] = value
-    return value
+__getattr__ = lazy_exports(__name__, _EXPORTS)
 
 
 __all__ = [
