@@ -45,6 +45,17 @@ def _kinds_by_place(path: Path) -> set[str]:
 def pytest_configure(config: pytest.Config) -> None:
     # Each test makes its own database (tests/databases.py); nothing may use the server's own.
     os.environ.pop("JPAL_DATABASE_URL", None)
+    _build_matplotlib_font_cache()
+
+
+def _build_matplotlib_font_cache() -> None:
+    # Matplotlib's first import on a machine lists the fonts with `fc-list` (a process) and caches
+    # them: done here, before any test runs, so that the first plotting test of a fresh machine
+    # does not trip the process guard below.
+    import matplotlib
+
+    if not any(Path(matplotlib.get_cachedir()).glob("fontlist-*.json")):
+        import matplotlib.font_manager
 
 
 def pytest_report_header() -> str:
