@@ -109,6 +109,13 @@ def config_warnings(settings: Settings, host: str = "127.0.0.1") -> list[str]:
             f"({Path.cwd()}): started from another folder, the server opens another, empty database; "
             "set JPAL_DATA_DIR to an absolute path (or JPAL_DATABASE_URL)"
         )
+    relative_file = _relative_sqlite_file(settings.database_url)
+    if relative_file is not None:
+        warnings.append(
+            f"JPAL_DATABASE_URL names the SQLite file {relative_file} relative to the current folder "
+            f"({Path.cwd()}): started from another folder, the server opens another, empty database; "
+            "write its absolute path (sqlite:////path/to/file)"
+        )
     if host in ALL_ADDRESSES and "base_url" not in given:
         warnings.append(
             f"listening on all addresses ({host or '*'}) without JPAL_BASE_URL: links and the robot's "
@@ -127,6 +134,22 @@ def config_warnings(settings: Settings, host: str = "127.0.0.1") -> list[str]:
             "with TLS (docs/deployment.md), or logins travel in clear"
         )
     return warnings
+
+
+def _relative_sqlite_file(url: str | None) -> str | None:
+    """The file of a SQLite URL when its path is relative (None for any other URL)."""
+    if not url:
+        return None
+    from sqlalchemy.engine import make_url
+
+    try:
+        parsed = make_url(url)
+    except Exception:  # not a URL: the engine says so when the server starts
+        return None
+    database = parsed.database or ""
+    if parsed.get_backend_name() != "sqlite" or database in ("", ":memory:") or database.startswith("file:"):
+        return None
+    return None if Path(database).is_absolute() else database
 
 
 def in_container() -> bool:

@@ -57,6 +57,19 @@ def test_a_well_configured_server_has_no_warning(tmp_path):
     assert "postgresql+psycopg://jpal:***@db/jpal" in shown.stdout and "[environment]" in shown.stdout
 
 
+def test_a_relative_sqlite_file_in_the_database_url_is_a_warning(tmp_path):
+    import app.config as config
+
+    def warned(url: str) -> bool:
+        settings = config.Settings(data_dir=tmp_path, database_url=url, base_url="https://lab.example.org")
+        return any("relative to the current folder" in warning for warning in config.config_warnings(settings))
+
+    assert warned("sqlite:///lab/jpal.sqlite3")
+    assert not warned(f"sqlite:///{tmp_path}/jpal.sqlite3")
+    assert not warned("sqlite:///:memory:")
+    assert not warned("postgresql+psycopg://jpal@db/jpal")
+
+
 def test_a_generated_key_in_a_container_without_a_volume_is_a_warning(monkeypatch):
     import app.config as config
 
