@@ -6,6 +6,7 @@ index, transpose or chain-rule term fails them; float32 runs are then only round
 
 import copy
 import dataclasses
+import importlib.util
 import json
 import subprocess
 import sys
@@ -128,6 +129,14 @@ print(json.dumps(rows))
 """
 
 
+# The compiled numerics is an extra (jpal-ha-lab[compiled]): .venv has it (the dev extras), the
+# 3.12/3.13 venvs of scripts/test-pythons.sh do not, and there choosing it is the one-line error
+# that tests/core/test_compiled_network.py checks.
+NEEDS_NUMBA = pytest.mark.skipif(
+    importlib.util.find_spec("numba") is None, reason="the compiled extra (numba) is not installed"
+)
+
+
 def trials_in_a_fresh_process(numerics: str, algorithm: str, seed: int, trials: range) -> dict[int, dict]:
     command = [sys.executable, "-c", FRESH_PROCESS_TRIALS, numerics, algorithm, str(seed), str(len(trials))]
     completed = subprocess.run(command, capture_output=True, text=True, timeout=900, check=True)
@@ -136,7 +145,8 @@ def trials_in_a_fresh_process(numerics: str, algorithm: str, seed: int, trials: 
 
 @pytest.mark.parametrize("algorithm", ["parenting", "jpal-ha"])
 @pytest.mark.parametrize(
-    "numerics", ["exact", "fast", "lean", "lean-ftz", pytest.param("compiled", marks=pytest.mark.subprocess)]
+    "numerics",
+    ["exact", "fast", "lean", "lean-ftz", pytest.param("compiled", marks=[pytest.mark.subprocess, NEEDS_NUMBA])],
 )
 def test_each_numerics_reproduces_its_table1_trials(algorithm, numerics):
     """A name in NUMERICS must keep computing what it computed: stored sessions replay with it.
