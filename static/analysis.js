@@ -1,10 +1,10 @@
 // Simulation pages: keep each unfinished run's <progress> bar up to date by polling
-// GET /dashboard/api/simulations/{id}; reload the page when a run marked data-reload ends.
+// GET /dashboard/api/simulations/{id} (job-progress.js); reload the page when a run marked
+// data-reload ends.
 "use strict";
 
 (function () {
-  const POLL_MS = 1000;
-  const ENDED = ["finished", "failed"];
+  const { ENDED, follow } = window.jobProgress;
 
   function show(element, progress) {
     const bar = element.querySelector("progress");
@@ -21,33 +21,15 @@
     element.dataset.status = progress.status;
   }
 
-  function watch(element) {
-    const url = `/dashboard/api/simulations/${encodeURIComponent(element.dataset.runProgress)}`;
-    async function tick() {
-      try {
-        const response = await fetch(url, { headers: { Accept: "application/json" }, credentials: "same-origin" });
-        if (response.status === 401 || response.status === 404) {
-          element.querySelector("[data-role=status]").textContent =
-            response.status === 401 ? "log in again to follow this run" : "run not found";
-          return;
-        }
-        if (response.ok) {
-          const progress = await response.json();
-          show(element, progress);
-          if (ENDED.includes(progress.status)) {
-            if (element.dataset.reload === "true") window.location.reload();
-            return;
-          }
-        }
-      } catch (_error) {
-        // the server may be restarting: try again later
-      }
-      window.setTimeout(tick, POLL_MS);
-    }
-    window.setTimeout(tick, POLL_MS);
-  }
-
   document.querySelectorAll("[data-run-progress]").forEach((element) => {
-    if (!ENDED.includes(element.dataset.status)) watch(element);
+    if (ENDED.includes(element.dataset.status)) return;
+    follow(element, {
+      url: `/dashboard/api/simulations/${encodeURIComponent(element.dataset.runProgress)}`,
+      noun: "run",
+      show,
+      ended: () => {
+        if (element.dataset.reload === "true") window.location.reload();
+      },
+    });
   });
 })();

@@ -1,10 +1,10 @@
-// A plan's page: while the plan runs, poll GET /dashboard/api/plans/{id} and show its stage and
-// progress; reload the page when it has ended (the server then shows the table and the plot).
+// A plan's page: while the plan runs, poll GET /dashboard/api/plans/{id} (job-progress.js) and
+// show its stage and progress; reload the page when it has ended (the server then shows the table
+// and the plot).
 "use strict";
 
 (function () {
-  const POLL_MS = 1000;
-  const ENDED = ["finished", "failed"];
+  const { ENDED, follow } = window.jobProgress;
 
   function show(element, progress) {
     const bar = element.querySelector("progress");
@@ -21,33 +21,13 @@
     element.dataset.status = progress.status;
   }
 
-  function watch(element) {
-    const url = `/dashboard/api/plans/${encodeURIComponent(element.dataset.planProgress)}`;
-    async function tick() {
-      try {
-        const response = await fetch(url, { headers: { Accept: "application/json" }, credentials: "same-origin" });
-        if (response.status === 401 || response.status === 404) {
-          element.querySelector("[data-role=status]").textContent =
-            response.status === 401 ? "log in again to follow this plan" : "plan not found";
-          return;
-        }
-        if (response.ok) {
-          const progress = await response.json();
-          show(element, progress);
-          if (ENDED.includes(progress.status)) {
-            window.location.reload();
-            return;
-          }
-        }
-      } catch (_error) {
-        // the server may be restarting: try again later
-      }
-      window.setTimeout(tick, POLL_MS);
-    }
-    window.setTimeout(tick, POLL_MS);
-  }
-
   document.querySelectorAll("[data-plan-progress]").forEach((element) => {
-    if (!ENDED.includes(element.dataset.status)) watch(element);
+    if (ENDED.includes(element.dataset.status)) return;
+    follow(element, {
+      url: `/dashboard/api/plans/${encodeURIComponent(element.dataset.planProgress)}`,
+      noun: "plan",
+      show,
+      ended: () => window.location.reload(),
+    });
   });
 })();
