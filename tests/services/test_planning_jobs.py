@@ -1,6 +1,7 @@
-"""Dashboard plans (app.services.planning.jobs): the form's fields parsed, each bad one refused
-naming its field; a real tiny plan run in its child process, its progress and its result stored;
-a second plan refused while one runs; a plan whose process stopped beating shown failed."""
+"""Dashboard plans (app.services.planning.plan_form and .jobs): the form's fields parsed, each bad
+one refused naming its field; a real tiny plan run in its child process, its progress and its
+result stored; a second plan refused while one runs; a plan whose process stopped beating shown
+failed."""
 
 from __future__ import annotations
 
@@ -12,10 +13,10 @@ import pytest
 
 from app.db import plan_jobs as plan_queries
 from app.db.models import Experimenter, PlanJob, utc_now
-from app.services.planning import jobs
+from app.services.planning import jobs, plan_form
 from app.services.planning.model import mistakes_model
 
-TINY = jobs.PlanForm(
+TINY = plan_form.PlanForm(
     algorithms=("parenting", "jpal-ha"),
     counters=("deaths", "human_questions"),
     sizes="2,4",
@@ -34,12 +35,12 @@ def experimenter_id(manager) -> int:
         return account.id
 
 
-def _form(**changes: object) -> jobs.PlanForm:
+def _form(**changes: object) -> plan_form.PlanForm:
     return dataclasses.replace(TINY, **changes)
 
 
 def test_a_good_form_is_the_plan_it_asks_for():
-    parsed = jobs.parse_plan_form(_form(sizes="4, 2", alpha="0.01"), None, "perfect oracle")
+    parsed = plan_form.parse_plan_form(_form(sizes="4, 2", alpha="0.01"), None, "perfect oracle")
     request = parsed.request
     assert request.algorithms == ("parenting", "jpal-ha") and request.counters == ("deaths", "human_questions")
     assert request.sizes == (2, 4) and request.alpha == 0.01 and request.pool_trials == 3 and request.studies == 20
@@ -71,8 +72,8 @@ def test_a_good_form_is_the_plan_it_asks_for():
     ],
 )
 def test_a_bad_field_is_refused_naming_it(changes, field, message):
-    with pytest.raises(jobs.PlanFormError) as raised:
-        jobs.parse_plan_form(_form(**changes), None, "perfect oracle")
+    with pytest.raises(plan_form.PlanFormError) as raised:
+        plan_form.parse_plan_form(_form(**changes), None, "perfect oracle")
     assert raised.value.field == field
     assert str(raised.value).startswith(f"{field}: ") and message in str(raised.value)
 
@@ -92,25 +93,25 @@ def test_a_bad_field_is_refused_naming_it(changes, field, message):
 )
 def test_a_pasted_model_is_validated_with_a_clear_error(manager, text, message):
     form = _form(human="json", model_json=text)
-    with pytest.raises(jobs.PlanFormError) as raised:
-        jobs.human_model_of(form, manager.session_factory)
+    with pytest.raises(plan_form.PlanFormError) as raised:
+        plan_form.human_model_of(form, manager.session_factory)
     assert raised.value.field == "model_json" and message in str(raised.value)
 
 
 def test_an_uploaded_model_is_read_and_a_huge_one_refused(manager):
     document = json.dumps(mistakes_model(0.1).as_json()).encode()
-    model, label = jobs.human_model_of(_form(human="json"), manager.session_factory, document)
+    model, label = plan_form.human_model_of(_form(human="json"), manager.session_factory, document)
     assert model is not None and model.kinds["pair"].departures["other_move"].rate == pytest.approx(0.05)
     assert label == "human model given as JSON"
-    with pytest.raises(jobs.PlanFormError, match="model_file: larger than"):
-        jobs.human_model_of(_form(human="json"), manager.session_factory, b" " * (jobs.MAX_MODEL_BYTES + 1))
+    with pytest.raises(plan_form.PlanFormError, match="model_file: larger than"):
+        plan_form.human_model_of(_form(human="json"), manager.session_factory, b" " * (plan_form.MAX_MODEL_BYTES + 1))
 
 
 def test_a_study_without_finished_sessions_has_no_model(manager):
-    with pytest.raises(jobs.PlanFormError, match="study_id: no study has id 999"):
-        jobs.human_model_of(_form(human="study", study_id="999"), manager.session_factory)
-    with pytest.raises(jobs.PlanFormError, match="study_id: choose a study"):
-        jobs.human_model_of(_form(human="study", study_id=""), manager.session_factory)
+    with pytest.raises(plan_form.PlanFormError, match="study_id: no study has id 999"):
+        plan_form.human_model_of(_form(human="study", study_id="999"), manager.session_factory)
+    with pytest.raises(plan_form.PlanFormError, match="study_id: choose a study"):
+        plan_form.human_model_of(_form(human="study", study_id=""), manager.session_factory)
 
 
 def test_a_plan_whose_process_stopped_beating_is_failed_and_frees_its_place(manager, experimenter_id):
@@ -139,7 +140,7 @@ def test_a_plan_whose_process_stopped_beating_is_failed_and_frees_its_place(mana
 def test_a_tiny_plan_runs_in_the_background_and_stores_its_result(manager, experimenter_id):
     factory = manager.session_factory
     runner = jobs.PlanRunner(factory)
-    parsed = jobs.parse_plan_form(TINY, None, "perfect oracle")
+    parsed = plan_form.parse_plan_form(TINY, None, "perfect oracle")
     job_id = runner.start(experimenter_id, parsed)
     with pytest.raises(jobs.PlanBusy, match="1 plan is already running"):
         runner.start(experimenter_id, parsed)

@@ -152,9 +152,11 @@ def lab(client, manager):
 
 def _finished_plan(manager, owner_id: int) -> None:
     from app.db.models import PlanJob
-    from app.services.planning import jobs
+    from app.services.planning import jobs, plan_form
 
-    parsed = jobs.parse_plan_form(jobs.PlanForm(algorithms=("jpal", "jpal-ha"), counters=("deaths",)), None, "oracle")
+    parsed = plan_form.parse_plan_form(
+        plan_form.PlanForm(algorithms=("jpal", "jpal-ha"), counters=("deaths",)), None, "oracle"
+    )
     with manager.session_factory() as db, db.begin():
         job = PlanJob(experimenter_id=owner_id, request=jobs.request_json(parsed), owner="test", status="finished")
         job.plot_png = b"\x89PNG\r\n\x1a\n"
